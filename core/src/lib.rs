@@ -1,0 +1,30 @@
+//! `formation-core`: the numerical truth of the formation fleet, with no I/O and no async.
+//!
+//! It implements the paper "Adaptive coupled-sliding-variable-based finite-time control of
+//! composite formation for multi-robot systems" with the conventions of `shared/paper/ERRATA.md`
+//! (cited as `ERRATA n` in the code):
+//!
+//! - [`graph`]: signed weighted digraphs, structural balance and the gauge Φ, directed spanning
+//!   trees, the signed Laplacian and the left null vector π of ΦLΦ;
+//! - [`dynamics`]: the planar 2-link Lagrange arm (M, C, g) and its regressor Y;
+//! - [`control`]: sig^α, the coupled sliding variables ε and ξ, the torque and adaptation laws
+//!   for formation (eqs 7-13) and tender tracking (eqs 29-34), and the non-finite-time variant;
+//! - [`scenario`]: the TOML scenario format, its validation, the paper's formations and tracking
+//!   signal, and a generator for large fleets.
+//!
+//! Robots are numbered from 1 in every file, message and error (as in the paper); internally
+//! they are indices from 0.
+
+pub mod control;
+pub mod dynamics;
+pub mod graph;
+pub mod scenario;
+
+/// Index of a robot inside the library (0-based). Files and messages use `index + 1`.
+pub type AgentIndex = usize;
+
+/// The 1-based robot number shown to users for a 0-based index.
+#[inline]
+pub fn robot_number(index: AgentIndex) -> usize {
+    index + 1
+}

@@ -1,0 +1,284 @@
+//! The scenario file as written (TOML, `#[serde(deny_unknown_fields)]` everywhere): what the
+//! user typed, before [`super::validate`] turns it into a checked [`super::Scenario`].
+//!
+//! Robots are numbered from 1 in the file. Every field is documented in `README.md`
+//! ("Writing a scenario") and in `scenarios/paper/*.toml`.
+
+use serde::{Deserialize, Serialize};
+
+/// A whole scenario file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioFile {
+    /// Short name, used in reports and metrics.json.
+    pub name: String,
+    /// Free text: what this scenario is and where its numbers come from.
+    #[serde(default)]
+    pub description: String,
+    /// `"finite-time"` (default) or `"non-finite-time"` (ERRATA 10).
+    #[serde(default = "default_protocol")]
+    pub protocol: String,
+    /// Time settings.
+    pub simulation: SimulationFile,
+    /// Plant-side settings (torque limit).
+    #[serde(default)]
+    pub plant: PlantFile,
+    /// Gains for every robot, with optional per-robot overrides.
+    pub gains: GainsFile,
+    /// One entry per robot, in order 1..n.
+    pub robots: Vec<RobotFile>,
+    /// The signed digraph.
+    pub topology: TopologyFile,
+    /// The desired formation h_1..h_n.
+    pub formation: FormationFile,
+    /// Tender tracking; absent for pure formation scenarios.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<TrackingFile>,
+}
+
+fn default_protocol() -> String {
+    "finite-time".into()
+}
+
+/// `[simulation]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationFile {
+    /// Simulated duration T (s).
+    pub horizon_s: f64,
+    /// Plant integration step (s): RK4 sub-step, or the first trial step of dopri5.
+    pub dt_s: f64,
+    /// Controller period (s): a whole multiple of `dt_s`; torque is held in between.
+    pub control_period_s: f64,
+    /// `"rk4"` (fixed step) or `"dopri5"` (adaptive Dormand-Prince, the accurate mode).
+    #[serde(default = "default_integrator")]
+    pub integrator: String,
+    /// dopri5 relative tolerance.
+    #[serde(default = "default_rtol")]
+    pub rtol: f64,
+    /// dopri5 absolute tolerance.
+    #[serde(default = "default_atol")]
+    pub atol: f64,
+    /// Period of the rows in trajectory.csv (s), a multiple of `control_period_s`.
+    #[serde(default = "default_record")]
+    pub record_every_s: f64,
+    /// Information pattern: `"same-tick"` (neighbours' data of tick k) or `"previous-tick"`
+    /// (of tick k-1, the pattern of the lockstep fleet).
+    #[serde(default = "default_neighbour_data")]
+    pub neighbour_data: String,
+    /// δ of the regularised d/dt sig^α (ERRATA 6), rad.
+    #[serde(default = "default_sig_delta")]
+    pub sig_derivative_delta: f64,
+}
+
+fn default_integrator() -> String {
+    "rk4".into()
+}
+fn default_rtol() -> f64 {
+    1e-10
+}
+fn default_atol() -> f64 {
+    1e-12
+}
+fn default_record() -> f64 {
+    0.01
+}
+fn default_neighbour_data() -> String {
+    "same-tick".into()
+}
+fn default_sig_delta() -> f64 {
+    crate::control::Gains::DEFAULT_SIG_DELTA
+}
+
+/// `[plant]`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantFile {
+    /// Per-joint torque limit (N·m) applied by the plant; absent = unlimited (the paper).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torque_limit: Option<[f64; 2]>,
+}
+
+/// `[gains]`: defaults for every robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainsFile {
+    /// α in (0, 1).
+    pub alpha: f64,
+    /// diag(β_i), 1/s.
+    pub beta: [f64; 2],
+    /// diag(K1_i).
+    pub k1: [f64; 2],
+    /// diag(K2_i).
+    pub k2: [f64; 2],
+    /// diag(Γ_i), 5 entries.
+    pub gamma: [f64; 5],
+    /// Per-robot overrides (`[[gains.robot]]`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub robot: Vec<GainOverride>,
+}
+
+/// `[[gains.robot]]`: any subset of the gains for one robot.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GainOverride {
+    /// Robot number (1-based).
+    pub id: usize,
+    /// α override.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub alpha: Option<f64>,
+    /// β override.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub beta: Option<[f64; 2]>,
+    /// K1 override.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k1: Option<[f64; 2]>,
+    /// K2 override.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k2: Option<[f64; 2]>,
+    /// Γ override.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gamma: Option<[f64; 5]>,
+}
+
+/// `[[robots]]`: one arm.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RobotFile {
+    /// Robot number; must equal its position (1, 2, ...).
+    pub id: usize,
+    /// Mass of link 1 (kg).
+    pub m1: f64,
+    /// Mass of link 2 (kg).
+    pub m2: f64,
+    /// Length of link 1 (m).
+    pub l1: f64,
+    /// Length of link 2 (m).
+    pub l2: f64,
+    /// q_i(0) (rad).
+    pub q0: [f64; 2],
+    /// q̇_i(0) (rad/s).
+    #[serde(default)]
+    pub dq0: [f64; 2],
+    /// θ̂_i(0), the controller's initial estimate of θ_i.
+    pub theta_hat0: [f64; 5],
+}
+
+/// `[topology]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TopologyFile {
+    /// Directed signed edges; `from = j, to = i` means robot i listens to robot j.
+    pub edges: Vec<EdgeFile>,
+}
+
+/// One edge.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EdgeFile {
+    /// Sender j (1-based).
+    pub from: usize,
+    /// Receiver i (1-based).
+    pub to: usize,
+    /// a_ij, non-zero; negative = competitive.
+    pub weight: f64,
+}
+
+/// `[formation]`: exactly one of `preset` or `h`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FormationFile {
+    /// `"H1"`, `"H2"`, `"H3"`, `"H4"` (eqs 40-43, 8 robots) or `"circle"` (any n).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub preset: Option<String>,
+    /// Explicit h_i, one `[x, y]` per robot (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub h: Option<Vec<[f64; 2]>>,
+    /// Circle preset: radius (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub radius: Option<f64>,
+    /// Circle preset: centre (rad).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub center: Option<[f64; 2]>,
+}
+
+/// `[tracking]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingFile {
+    /// The tracking signal J(t).
+    pub signal: SignalFile,
+    /// Tender phases: who tracks when (`[[tracking.tenders]]`).
+    #[serde(default)]
+    pub tenders: Vec<TenderFile>,
+}
+
+/// `[tracking.signal]`, tagged by `kind`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum SignalFile {
+    /// Eq (44): J = [3 e^(-t/10) sin 2t, 3 e^(-t/10) cos 2t].
+    PaperEq44 {},
+    /// J_k(t) = offset_k + Σ amplitude e^(-decay_rate t) sin(omega t + phase), per axis.
+    DampedSines {
+        /// Components of J_1.
+        #[serde(default)]
+        x: Vec<SineFile>,
+        /// Components of J_2.
+        #[serde(default)]
+        y: Vec<SineFile>,
+        /// Constant offset (rad).
+        #[serde(default)]
+        offset: [f64; 2],
+    },
+    /// Rest-to-rest quintic moves between waypoints (J̇ = J̈ = 0 at every waypoint).
+    Waypoints {
+        /// Waypoints in increasing time; J is held before the first and after the last.
+        points: Vec<WaypointFile>,
+    },
+}
+
+/// One damped sinusoid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SineFile {
+    /// Amplitude (rad).
+    pub amplitude: f64,
+    /// Decay rate λ (1/s), >= 0.
+    #[serde(default)]
+    pub decay_rate: f64,
+    /// Angular frequency ω (rad/s).
+    pub omega: f64,
+    /// Phase (rad).
+    #[serde(default)]
+    pub phase: f64,
+}
+
+/// One waypoint.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaypointFile {
+    /// Time (s).
+    pub t_s: f64,
+    /// J at that time (rad).
+    pub at: [f64; 2],
+}
+
+/// `[[tracking.tenders]]`: robots whose b_i = `b` during [from_s, until_s).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TenderFile {
+    /// Start (s), inclusive.
+    pub from_s: f64,
+    /// End (s), exclusive; at most the horizon.
+    pub until_s: f64,
+    /// Robot numbers (1-based) that track during the phase.
+    pub robots: Vec<usize>,
+    /// Tender value b_i for those robots (default 1).
+    #[serde(default = "default_b")]
+    pub b: f64,
+}
+
+fn default_b() -> f64 {
+    1.0
+}

@@ -1,0 +1,168 @@
+//! Scenarios: everything one run needs, read from TOML and validated before anything starts.
+
+mod file;
+pub mod formation;
+mod generate;
+mod signal;
+mod tender;
+mod validate;
+
+pub use file::*;
+pub use generate::generate;
+pub use signal::{DampedSine, Signal, SignalSample};
+pub use tender::{TenderPhase, TenderSchedule};
+pub use validate::{ConfigError, validate};
+
+use crate::control::{Gains, Protocol};
+use crate::dynamics::{ArmParams, Theta};
+use crate::graph::{Digraph, Gauge};
+use nalgebra::Vector2;
+
+/// Plant integrator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Integrator {
+    /// Fixed-step classical Runge-Kutta, `substeps` per control period.
+    Rk4,
+    /// Adaptive Dormand-Prince 5(4), restarted at every control period (the accurate mode).
+    Dopri5 {
+        /// Relative tolerance.
+        rtol: f64,
+        /// Absolute tolerance.
+        atol: f64,
+    },
+}
+
+impl Integrator {
+    /// Name used in files and metrics.json.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Self::Rk4 => "rk4",
+            Self::Dopri5 { .. } => "dopri5",
+        }
+    }
+}
+
+/// Which neighbour data a controller uses at tick k.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NeighbourPattern {
+    /// Neighbours' data of tick k (the ideal, zero-latency pattern).
+    SameTick,
+    /// Neighbours' data of tick k-1 (tick 0 uses tick 0): the lockstep fleet's pattern.
+    PreviousTick,
+}
+
+impl NeighbourPattern {
+    /// Name used in files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::SameTick => "same-tick",
+            Self::PreviousTick => "previous-tick",
+        }
+    }
+}
+
+/// Validated time settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimSettings {
+    /// T (s).
+    pub horizon: f64,
+    /// Control period (s).
+    pub control_period: f64,
+    /// Plant step (s) = control_period / substeps.
+    pub dt: f64,
+    /// Plant steps per control period.
+    pub substeps: usize,
+    /// Control ticks in the horizon.
+    pub ticks: usize,
+    /// Integrator.
+    pub integrator: Integrator,
+    /// A trajectory row every this many ticks.
+    pub record_every: usize,
+    /// Information pattern.
+    pub neighbour_pattern: NeighbourPattern,
+}
+
+/// One validated robot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Robot {
+    /// Physical parameters (true).
+    pub params: ArmParams,
+    /// True θ_i (used only by the plant).
+    pub theta: Theta,
+    /// q_i(0).
+    pub q0: Vector2<f64>,
+    /// q̇_i(0).
+    pub dq0: Vector2<f64>,
+    /// θ̂_i(0).
+    pub theta_hat0: Theta,
+    /// Gains.
+    pub gains: Gains,
+    /// h_i.
+    pub h: Vector2<f64>,
+}
+
+/// Tender tracking: J(t) and B(t).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Tracking {
+    /// J(t).
+    pub signal: Signal,
+    /// B(t).
+    pub tenders: TenderSchedule,
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name.
+    pub name: String,
+    /// Description.
+    pub description: String,
+    /// Protocol.
+    pub protocol: Protocol,
+    /// The robots, index i is robot i + 1.
+    pub robots: Vec<Robot>,
+    /// The topology.
+    pub graph: Digraph,
+    /// Its gauge Φ.
+    pub gauge: Gauge,
+    /// Tracking, if any.
+    pub tracking: Option<Tracking>,
+    /// Per-joint plant torque limit.
+    pub torque_limit: Option<Vector2<f64>>,
+    /// Time settings.
+    pub sim: SimSettings,
+    /// The file as read, echoed into metrics.json so a result carries what produced it.
+    pub file: ScenarioFile,
+}
+
+impl Scenario {
+    /// Parses and validates TOML text.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let file: ScenarioFile = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        validate(file)
+    }
+
+    /// Number of robots.
+    pub fn len(&self) -> usize {
+        self.robots.len()
+    }
+
+    /// True with no robots (never for a validated scenario).
+    pub fn is_empty(&self) -> bool {
+        self.robots.is_empty()
+    }
+
+    /// b_i(t) for every robot (zeros without tracking) and J(t) with derivatives.
+    pub fn reference_at(&self, t: f64, b: &mut [f64]) -> SignalSample {
+        match &self.tracking {
+            Some(tr) => {
+                tr.tenders.fill(t, b);
+                tr.signal.sample(t)
+            }
+            None => {
+                b.iter_mut().for_each(|x| *x = 0.0);
+                SignalSample::default()
+            }
+        }
+    }
+}

@@ -1,0 +1,422 @@
+//! Validation: a [`ScenarioFile`] becomes a [`Scenario`] only here, and every rejection names
+//! the field and the reason, before anything starts.
+
+use super::file::*;
+use super::{
+    Integrator, NeighbourPattern, Robot, Scenario, Signal, SimSettings, TenderPhase, TenderSchedule, Tracking,
+};
+use super::{formation, signal::DampedSine};
+use crate::control::{Gains, Protocol};
+use crate::dynamics::{ArmParams, Theta, mass_is_positive_definite};
+use crate::graph::{Digraph, Edge, GraphError, check_assumptions};
+use nalgebra::{SVector, Vector2};
+
+/// Why a scenario was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    /// The TOML did not parse or had an unknown field or a wrong type (toml's message).
+    #[error("scenario file: {0}")]
+    Parse(String),
+    /// A field has a bad value.
+    #[error("{field}: {reason}")]
+    Invalid {
+        /// Dotted path of the field, e.g. `gains.robot[2].k1`.
+        field: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The topology breaks an assumption of the paper.
+    #[error("topology.edges: {0}")]
+    Graph(#[from] GraphError),
+}
+
+impl ConfigError {
+    /// The field named by this error, if any.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            Self::Invalid { field, .. } => Some(field),
+            Self::Graph(_) => Some("topology.edges"),
+            Self::Parse(_) => None,
+        }
+    }
+}
+
+fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid { field: field.into(), reason: reason.into() }
+}
+
+fn finite(field: &str, x: f64) -> Result<f64, ConfigError> {
+    if x.is_finite() { Ok(x) } else { Err(invalid(field, format!("{x} is not a finite number"))) }
+}
+
+fn finite_all(field: &str, xs: &[f64]) -> Result<(), ConfigError> {
+    for (k, &x) in xs.iter().enumerate() {
+        if !x.is_finite() {
+            return Err(invalid(format!("{field}[{k}]"), format!("{x} is not a finite number")));
+        }
+    }
+    Ok(())
+}
+
+fn positive(field: &str, x: f64) -> Result<f64, ConfigError> {
+    finite(field, x)?;
+    if x > 0.0 { Ok(x) } else { Err(invalid(field, format!("{x} must be positive"))) }
+}
+
+fn positive_all(field: &str, xs: &[f64]) -> Result<(), ConfigError> {
+    finite_all(field, xs)?;
+    for (k, &x) in xs.iter().enumerate() {
+        if x <= 0.0 {
+            return Err(invalid(format!("{field}[{k}]"), format!("gain {x} must be positive")));
+        }
+    }
+    Ok(())
+}
+
+fn robot_index(field: &str, id: usize, n: usize) -> Result<usize, ConfigError> {
+    if (1..=n).contains(&id) {
+        Ok(id - 1)
+    } else {
+        Err(invalid(field, format!("robot {id} is out of range: robots are numbered 1..={n}")))
+    }
+}
+
+fn v2(a: [f64; 2]) -> Vector2<f64> {
+    Vector2::new(a[0], a[1])
+}
+
+/// Validates a scenario file (see the module doc).
+pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
+    let n = file.robots.len();
+    if n == 0 {
+        return Err(invalid("robots", "at least one robot is needed"));
+    }
+    let protocol = match file.protocol.as_str() {
+        "finite-time" => Protocol::FiniteTime,
+        "non-finite-time" => Protocol::NonFiniteTime,
+        other => return Err(invalid("protocol", format!("\"{other}\" is not \"finite-time\" or \"non-finite-time\""))),
+    };
+    let sim = validate_sim(&file.simulation)?;
+    let torque_limit = match file.plant.torque_limit {
+        Some(l) => {
+            positive_all("plant.torque_limit", &l)?;
+            Some(v2(l))
+        }
+        None => None,
+    };
+    let h = validate_formation(&file.formation, n)?;
+    let gains = validate_gains(&file.gains, n, file.simulation.sig_derivative_delta)?;
+
+    let mut robots = Vec::with_capacity(n);
+    for (k, r) in file.robots.iter().enumerate() {
+        let f = |name: &str| format!("robots[{k}].{name}");
+        if r.id != k + 1 {
+            return Err(invalid(
+                f("id"),
+                format!("robot {} is listed in position {}: list robots in order 1..={n}", r.id, k + 1),
+            ));
+        }
+        let params = ArmParams {
+            m1: positive(&f("m1"), r.m1)?,
+            m2: positive(&f("m2"), r.m2)?,
+            l1: positive(&f("l1"), r.l1)?,
+            l2: positive(&f("l2"), r.l2)?,
+        };
+        finite_all(&f("q0"), &r.q0)?;
+        finite_all(&f("dq0"), &r.dq0)?;
+        finite_all(&f("theta_hat0"), &r.theta_hat0)?;
+        let theta = params.theta();
+        if !mass_is_positive_definite(&theta) {
+            return Err(invalid(
+                f("m1"),
+                "these masses and lengths give an inertia matrix that is not positive definite",
+            ));
+        }
+        robots.push(Robot {
+            params,
+            theta,
+            q0: v2(r.q0),
+            dq0: v2(r.dq0),
+            theta_hat0: Theta::from_column_slice(&r.theta_hat0),
+            gains: gains[k],
+            h: h[k],
+        });
+    }
+
+    let mut edges = Vec::with_capacity(file.topology.edges.len());
+    for (k, e) in file.topology.edges.iter().enumerate() {
+        let from = robot_index(&format!("topology.edges[{k}].from"), e.from, n)?;
+        let to = robot_index(&format!("topology.edges[{k}].to"), e.to, n)?;
+        finite(&format!("topology.edges[{k}].weight"), e.weight)?;
+        edges.push(Edge { from, to, weight: e.weight });
+    }
+    let graph = Digraph::new(n, edges)?;
+    let gauge = check_assumptions(&graph)?;
+
+    let tracking = match &file.tracking {
+        None => None,
+        Some(t) => Some(validate_tracking(t, n, sim.horizon)?),
+    };
+
+    Ok(Scenario {
+        name: file.name.clone(),
+        description: file.description.clone(),
+        protocol,
+        robots,
+        graph,
+        gauge,
+        tracking,
+        torque_limit,
+        sim,
+        file,
+    })
+}
+
+fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
+    let horizon = positive("simulation.horizon_s", s.horizon_s)?;
+    let dt = positive("simulation.dt_s", s.dt_s)?;
+    let period = positive("simulation.control_period_s", s.control_period_s)?;
+    if dt > period * (1.0 + 1e-9) {
+        return Err(invalid("simulation.dt_s", format!("{dt} s is longer than the control period {period} s")));
+    }
+    let substeps = (period / dt).round();
+    if ((substeps * dt - period) / period).abs() > 1e-9 {
+        return Err(invalid(
+            "simulation.dt_s",
+            format!("the control period {period} s is not a whole multiple of {dt} s"),
+        ));
+    }
+    let ticks = (horizon / period).round();
+    if ((ticks * period - horizon) / horizon).abs() > 1e-9 {
+        return Err(invalid(
+            "simulation.horizon_s",
+            format!("{horizon} s is not a whole number of control periods of {period} s"),
+        ));
+    }
+    let record = positive("simulation.record_every_s", s.record_every_s)?;
+    let record_every = (record / period).round().max(1.0);
+    if ((record_every * period - record) / record).abs() > 1e-6 {
+        return Err(invalid(
+            "simulation.record_every_s",
+            format!("{record} s is not a whole multiple of the control period {period} s"),
+        ));
+    }
+    let integrator = match s.integrator.as_str() {
+        "rk4" => Integrator::Rk4,
+        "dopri5" => Integrator::Dopri5 {
+            rtol: positive("simulation.rtol", s.rtol)?,
+            atol: positive("simulation.atol", s.atol)?,
+        },
+        other => return Err(invalid("simulation.integrator", format!("\"{other}\" is not \"rk4\" or \"dopri5\""))),
+    };
+    let neighbour_pattern = match s.neighbour_data.as_str() {
+        "same-tick" => NeighbourPattern::SameTick,
+        "previous-tick" => NeighbourPattern::PreviousTick,
+        other => {
+            return Err(invalid(
+                "simulation.neighbour_data",
+                format!("\"{other}\" is not \"same-tick\" or \"previous-tick\""),
+            ));
+        }
+    };
+    positive("simulation.sig_derivative_delta", s.sig_derivative_delta)?;
+    Ok(SimSettings {
+        horizon,
+        control_period: period,
+        dt: period / substeps,
+        substeps: substeps as usize,
+        ticks: ticks as usize,
+        integrator,
+        record_every: record_every as usize,
+        neighbour_pattern,
+    })
+}
+
+fn validate_formation(f: &FormationFile, n: usize) -> Result<Vec<Vector2<f64>>, ConfigError> {
+    let h = match (&f.preset, &f.h) {
+        (Some(_), Some(_)) => return Err(invalid("formation", "give either `preset` or `h`, not both")),
+        (None, None) => return Err(invalid("formation", "give `preset` (H1..H4, circle) or `h`")),
+        (None, Some(h)) => {
+            for (k, p) in h.iter().enumerate() {
+                finite_all(&format!("formation.h[{k}]"), p)?;
+            }
+            h.iter().map(|&p| v2(p)).collect::<Vec<_>>()
+        }
+        (Some(name), None) if name == "circle" => {
+            let radius = positive("formation.radius", f.radius.unwrap_or(1.0))?;
+            let c = f.center.unwrap_or([0.0, 0.0]);
+            finite_all("formation.center", &c)?;
+            formation::circle(n, radius, v2(c))
+        }
+        (Some(name), None) => {
+            if f.radius.is_some() || f.center.is_some() {
+                return Err(invalid("formation.radius", "`radius` and `center` only apply to the circle preset"));
+            }
+            formation::preset(name).ok_or_else(|| {
+                invalid("formation.preset", format!("\"{name}\" is not one of H1, H2, H3, H4, circle"))
+            })?
+        }
+    };
+    if h.len() != n {
+        return Err(invalid(
+            "formation",
+            format!("the formation has {} places but the scenario has {n} robots", h.len()),
+        ));
+    }
+    Ok(h)
+}
+
+fn validate_gains(g: &GainsFile, n: usize, sig_delta: f64) -> Result<Vec<Gains>, ConfigError> {
+    let check = |prefix: &str,
+                 alpha: f64,
+                 beta: &[f64; 2],
+                 k1: &[f64; 2],
+                 k2: &[f64; 2],
+                 gamma: &[f64; 5]|
+     -> Result<Gains, ConfigError> {
+        finite(&format!("{prefix}.alpha"), alpha)?;
+        if !(alpha > 0.0 && alpha < 1.0) {
+            return Err(invalid(
+                format!("{prefix}.alpha"),
+                format!("α = {alpha} must lie in the open interval (0, 1)"),
+            ));
+        }
+        positive_all(&format!("{prefix}.beta"), beta)?;
+        positive_all(&format!("{prefix}.k1"), k1)?;
+        positive_all(&format!("{prefix}.k2"), k2)?;
+        positive_all(&format!("{prefix}.gamma"), gamma)?;
+        Ok(Gains {
+            alpha,
+            beta: v2(*beta),
+            k1: v2(*k1),
+            k2: v2(*k2),
+            gamma: SVector::<f64, 5>::from_column_slice(gamma),
+            sig_delta,
+        })
+    };
+    let base = check("gains", g.alpha, &g.beta, &g.k1, &g.k2, &g.gamma)?;
+    let mut out = vec![base; n];
+    let mut seen = vec![false; n];
+    for (k, o) in g.robot.iter().enumerate() {
+        let prefix = format!("gains.robot[{k}]");
+        let i = robot_index(&format!("{prefix}.id"), o.id, n)?;
+        if std::mem::replace(&mut seen[i], true) {
+            return Err(invalid(format!("{prefix}.id"), format!("robot {} has two gain overrides", o.id)));
+        }
+        out[i] = check(
+            &prefix,
+            o.alpha.unwrap_or(g.alpha),
+            &o.beta.unwrap_or(g.beta),
+            &o.k1.unwrap_or(g.k1),
+            &o.k2.unwrap_or(g.k2),
+            &o.gamma.unwrap_or(g.gamma),
+        )?;
+    }
+    Ok(out)
+}
+
+fn validate_tracking(t: &TrackingFile, n: usize, horizon: f64) -> Result<Tracking, ConfigError> {
+    let signal = match &t.signal {
+        SignalFile::PaperEq44 {} => Signal::paper_eq44(),
+        SignalFile::DampedSines { x, y, offset } => {
+            finite_all("tracking.signal.offset", offset)?;
+            let conv = |axis: &str, comps: &[SineFile]| -> Result<Vec<DampedSine>, ConfigError> {
+                comps
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| {
+                        let f = format!("tracking.signal.{axis}[{k}]");
+                        finite_all(&f, &[c.amplitude, c.decay_rate, c.omega, c.phase])?;
+                        if c.decay_rate < 0.0 {
+                            return Err(invalid(
+                                format!("{f}.decay_rate"),
+                                "a growing signal is unbounded (Assumption 3): decay_rate must be >= 0",
+                            ));
+                        }
+                        Ok(DampedSine {
+                            amplitude: c.amplitude,
+                            decay_rate: c.decay_rate,
+                            omega: c.omega,
+                            phase: c.phase,
+                        })
+                    })
+                    .collect()
+            };
+            Signal::DampedSines { x: conv("x", x)?, y: conv("y", y)?, offset: v2(*offset) }
+        }
+        SignalFile::Waypoints { points } => {
+            if points.is_empty() {
+                return Err(invalid("tracking.signal.points", "at least one waypoint is needed"));
+            }
+            let mut out = Vec::with_capacity(points.len());
+            for (k, p) in points.iter().enumerate() {
+                let f = format!("tracking.signal.points[{k}]");
+                finite(&format!("{f}.t_s"), p.t_s)?;
+                finite_all(&format!("{f}.at"), &p.at)?;
+                if let Some(&(prev, _)) = out.last()
+                    && p.t_s <= prev
+                {
+                    return Err(invalid(
+                        format!("{f}.t_s"),
+                        format!("{} s does not come after the previous waypoint at {prev} s", p.t_s),
+                    ));
+                }
+                out.push((p.t_s, v2(p.at)));
+            }
+            Signal::Waypoints(out)
+        }
+    };
+    let mut phases = Vec::with_capacity(t.tenders.len());
+    for (k, p) in t.tenders.iter().enumerate() {
+        let f = format!("tracking.tenders[{k}]");
+        let from = finite(&format!("{f}.from_s"), p.from_s)?;
+        let until = finite(&format!("{f}.until_s"), p.until_s)?;
+        finite(&format!("{f}.b"), p.b)?;
+        if from < 0.0 {
+            return Err(invalid(format!("{f}.from_s"), format!("{from} s is before the start of the run")));
+        }
+        if until <= from {
+            return Err(invalid(format!("{f}.until_s"), format!("{until} s is not after from_s = {from} s")));
+        }
+        if until > horizon * (1.0 + 1e-12) {
+            return Err(invalid(format!("{f}.until_s"), format!("{until} s runs past the horizon {horizon} s")));
+        }
+        if p.b < 0.0 {
+            return Err(invalid(format!("{f}.b"), format!("tender value {} must be non-negative", p.b)));
+        }
+        if p.robots.is_empty() {
+            return Err(invalid(format!("{f}.robots"), "a tender phase needs at least one robot"));
+        }
+        let mut robots = Vec::with_capacity(p.robots.len());
+        for (m, &id) in p.robots.iter().enumerate() {
+            let i = robot_index(&format!("{f}.robots[{m}]"), id, n)?;
+            if robots.contains(&i) {
+                return Err(invalid(format!("{f}.robots[{m}]"), format!("robot {id} is listed twice")));
+            }
+            robots.push(i);
+        }
+        phases.push((k, TenderPhase { from, until, robots, b: p.b }));
+    }
+    // Overlap check per robot.
+    for i in 0..n {
+        let mut mine: Vec<&(usize, TenderPhase)> = phases.iter().filter(|(_, p)| p.robots.contains(&i)).collect();
+        mine.sort_by(|a, b| a.1.from.total_cmp(&b.1.from));
+        for w in mine.windows(2) {
+            if w[1].1.from < w[0].1.until {
+                return Err(invalid(
+                    format!("tracking.tenders[{}]", w[1].0),
+                    format!(
+                        "robot {} is already tendered by tracking.tenders[{}] during [{}, {}) s; its phases overlap",
+                        i + 1,
+                        w[0].0,
+                        w[0].1.from,
+                        w[0].1.until
+                    ),
+                ));
+            }
+        }
+    }
+    let mut phases: Vec<TenderPhase> = phases.into_iter().map(|(_, p)| p).collect();
+    phases.sort_by(|a, b| a.from.total_cmp(&b.from));
+    Ok(Tracking { signal, tenders: TenderSchedule { phases } })
+}

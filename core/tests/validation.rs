@@ -1,0 +1,269 @@
+//! One test per validation rule: each bad scenario is refused, and the error names the field
+//! and the reason. The base scenario is small and valid; each test changes one thing.
+
+use formation_core::graph::GraphError;
+use formation_core::scenario::{ConfigError, Scenario};
+
+const BASE: &str = r#"
+name = "three"
+protocol = "finite-time"
+
+[simulation]
+horizon_s = 10.0
+dt_s = 0.0005
+control_period_s = 0.001
+record_every_s = 0.01
+
+[gains]
+alpha = 0.333
+beta = [0.1885, 0.1881]
+k1 = [39.0, 48.0]
+k2 = [20.0, 20.0]
+gamma = [3.0, 3.0, 3.0, 3.0, 3.0]
+
+[[gains.robot]]
+id = 2
+k2 = [60.0, 60.0]
+
+[[robots]]
+id = 1
+m1 = 1.4
+m2 = 1.52
+l1 = 1.88
+l2 = 2.34
+q0 = [0.5, -0.5]
+theta_hat0 = [30.0, 4.0, 4.0, 6.0, 2.0]
+
+[[robots]]
+id = 2
+m1 = 1.6
+m2 = 1.64
+l1 = 1.96
+l2 = 2.38
+q0 = [0.1, 0.2]
+theta_hat0 = [30.0, 4.0, 4.0, 6.0, 2.0]
+
+[[robots]]
+id = 3
+m1 = 1.8
+m2 = 1.76
+l1 = 2.04
+l2 = 2.42
+q0 = [-0.3, 0.9]
+theta_hat0 = [30.0, 4.0, 4.0, 6.0, 2.0]
+
+[topology]
+edges = [
+  { from = 1, to = 2, weight = 1.0 },
+  { from = 2, to = 3, weight = -1.0 },
+  { from = 3, to = 1, weight = -1.0 },
+]
+
+[formation]
+h = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]
+
+[tracking]
+signal = { kind = "paper-eq44" }
+
+[[tracking.tenders]]
+from_s = 0.0
+until_s = 5.0
+robots = [1, 2]
+
+[[tracking.tenders]]
+from_s = 5.0
+until_s = 10.0
+robots = [2, 3]
+"#;
+
+fn with(from: &str, to: &str) -> Result<Scenario, ConfigError> {
+    assert!(BASE.contains(from), "test bug: {from:?} not in the base scenario");
+    Scenario::from_toml(&BASE.replacen(from, to, 1))
+}
+
+fn expect_field(r: Result<Scenario, ConfigError>, field: &str, reason_part: &str) {
+    match r {
+        Ok(_) => panic!("expected {field} to be refused"),
+        Err(e) => {
+            let msg = e.to_string();
+            assert_eq!(e.field(), Some(field), "{msg}");
+            assert!(msg.contains(reason_part), "{msg:?} should contain {reason_part:?}");
+        }
+    }
+}
+
+#[test]
+fn base_scenario_is_valid() {
+    let s = Scenario::from_toml(BASE).unwrap();
+    assert_eq!(s.len(), 3);
+    assert_eq!(s.sim.substeps, 2);
+    assert_eq!(s.sim.ticks, 10_000);
+    assert_eq!(s.robots[1].gains.k2[0], 60.0);
+    assert_eq!(s.robots[0].gains.k2[0], 20.0);
+    // 1 -> 2 positive, 2 -> 3 and 3 -> 1 negative: {1, 2} against {3}.
+    assert_eq!(s.gauge.phi, vec![1.0, 1.0, -1.0]);
+    assert_eq!(s.tracking.unwrap().tenders.phases.len(), 2);
+}
+
+#[test]
+fn unbalanced_graph_prints_the_odd_cycle() {
+    let r = with("{ from = 3, to = 1, weight = -1.0 }", "{ from = 3, to = 1, weight = 1.0 }");
+    match r {
+        Err(e @ ConfigError::Graph(GraphError::Unbalanced { .. })) => {
+            let msg = e.to_string();
+            assert!(msg.contains("topology.edges") && msg.contains("odd number (1) of negative edges"), "{msg}");
+            let ConfigError::Graph(GraphError::Unbalanced { cycle, .. }) = e else { unreachable!() };
+            let mut c = cycle[..cycle.len() - 1].to_vec();
+            c.sort();
+            assert_eq!(c, vec![1, 2, 3]);
+        }
+        other => panic!("expected an unbalanced graph, got {other:?}"),
+    }
+}
+
+#[test]
+fn missing_spanning_tree_names_an_unreachable_robot() {
+    // Without 1 -> 2 the chain 2 -> 3 -> 1 still has root 2; without 2 -> 3 as well, only
+    // 3 -> 1 remains and robot 2 hears nobody and is heard by nobody.
+    assert!(with("  { from = 1, to = 2, weight = 1.0 },\n", "").is_ok());
+    let text = BASE.replacen("  { from = 1, to = 2, weight = 1.0 },\n", "", 1).replacen(
+        "  { from = 2, to = 3, weight = -1.0 },\n",
+        "",
+        1,
+    );
+    match Scenario::from_toml(&text) {
+        Err(e @ ConfigError::Graph(GraphError::NoSpanningTree { unreachable: 2, root: 3 })) => {
+            let msg = e.to_string();
+            assert!(msg.contains("topology.edges") && msg.contains("robot 2 is not reached"), "{msg}");
+        }
+        other => panic!("expected no spanning tree naming robot 2, got {other:?}"),
+    }
+}
+
+#[test]
+fn alpha_outside_the_open_unit_interval() {
+    for bad in ["0.0", "1.0", "1.5", "-0.2"] {
+        expect_field(with("alpha = 0.333", &format!("alpha = {bad}")), "gains.alpha", "(0, 1)");
+    }
+    expect_field(
+        with("id = 2\nk2 = [60.0, 60.0]", "id = 2\nk2 = [60.0, 60.0]\nalpha = 1.0"),
+        "gains.robot[0].alpha",
+        "(0, 1)",
+    );
+}
+
+#[test]
+fn gains_that_are_not_positive() {
+    expect_field(with("k1 = [39.0, 48.0]", "k1 = [39.0, 0.0]"), "gains.k1[1]", "must be positive");
+    expect_field(with("beta = [0.1885, 0.1881]", "beta = [-0.1, 0.1881]"), "gains.beta[0]", "must be positive");
+    expect_field(
+        with("gamma = [3.0, 3.0, 3.0, 3.0, 3.0]", "gamma = [3.0, 3.0, 0.0, 3.0, 3.0]"),
+        "gains.gamma[2]",
+        "must be positive",
+    );
+    expect_field(with("k2 = [60.0, 60.0]", "k2 = [60.0, -1.0]"), "gains.robot[0].k2[1]", "must be positive");
+}
+
+#[test]
+fn non_finite_numbers() {
+    expect_field(with("q0 = [0.1, 0.2]", "q0 = [nan, 0.2]"), "robots[1].q0[0]", "not a finite number");
+    expect_field(
+        with("{ from = 1, to = 2, weight = 1.0 }", "{ from = 1, to = 2, weight = inf }"),
+        "topology.edges[0].weight",
+        "not a finite number",
+    );
+    expect_field(with("m2 = 1.64", "m2 = nan"), "robots[1].m2", "not a finite number");
+    expect_field(with("horizon_s = 10.0", "horizon_s = inf"), "simulation.horizon_s", "not a finite number");
+    expect_field(
+        with(
+            "theta_hat0 = [30.0, 4.0, 4.0, 6.0, 2.0]\n\n[[robots]]\nid = 3",
+            "theta_hat0 = [30.0, 4.0, -inf, 6.0, 2.0]\n\n[[robots]]\nid = 3",
+        ),
+        "robots[1].theta_hat0[2]",
+        "not a finite number",
+    );
+}
+
+#[test]
+fn robot_index_out_of_range() {
+    expect_field(
+        with("{ from = 2, to = 3, weight = -1.0 }", "{ from = 2, to = 4, weight = -1.0 }"),
+        "topology.edges[1].to",
+        "robot 4 is out of range",
+    );
+    expect_field(
+        with("robots = [2, 3]", "robots = [2, 9]"),
+        "tracking.tenders[1].robots[1]",
+        "robot 9 is out of range",
+    );
+    expect_field(with("id = 2\nk2", "id = 0\nk2"), "gains.robot[0].id", "robot 0 is out of range");
+    expect_field(with("id = 3\nm1", "id = 4\nm1"), "robots[2].id", "listed in position 3");
+}
+
+#[test]
+fn tender_intervals_that_overlap_for_one_robot() {
+    // Robot 2 is in both phases; make them overlap by one second.
+    expect_field(with("from_s = 5.0", "from_s = 4.0"), "tracking.tenders[1]", "robot 2 is already tendered");
+}
+
+#[test]
+fn tender_intervals_that_run_past_the_horizon() {
+    expect_field(with("until_s = 10.0", "until_s = 12.0"), "tracking.tenders[1].until_s", "past the horizon");
+    expect_field(with("until_s = 5.0", "until_s = 0.0"), "tracking.tenders[0].until_s", "not after");
+}
+
+#[test]
+fn formation_size_must_match_robot_count() {
+    expect_field(
+        with("h = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]", "h = [[0.0, 0.0], [1.0, 0.0]]"),
+        "formation",
+        "2 places but the scenario has 3 robots",
+    );
+    expect_field(with("h = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]", "preset = \"H1\""), "formation", "8 places");
+}
+
+#[test]
+fn unknown_fields_are_errors() {
+    let r = with("horizon_s = 10.0", "horizon_s = 10.0\nhorizon = 3.0");
+    match r {
+        Err(ConfigError::Parse(msg)) => assert!(msg.contains("horizon"), "{msg}"),
+        other => panic!("expected a parse error, got {other:?}"),
+    }
+    assert!(matches!(with("m1 = 1.4", "m1 = 1.4\nmass = 2.0"), Err(ConfigError::Parse(_))));
+    assert!(matches!(
+        with("kind = \"paper-eq44\"", "kind = \"paper-eq44\", amplitude = 2.0"),
+        Err(ConfigError::Parse(_))
+    ));
+}
+
+#[test]
+fn time_settings_must_fit_together() {
+    expect_field(with("dt_s = 0.0005", "dt_s = 0.0003"), "simulation.dt_s", "not a whole multiple");
+    expect_field(with("dt_s = 0.0005", "dt_s = 0.002"), "simulation.dt_s", "longer than the control period");
+    expect_field(
+        with("record_every_s = 0.01", "integrator = \"euler\"\nrecord_every_s = 0.01"),
+        "simulation.integrator",
+        "not \"rk4\" or \"dopri5\"",
+    );
+}
+
+#[test]
+fn physically_impossible_arm_is_refused() {
+    expect_field(with("l1 = 1.88", "l1 = -1.88"), "robots[0].l1", "must be positive");
+}
+
+#[test]
+fn every_paper_scenario_file_validates() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let text = std::fs::read_to_string(&path).unwrap();
+            let s = Scenario::from_toml(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            assert_eq!(s.len(), 8);
+            count += 1;
+        }
+    }
+    assert_eq!(count, 10);
+}
