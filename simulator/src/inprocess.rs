@@ -1,0 +1,93 @@
+//! The in-process fleet: the plant plus one controller per robot, sampled-data as on a real
+//! robot. At tick k (t_k = k·T_c):
+//!
+//! 1. every robot measures its own (q, q̇)(t_k) and reads b_i(t_k), J(t_k), J̇, J̈;
+//! 2. every robot computes the data it shares, (r̄, dr̄, s̄)(t_k);
+//! 3. every controller runs once with its in-neighbours' data of tick k (`same-tick`) or of
+//!    tick k-1 (`previous-tick`, the lockstep fleet's pattern; tick 0 uses tick 0);
+//! 4. the plant holds each torque (after its torque limit) over [t_k, t_{k+1}) and integrates
+//!    every arm with its true θ_i (RK4 sub-steps or Dormand-Prince).
+//!
+//! The loop allocates nothing: every buffer is sized before the first tick.
+
+use crate::plant::Plant;
+use crate::record::{Recorder, Recording};
+use formation_core::control::{AgentController, Measurement, NeighbourData, Reference};
+use formation_core::scenario::{NeighbourPattern, Scenario};
+use nalgebra::Vector2;
+use std::time::Instant;
+
+/// Options of an in-process run.
+pub struct RunOptions<'a> {
+    /// Keep q at every tick for the settling times (off for huge benchmark fleets).
+    pub settling_history: bool,
+    /// Called every `progress_every` ticks with (tick, total ticks).
+    pub progress: Option<&'a dyn Fn(usize, usize)>,
+    /// Ticks between progress calls.
+    pub progress_every: usize,
+}
+
+impl Default for RunOptions<'_> {
+    fn default() -> Self {
+        Self { settling_history: true, progress: None, progress_every: 1000 }
+    }
+}
+
+/// The controllers of a scenario at t = 0.
+pub fn controllers(s: &Scenario) -> Vec<AgentController> {
+    s.robots.iter().map(|r| AgentController::new(r.h, r.gains, s.protocol, r.theta_hat0)).collect()
+}
+
+/// Runs a scenario to its horizon.
+pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
+    let start = Instant::now();
+    let n = s.len();
+    let period = s.sim.control_period;
+    let mut plant = Plant::new(s);
+    let mut ctl = controllers(s);
+    let mut rec = Recorder::new(s, opts.settling_history);
+    let mut b = vec![0.0; n];
+    let mut shared = vec![NeighbourData::default(); n];
+    let mut previous = vec![NeighbourData::default(); n];
+    let mut tau = vec![Vector2::zeros(); n];
+    for k in 0..s.sim.ticks {
+        let t = k as f64 * period;
+        let j = s.reference_at(t, &mut b);
+        for i in 0..n {
+            let m = Measurement { q: plant.arms[i].q, dq: plant.arms[i].dq };
+            shared[i] = ctl[i].share(&m, &reference(b[i], &j));
+        }
+        if k == 0 {
+            previous.copy_from_slice(&shared);
+        }
+        let view = match s.sim.neighbour_pattern {
+            NeighbourPattern::SameTick => &shared,
+            NeighbourPattern::PreviousTick => &previous,
+        };
+        for i in 0..n {
+            let m = Measurement { q: plant.arms[i].q, dq: plant.arms[i].dq };
+            let nbrs = s.graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
+            let out = ctl[i].step(&m, &reference(b[i], &j), nbrs, period);
+            tau[i] = plant.applied(&out.tau);
+        }
+        rec.observe(k, &plant.arms, Some(&tau), |i| ctl[i].theta_hat.norm(), &b, &j);
+        for (i, t) in tau.iter().enumerate() {
+            plant.advance_arm(i, t, period);
+        }
+        previous.copy_from_slice(&shared);
+        if let Some(p) = opts.progress
+            && k % opts.progress_every == 0
+        {
+            p(k, s.sim.ticks);
+        }
+    }
+    let t_end = s.sim.ticks as f64 * period;
+    let j = s.reference_at(t_end, &mut b);
+    rec.observe(s.sim.ticks, &plant.arms, None, |i| ctl[i].theta_hat.norm(), &b, &j);
+    rec.finish(plant.steps, start.elapsed().as_secs_f64())
+}
+
+#[inline]
+fn reference(b: f64, j: &formation_core::scenario::SignalSample) -> Reference {
+    Reference { b, j: j.j, dj: j.dj, ddj: j.ddj }
+}

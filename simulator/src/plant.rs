@@ -1,0 +1,92 @@
+//! The plant: every arm with its true θ_i, integrated under held torques (sampled data).
+
+use crate::integrate::{dopri5, rk4_step};
+use formation_core::dynamics::{Theta, forward_dynamics};
+use formation_core::scenario::{Integrator, Scenario};
+use nalgebra::{Vector2, Vector4};
+
+/// One arm's measured state.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ArmState {
+    /// q (rad).
+    pub q: Vector2<f64>,
+    /// q̇ (rad/s).
+    pub dq: Vector2<f64>,
+}
+
+impl ArmState {
+    fn pack(&self) -> Vector4<f64> {
+        Vector4::new(self.q[0], self.q[1], self.dq[0], self.dq[1])
+    }
+    fn unpack(x: &Vector4<f64>) -> Self {
+        Self { q: Vector2::new(x[0], x[1]), dq: Vector2::new(x[2], x[3]) }
+    }
+}
+
+/// All arms of the fleet with their true parameters.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    /// Current state of every arm.
+    pub arms: Vec<ArmState>,
+    theta: Vec<Theta>,
+    torque_limit: Option<Vector2<f64>>,
+    integrator: Integrator,
+    dt: f64,
+    substeps: usize,
+    /// Per-arm last accepted dopri5 step (first trial of the next interval).
+    h_last: Vec<f64>,
+    /// Accepted integration steps so far (all arms).
+    pub steps: u64,
+}
+
+impl Plant {
+    /// The plant of a scenario at t = 0.
+    pub fn new(s: &Scenario) -> Self {
+        Self {
+            arms: s.robots.iter().map(|r| ArmState { q: r.q0, dq: r.dq0 }).collect(),
+            theta: s.robots.iter().map(|r| r.theta).collect(),
+            torque_limit: s.torque_limit,
+            integrator: s.sim.integrator,
+            dt: s.sim.dt,
+            substeps: s.sim.substeps,
+            h_last: vec![s.sim.dt; s.len()],
+            steps: 0,
+        }
+    }
+
+    /// The torque the plant applies for a commanded τ: clamped per joint to the limit, if any.
+    #[inline]
+    pub fn applied(&self, tau: &Vector2<f64>) -> Vector2<f64> {
+        match &self.torque_limit {
+            Some(l) => Vector2::new(tau[0].clamp(-l[0], l[0]), tau[1].clamp(-l[1], l[1])),
+            None => *tau,
+        }
+    }
+
+    /// Advances arm `i` by one control period under the (already limited) torque `tau`.
+    #[inline]
+    pub fn advance_arm(&mut self, i: usize, tau: &Vector2<f64>, period: f64) {
+        let theta = self.theta[i];
+        let f = |x: &Vector4<f64>| {
+            let q = Vector2::new(x[0], x[1]);
+            let dq = Vector2::new(x[2], x[3]);
+            let ddq = forward_dynamics(&theta, &q, &dq, tau);
+            Vector4::new(x[2], x[3], ddq[0], ddq[1])
+        };
+        let mut x = self.arms[i].pack();
+        match self.integrator {
+            Integrator::Rk4 => {
+                for _ in 0..self.substeps {
+                    x = rk4_step(&f, &x, self.dt);
+                }
+                self.steps += self.substeps as u64;
+            }
+            Integrator::Dopri5 { rtol, atol } => {
+                let st = dopri5(&f, &mut x, period, self.h_last[i], rtol, atol);
+                self.h_last[i] = st.last_h.max(1e-9);
+                self.steps += st.accepted as u64;
+            }
+        }
+        self.arms[i] = ArmState::unpack(&x);
+    }
+}

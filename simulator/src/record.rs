@@ -1,0 +1,382 @@
+//! What a run records (for trajectory.csv and the figures) and the metrics of metrics.json.
+//!
+//! The same [`Recorder`] serves the in-process simulator and the networked fleet, so both
+//! produce the same outputs from the same definitions:
+//!
+//! - formation error e(t) = max over edges (j -> i) of ‖φ_i r̄_i − φ_j r̄_j‖₂, with
+//!   r̄_i = q_i − b_i J − h_i (= r_i without tracking);
+//! - settling time of q_ik: the earliest tick t after which |q_ik(τ) − q_ik(T)| < 2e-5 for every
+//!   recorded τ >= t (Remark 5), null when the coordinate is still outside that band at the
+//!   last tick before T; `settling_iterations_0_15` divides it by the paper's 0.15 s step;
+//! - tracking, per tender phase, over the last 20 % of the phase (ERRATA 13): the formation
+//!   error of r̄, the velocity error max_i ‖q̇_i − b_i J̇‖ and the literal max_i ‖r_i − b_i J‖.
+
+use crate::plant::ArmState;
+use formation_core::scenario::{Scenario, SignalSample};
+use nalgebra::Vector2;
+use serde::Serialize;
+
+/// The band of Remark 5 (rad).
+pub const SETTLING_BAND: f64 = 2e-5;
+/// The paper's ODE45 step (s), to express settling times as Table 2/3 iterations.
+pub const PAPER_STEP_S: f64 = 0.15;
+
+/// One robot at one recorded time.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct RobotSample {
+    /// q (rad).
+    pub q: [f64; 2],
+    /// q̇ (rad/s).
+    pub dq: [f64; 2],
+    /// Applied τ (N·m), held from this time to the next tick.
+    pub tau: [f64; 2],
+    /// ‖θ̂‖₂.
+    pub theta_hat_norm: f64,
+}
+
+/// Tracking figures of one tender phase.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PhaseTracking {
+    /// Phase start (s).
+    pub from_s: f64,
+    /// Phase end (s).
+    pub until_s: f64,
+    /// Start of the evaluation window, the last 20 % of the phase (s).
+    pub window_from_s: f64,
+    /// Robots (1-based) with b_i > 0 in this phase.
+    pub tracking_robots: Vec<usize>,
+    /// max over the window of the formation error of r̄ (rad).
+    pub formation_error_r_bar: f64,
+    /// max over the window of max_i ‖q̇_i − b_i J̇‖ (rad/s).
+    pub velocity_error: f64,
+    /// max over the window of max_i ‖r_i − b_i J‖ (rad), reported beside the others (ERRATA 13).
+    pub literal_error: f64,
+    /// Ticks in the window.
+    pub samples: usize,
+}
+
+/// Records a run tick by tick.
+#[derive(Debug, Clone)]
+pub struct Recorder {
+    n: usize,
+    edges: Vec<(usize, usize)>,
+    phi: Vec<f64>,
+    h: Vec<Vector2<f64>>,
+    record_every: usize,
+    period: f64,
+    times: Vec<f64>,
+    rows: Vec<RobotSample>,
+    formation_error: Vec<f64>,
+    settle: Option<Vec<[f64; 2]>>,
+    max_abs_torque: Vec<[f64; 2]>,
+    phases: Vec<PhaseTracking>,
+    r_bar: Vec<Vector2<f64>>,
+}
+
+impl Recorder {
+    /// A recorder for a scenario. `keep_settling_history` stores q at every tick (16 bytes per
+    /// robot and tick) for the settling times; benchmarks of huge fleets turn it off.
+    pub fn new(s: &Scenario, keep_settling_history: bool) -> Self {
+        let n = s.len();
+        let rows_expected = s.sim.ticks / s.sim.record_every + 2;
+        let mut phases = Vec::new();
+        if let Some(tr) = &s.tracking {
+            let b = tr.tenders.boundaries(s.sim.horizon);
+            for w in b.windows(2) {
+                let (from, until) = (w[0], w[1]);
+                let mid = 0.5 * (from + until);
+                let tracking_robots = (0..n).filter(|&i| tr.tenders.b(i, mid) > 0.0).map(|i| i + 1).collect();
+                phases.push(PhaseTracking {
+                    from_s: from,
+                    until_s: until,
+                    window_from_s: until - 0.2 * (until - from),
+                    tracking_robots,
+                    formation_error_r_bar: 0.0,
+                    velocity_error: 0.0,
+                    literal_error: 0.0,
+                    samples: 0,
+                });
+            }
+        }
+        Self {
+            n,
+            edges: s.graph.edges().iter().map(|e| (e.to, e.from)).collect(),
+            phi: s.gauge.phi.clone(),
+            h: s.robots.iter().map(|r| r.h).collect(),
+            record_every: s.sim.record_every,
+            period: s.sim.control_period,
+            times: Vec::with_capacity(rows_expected),
+            rows: Vec::with_capacity(rows_expected * n),
+            formation_error: Vec::with_capacity(rows_expected),
+            settle: keep_settling_history.then(|| Vec::with_capacity((s.sim.ticks + 1) * n)),
+            max_abs_torque: vec![[0.0; 2]; n],
+            phases,
+            r_bar: vec![Vector2::zeros(); n],
+        }
+    }
+
+    /// Formation error of the current r̄ (see the module doc).
+    fn formation_error_now(&self) -> f64 {
+        self.edges
+            .iter()
+            .map(|&(i, j)| (self.phi[i] * self.r_bar[i] - self.phi[j] * self.r_bar[j]).norm())
+            .fold(0.0, f64::max)
+    }
+
+    /// Observes tick `tick` (time t = tick · period): the measured state, the applied torques
+    /// (`None` for the final state at T), ‖θ̂_i‖, b_i(t) and J(t).
+    pub fn observe(
+        &mut self,
+        tick: usize,
+        arms: &[ArmState],
+        tau: Option<&[Vector2<f64>]>,
+        theta_hat_norm: impl Fn(usize) -> f64,
+        b: &[f64],
+        j: &SignalSample,
+    ) {
+        let t = tick as f64 * self.period;
+        for i in 0..self.n {
+            self.r_bar[i] = arms[i].q - b[i] * j.j - self.h[i];
+        }
+        if let Some(settle) = &mut self.settle {
+            settle.extend(arms.iter().map(|a| [a.q[0], a.q[1]]));
+        }
+        if let Some(tau) = tau {
+            for (m, t) in self.max_abs_torque.iter_mut().zip(tau) {
+                m[0] = m[0].max(t[0].abs());
+                m[1] = m[1].max(t[1].abs());
+            }
+        }
+        let in_window = self.phases.iter().position(|p| t >= p.window_from_s && t < p.until_s);
+        let record = tau.is_none() || tick.is_multiple_of(self.record_every);
+        if in_window.is_none() && !record {
+            return;
+        }
+        let fe = self.formation_error_now();
+        if let Some(k) = in_window {
+            let mut vel = 0.0f64;
+            let mut lit = 0.0f64;
+            for i in 0..self.n {
+                vel = vel.max((arms[i].dq - b[i] * j.dj).norm());
+                lit = lit.max(self.r_bar[i].norm());
+            }
+            let p = &mut self.phases[k];
+            p.formation_error_r_bar = p.formation_error_r_bar.max(fe);
+            p.velocity_error = p.velocity_error.max(vel);
+            p.literal_error = p.literal_error.max(lit);
+            p.samples += 1;
+        }
+        if record {
+            self.times.push(t);
+            self.formation_error.push(fe);
+            for (i, a) in arms.iter().enumerate() {
+                let tau_i = tau.map_or([f64::NAN; 2], |t| [t[i][0], t[i][1]]);
+                self.rows.push(RobotSample {
+                    q: [a.q[0], a.q[1]],
+                    dq: [a.dq[0], a.dq[1]],
+                    tau: tau_i,
+                    theta_hat_norm: theta_hat_norm(i),
+                });
+            }
+        }
+    }
+
+    /// Ends the recording. The last [`Self::observe`] must have been the final state (tau None).
+    pub fn finish(self, steps: u64, wall_time_s: f64) -> Recording {
+        let final_row = self.rows.len().saturating_sub(self.n);
+        let final_state: Vec<RobotSample> = self.rows[final_row..].to_vec();
+        let formation_error_final = self.formation_error.last().copied().unwrap_or(f64::NAN);
+        let settling_time_s = self.settle.as_ref().map(|h| settling_times(h, self.n, self.period));
+        Recording {
+            n: self.n,
+            times: self.times,
+            rows: self.rows,
+            formation_error: self.formation_error,
+            final_state,
+            formation_error_final,
+            settling_time_s,
+            max_abs_torque: self.max_abs_torque,
+            tracking: self.phases,
+            steps,
+            wall_time_s,
+        }
+    }
+}
+
+/// Settling time of every coordinate from q at every tick (see the module doc).
+fn settling_times(history: &[[f64; 2]], n: usize, period: f64) -> Vec<[Option<f64>; 2]> {
+    let ticks = history.len() / n;
+    let mut out = vec![[None; 2]; n];
+    if ticks < 2 {
+        return out;
+    }
+    for i in 0..n {
+        for k in 0..2 {
+            let fin = history[(ticks - 1) * n + i][k];
+            // Last tick outside the band, scanning back from the tick before T.
+            let outside = (0..ticks - 1).rev().find(|&m| (history[m * n + i][k] - fin).abs() >= SETTLING_BAND);
+            out[i][k] = match outside {
+                Some(m) if m == ticks - 2 => None,
+                Some(m) => Some((m + 1) as f64 * period),
+                None => Some(0.0),
+            };
+        }
+    }
+    out
+}
+
+/// A finished run.
+#[derive(Debug, Clone)]
+pub struct Recording {
+    /// Robots.
+    pub n: usize,
+    /// Recorded times (s); the last is T.
+    pub times: Vec<f64>,
+    /// `rows[k * n + i]`: robot i at `times[k]`.
+    pub rows: Vec<RobotSample>,
+    /// Formation error at each recorded time.
+    pub formation_error: Vec<f64>,
+    /// Every robot at T.
+    pub final_state: Vec<RobotSample>,
+    /// Formation error at T.
+    pub formation_error_final: f64,
+    /// Settling times per robot and joint (None: history not kept).
+    pub settling_time_s: Option<Vec<[Option<f64>; 2]>>,
+    /// max |τ_ik| over the run.
+    pub max_abs_torque: Vec<[f64; 2]>,
+    /// Per tender phase (empty without tracking).
+    pub tracking: Vec<PhaseTracking>,
+    /// Plant integration steps (all arms).
+    pub steps: u64,
+    /// Wall time of the run (s).
+    pub wall_time_s: f64,
+}
+
+impl Recording {
+    /// Robot i at recorded index k.
+    pub fn at(&self, k: usize, i: usize) -> &RobotSample {
+        &self.rows[k * self.n + i]
+    }
+
+    /// The metrics of metrics.json.
+    pub fn metrics(&self, s: &Scenario) -> Metrics {
+        let max_speed_final =
+            self.final_state.iter().map(|r| (r.dq[0] * r.dq[0] + r.dq[1] * r.dq[1]).sqrt()).fold(0.0, f64::max);
+        let settling_iterations_0_15 = self
+            .settling_time_s
+            .as_ref()
+            .map(|st| st.iter().map(|r| [r[0].map(|t| t / PAPER_STEP_S), r[1].map(|t| t / PAPER_STEP_S)]).collect());
+        Metrics {
+            scenario: s.name.clone(),
+            robots: self.n,
+            protocol: s.protocol.as_str().into(),
+            horizon_s: s.sim.horizon,
+            dt_s: s.sim.dt,
+            control_period_s: s.sim.control_period,
+            integrator: s.sim.integrator.as_str().into(),
+            neighbour_data: s.sim.neighbour_pattern.as_str().into(),
+            steps: self.steps,
+            ticks: s.sim.ticks,
+            wall_time_s: self.wall_time_s,
+            formation_error_final: self.formation_error_final,
+            max_speed_final,
+            settling_time_s: self.settling_time_s.clone(),
+            settling_iterations_0_15,
+            final_q: self.final_state.iter().map(|r| r.q).collect(),
+            max_abs_torque: self.max_abs_torque.clone(),
+            tracking_error: self.tracking.clone(),
+            inputs: inputs_json(s),
+        }
+    }
+}
+
+/// metrics.json (documented field by field in README "Metrics").
+#[derive(Debug, Clone, Serialize)]
+pub struct Metrics {
+    /// Scenario name.
+    pub scenario: String,
+    /// Robot count.
+    pub robots: usize,
+    /// Protocol.
+    pub protocol: String,
+    /// T (s).
+    pub horizon_s: f64,
+    /// Plant step (s).
+    pub dt_s: f64,
+    /// Control period (s).
+    pub control_period_s: f64,
+    /// Integrator.
+    pub integrator: String,
+    /// Information pattern.
+    pub neighbour_data: String,
+    /// Plant integration steps over all arms.
+    pub steps: u64,
+    /// Control ticks.
+    pub ticks: usize,
+    /// Wall time (s).
+    pub wall_time_s: f64,
+    /// max over edges of ‖φ_i r̄_i(T) − φ_j r̄_j(T)‖₂.
+    pub formation_error_final: f64,
+    /// max_i ‖q̇_i(T)‖₂.
+    pub max_speed_final: f64,
+    /// `[robot][joint]` settling time (s) or null.
+    pub settling_time_s: Option<Vec<[Option<f64>; 2]>>,
+    /// The same in 0.15 s iterations.
+    pub settling_iterations_0_15: Option<Vec<[Option<f64>; 2]>>,
+    /// q_i(T).
+    pub final_q: Vec<[f64; 2]>,
+    /// max |τ_ik|.
+    pub max_abs_torque: Vec<[f64; 2]>,
+    /// Per tender phase.
+    pub tracking_error: Vec<PhaseTracking>,
+    /// The resolved scenario.
+    pub inputs: serde_json::Value,
+}
+
+/// The resolved scenario, so that a result carries what produced it.
+pub fn inputs_json(s: &Scenario) -> serde_json::Value {
+    use serde_json::json;
+    let pi = formation_core::graph::left_null_vector(&s.graph, &s.gauge).map(|p| p.iter().copied().collect::<Vec<_>>());
+    json!({
+        "protocol": s.protocol.as_str(),
+        "edges": s.graph.edges().iter().map(|e| json!({"from": e.from + 1, "to": e.to + 1, "weight": e.weight})).collect::<Vec<_>>(),
+        "phi": s.gauge.phi,
+        "pi": pi,
+        "h": s.robots.iter().map(|r| [r.h[0], r.h[1]]).collect::<Vec<_>>(),
+        "gains": s.robots.iter().map(|r| json!({
+            "alpha": r.gains.alpha,
+            "beta": [r.gains.beta[0], r.gains.beta[1]],
+            "k1": [r.gains.k1[0], r.gains.k1[1]],
+            "k2": [r.gains.k2[0], r.gains.k2[1]],
+            "gamma": r.gains.gamma.as_slice(),
+            "sig_derivative_delta": r.gains.sig_delta,
+        })).collect::<Vec<_>>(),
+        "robots": s.robots.iter().enumerate().map(|(i, r)| json!({
+            "id": i + 1,
+            "m1": r.params.m1, "m2": r.params.m2, "l1": r.params.l1, "l2": r.params.l2,
+            "theta": r.theta.as_slice(),
+            "q0": [r.q0[0], r.q0[1]],
+            "dq0": [r.dq0[0], r.dq0[1]],
+            "theta_hat0": r.theta_hat0.as_slice(),
+        })).collect::<Vec<_>>(),
+        "tracking": s.file.tracking,
+        "torque_limit": s.torque_limit.map(|l| [l[0], l[1]]),
+        "simulation": s.file.simulation,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn settling_finds_the_last_excursion() {
+        // One robot, joint 0 moves until tick 3 then holds; joint 1 moves at the last tick.
+        let h = vec![[0.0, 0.0], [1.0, 0.0], [0.5, 0.0], [0.2, 0.0], [0.2, 0.0], [0.2, 0.0], [0.2, 1.0]];
+        let st = settling_times(&h, 1, 0.1);
+        assert!((st[0][0].unwrap() - 0.3).abs() < 1e-12, "{st:?}");
+        assert_eq!(st[0][1], None);
+        let still = vec![[0.0, 0.0]; 4];
+        assert_eq!(settling_times(&still, 1, 0.1)[0], [Some(0.0), Some(0.0)]);
+    }
+}
