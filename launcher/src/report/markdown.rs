@@ -1,0 +1,140 @@
+//! report.md of one run.
+
+use formation_core::scenario::Scenario;
+use simulator::Recording;
+use std::fmt::Write;
+
+fn opt(x: Option<f64>, digits: usize) -> String {
+    x.map_or_else(|| "—".into(), |v| format!("{v:.digits$}"))
+}
+
+/// Markdown table of settling times, robots as columns (Tables 2 and 3 layout).
+pub fn settling_table(rec: &Recording, in_iterations: bool) -> String {
+    let mut s = String::new();
+    let Some(st) = &rec.settling_time_s else {
+        return "(settling history not kept)\n".into();
+    };
+    let _ = write!(s, "| state |");
+    for i in 1..=rec.n {
+        let _ = write!(s, " robot {i} |");
+    }
+    let _ = write!(s, "\n|---|");
+    for _ in 0..rec.n {
+        let _ = write!(s, "---:|");
+    }
+    s.push('\n');
+    for k in 0..2 {
+        let _ = write!(s, "| q_i{} |", k + 1);
+        for r in st {
+            let v = if in_iterations { r[k].map(|t| t / simulator::record::PAPER_STEP_S) } else { r[k] };
+            let _ = write!(s, " {} |", opt(v, if in_iterations { 0 } else { 2 }));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The tracking table of a run.
+pub fn tracking_table(rec: &Recording) -> String {
+    let mut s = String::from(
+        "| phase (s) | tracking robots | window (s) | formation error of r̄ | velocity error max ‖q̇ − bJ̇‖ | literal max ‖r − bJ‖ |\n|---|---|---|---:|---:|---:|\n",
+    );
+    for p in &rec.tracking {
+        let who = if p.tracking_robots.is_empty() {
+            "none".to_string()
+        } else {
+            p.tracking_robots.iter().map(|r| r.to_string()).collect::<Vec<_>>().join(", ")
+        };
+        let _ = writeln!(
+            s,
+            "| {:.1}–{:.1} | {who} | {:.1}–{:.1} | {:.3e} | {:.3e} | {:.3e} |",
+            p.from_s, p.until_s, p.window_from_s, p.until_s, p.formation_error_r_bar, p.velocity_error, p.literal_error
+        );
+    }
+    s
+}
+
+/// report.md for one run.
+pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, figures: bool) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "# {}\n\n{}\n", s.name, s.description);
+    let _ = writeln!(
+        out,
+        "{} robots, protocol `{}`, horizon {} s, control period {} s, plant step {} s ({}), neighbour data `{}`.\n",
+        s.len(),
+        s.protocol.as_str(),
+        s.sim.horizon,
+        s.sim.control_period,
+        s.sim.dt,
+        s.sim.integrator.as_str(),
+        s.sim.neighbour_pattern.as_str()
+    );
+    let _ = writeln!(out, "| metric | value |\n|---|---:|");
+    let _ = writeln!(
+        out,
+        "| formation error at T (max over edges ‖φ_i r̄_i − φ_j r̄_j‖) | {:.3e} rad |",
+        rec.formation_error_final
+    );
+    let _ = writeln!(
+        out,
+        "| max speed at T (max_i ‖q̇_i‖) | {:.3e} rad/s |",
+        metrics["max_speed_final"].as_f64().unwrap_or(f64::NAN)
+    );
+    let peak = rec.max_abs_torque.iter().flat_map(|t| t.iter().copied()).fold(0.0, f64::max);
+    let _ = writeln!(out, "| peak torque max_ik abs(τ_ik) | {peak:.1} N·m |");
+    let _ = writeln!(out, "| wall time | {:.3} s |", rec.wall_time_s);
+    if let Some(acc) = metrics.get("accurate_mode") {
+        let _ = writeln!(
+            out,
+            "| max abs(Δq) vs accurate mode (dopri5, rtol 1e-10) | {:.3e} rad |",
+            acc["max_abs_q_difference"].as_f64().unwrap_or(f64::NAN)
+        );
+        let _ = writeln!(
+            out,
+            "| max abs(Δq̇) vs accurate mode | {:.3e} rad/s |",
+            acc["max_abs_dq_difference"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    let _ = writeln!(
+        out,
+        "\n## Settling times (s): |q_ik(τ) − q_ik(T)| < 2e-5 for all τ ≥ t\n\n{}",
+        settling_table(rec, false)
+    );
+    let _ = writeln!(
+        out,
+        "In 0.15 s iterations (comparable with the paper's Tables 2 and 3):\n\n{}",
+        settling_table(rec, true)
+    );
+    if !rec.tracking.is_empty() {
+        let _ = writeln!(out, "## Tracking, per tender phase (last 20 % of each phase)\n\n{}", tracking_table(rec));
+        let _ = writeln!(
+            out,
+            "The literal ‖r_i − b_i J‖ does not go to zero even when tracking is perfect: with ε_i = q̄_i + (L s̄)_i \
+             the formation settles with a common offset φ_i c (ERRATA 13). The formation error of r̄ and the velocity \
+             error measure what the law can deliver.\n"
+        );
+    }
+    if s.file.formation.preset.as_deref().is_some_and(|p| p == "H3" || p == "H4") {
+        let _ = writeln!(
+            out,
+            "Note: the formulas of eqs (42)-(43) are used as printed; their two polygons are not concentric (ERRATA 9).\n"
+        );
+    }
+    if figures {
+        let _ = writeln!(out, "## Figures\n");
+        for (f, cap) in [
+            (
+                "plane",
+                "Trajectories in the (q1, q2) plane: hollow = start, filled = end; lines are the graph's edges at T (red = competitive).",
+            ),
+            ("displacements", "Displacements q_i1, q_i2 against time."),
+            ("velocities", "Velocities q̇_i1, q̇_i2 against time."),
+            ("formation_error", "Formation error on a log scale."),
+        ] {
+            let _ = writeln!(out, "![{f}]({f}.png)\n\n{cap} ([SVG]({f}.svg))\n");
+        }
+    } else {
+        let _ = writeln!(out, "(figures not drawn)\n");
+    }
+    out
+}

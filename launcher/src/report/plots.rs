@@ -1,0 +1,275 @@
+//! Figures like the paper's, drawn with plotters into PNG and SVG:
+//! the (q1, q2) plane with start, end and final formation (Figs 4, 6, 10), displacements and
+//! velocities against time (Figs 7, 8, 11, 12), and the formation error on a log scale.
+//!
+//! Text needs a TrueType font: `FLEET_FONT`, else DejaVu Sans or Liberation Sans from the usual
+//! system folders (Debian: fonts-dejavu-core). Without one, figures are skipped with a warning.
+
+use anyhow::{Result, anyhow};
+use formation_core::scenario::Scenario;
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use simulator::Recording;
+use std::path::Path;
+use std::sync::OnceLock;
+
+const FONT_CANDIDATES: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu-sans-fonts/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/System/Library/Fonts/Supplemental/Arial.ttf",
+];
+
+/// Registers a font once; false when none can be found.
+pub fn font_ready() -> bool {
+    static READY: OnceLock<bool> = OnceLock::new();
+    *READY.get_or_init(|| {
+        let env = std::env::var("FLEET_FONT").ok();
+        let paths = env.iter().map(String::as_str).chain(FONT_CANDIDATES.iter().copied());
+        for p in paths {
+            if let Ok(bytes) = std::fs::read(p) {
+                let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok() {
+                    return true;
+                }
+            }
+        }
+        tracing::warn!("no TrueType font found (set FLEET_FONT or install fonts-dejavu-core): figures are skipped");
+        false
+    })
+}
+
+type DrawResult<DB> = Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+
+/// Something that can be drawn on any plotters backend.
+pub trait Figure {
+    /// Draws the figure.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB>;
+}
+
+/// Saves `fig` as `<dir>/<stem>.png` and `<dir>/<stem>.svg`.
+pub fn save(fig: &impl Figure, dir: &Path, stem: &str, size: (u32, u32)) -> Result<()> {
+    let png = dir.join(format!("{stem}.png"));
+    let svg = dir.join(format!("{stem}.svg"));
+    {
+        let root = BitMapBackend::new(&png, size).into_drawing_area();
+        fig.draw(&root).map_err(|e| anyhow!("drawing {}: {e}", png.display()))?;
+        root.present().map_err(|e| anyhow!("writing {}: {e}", png.display()))?;
+    }
+    {
+        let root = SVGBackend::new(&svg, size).into_drawing_area();
+        fig.draw(&root).map_err(|e| anyhow!("drawing {}: {e}", svg.display()))?;
+        root.present().map_err(|e| anyhow!("writing {}: {e}", svg.display()))?;
+    }
+    Ok(())
+}
+
+/// Draws every figure of one run; false when no font was found.
+pub fn draw_run(dir: &Path, s: &Scenario, rec: &Recording) -> Result<bool> {
+    if !font_ready() {
+        return Ok(false);
+    }
+    save(&Plane { s, rec }, dir, "plane", (900, 800))?;
+    save(&TimeSeries { rec, title: &s.name, what: Quantity::Displacement }, dir, "displacements", (1100, 800))?;
+    save(&TimeSeries { rec, title: &s.name, what: Quantity::Velocity }, dir, "velocities", (1100, 800))?;
+    save(
+        &ErrorCurves { title: format!("{}: formation error", s.name), curves: vec![(s.name.clone(), rec)] },
+        dir,
+        "formation_error",
+        (1000, 500),
+    )?;
+    Ok(true)
+}
+
+fn colour(i: usize) -> RGBColor {
+    const C: [RGBColor; 10] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    C[i % C.len()]
+}
+
+fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) =
+        values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        return (-1.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.06).max(1e-3);
+    (lo - pad, hi + pad)
+}
+
+/// Robots drawn individually with a legend up to this many; beyond, no legend.
+const LEGEND_MAX: usize = 16;
+
+struct Plane<'a> {
+    s: &'a Scenario,
+    rec: &'a Recording,
+}
+
+impl Figure for Plane<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        let rec = self.rec;
+        root.fill(&WHITE)?;
+        let (x0, x1) = range(rec.rows.iter().map(|r| r.q[0]));
+        let (y0, y1) = range(rec.rows.iter().map(|r| r.q[1]));
+        let mut chart = ChartBuilder::on(root)
+            .caption(format!("{}: trajectories in the (q1, q2) plane", self.s.name), ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart.configure_mesh().x_desc("q1 (rad)").y_desc("q2 (rad)").draw()?;
+        let last = rec.times.len() - 1;
+        // The final formation: every edge of the graph between final positions.
+        for e in self.s.graph.edges() {
+            let (a, b) = (rec.at(last, e.from), rec.at(last, e.to));
+            let style = if e.weight < 0.0 {
+                RGBColor(200, 60, 60).mix(0.5).stroke_width(1)
+            } else {
+                BLACK.mix(0.35).stroke_width(1)
+            };
+            chart.draw_series(LineSeries::new([(a.q[0], a.q[1]), (b.q[0], b.q[1])], style))?;
+        }
+        for i in 0..rec.n {
+            let c = colour(i);
+            let pts = (0..rec.times.len()).map(|k| (rec.at(k, i).q[0], rec.at(k, i).q[1]));
+            let series = chart.draw_series(LineSeries::new(pts, c.stroke_width(2)))?;
+            if rec.n <= LEGEND_MAX {
+                series
+                    .label(format!("robot {}", i + 1))
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+            }
+            let s0 = rec.at(0, i);
+            let s1 = rec.at(last, i);
+            chart.draw_series([Circle::new((s0.q[0], s0.q[1]), 5, c.stroke_width(2))])?;
+            chart.draw_series([Circle::new((s1.q[0], s1.q[1]), 6, c.filled())])?;
+        }
+        if rec.n <= LEGEND_MAX {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()?;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy)]
+enum Quantity {
+    Displacement,
+    Velocity,
+}
+
+struct TimeSeries<'a> {
+    rec: &'a Recording,
+    title: &'a str,
+    what: Quantity,
+}
+
+impl Figure for TimeSeries<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        let rec = self.rec;
+        root.fill(&WHITE)?;
+        let panels = root.split_evenly((2, 1));
+        let t1 = *rec.times.last().unwrap_or(&1.0);
+        for (k, area) in panels.iter().enumerate() {
+            let val = |r: &simulator::record::RobotSample| match self.what {
+                Quantity::Displacement => r.q[k],
+                Quantity::Velocity => r.dq[k],
+            };
+            let (sym, unit) = match self.what {
+                Quantity::Displacement => (format!("q_i{}", k + 1), "rad"),
+                Quantity::Velocity => (format!("dq_i{}", k + 1), "rad/s"),
+            };
+            let (y0, y1) = range(rec.rows.iter().map(val));
+            let mut chart = ChartBuilder::on(area)
+                .caption(format!("{}: {sym}", self.title), ("sans-serif", 18))
+                .margin(8)
+                .x_label_area_size(35)
+                .y_label_area_size(55)
+                .build_cartesian_2d(0.0..t1, y0..y1)?;
+            chart.configure_mesh().x_desc("t (s)").y_desc(format!("{sym} ({unit})")).draw()?;
+            for i in 0..rec.n {
+                let c = colour(i);
+                let pts = rec.times.iter().enumerate().map(|(m, &t)| (t, val(rec.at(m, i))));
+                let series = chart.draw_series(LineSeries::new(pts, c.stroke_width(1)))?;
+                if rec.n <= LEGEND_MAX && k == 0 {
+                    series
+                        .label(format!("robot {}", i + 1))
+                        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+                }
+            }
+            if rec.n <= LEGEND_MAX && k == 0 {
+                chart
+                    .configure_series_labels()
+                    .background_style(WHITE.mix(0.85))
+                    .border_style(BLACK)
+                    .position(SeriesLabelPosition::UpperRight)
+                    .draw()?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Formation error curves of several runs on one log-scale chart (Fig 5 style).
+pub struct ErrorCurves<'a> {
+    /// Chart title.
+    pub title: String,
+    /// (label, run).
+    pub curves: Vec<(String, &'a Recording)>,
+}
+
+impl Figure for ErrorCurves<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        root.fill(&WHITE)?;
+        let floor = 1e-9;
+        let t1 = self.curves.iter().filter_map(|(_, r)| r.times.last().copied()).fold(1.0, f64::max);
+        let hi =
+            self.curves.iter().flat_map(|(_, r)| r.formation_error.iter().copied()).fold(floor * 10.0, f64::max) * 2.0;
+        let mut chart = ChartBuilder::on(root)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(65)
+            .build_cartesian_2d(0.0..t1, (floor..hi).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc("max over edges |phi_i r_i - phi_j r_j| (rad)")
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .draw()?;
+        for (m, (label, rec)) in self.curves.iter().enumerate() {
+            let c = colour(m);
+            let pts = rec.times.iter().zip(&rec.formation_error).map(|(&t, &e)| (t, e.max(floor)));
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+                .label(label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        }
+        chart
+            .draw_series(LineSeries::new([(0.0, 1e-3), (t1, 1e-3)], BLACK.mix(0.4).stroke_width(1)))?
+            .label("1e-3")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.4)));
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+        Ok(())
+    }
+}

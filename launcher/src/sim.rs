@@ -1,0 +1,137 @@
+//! `fleet sim`, `fleet generate` and `fleet check`.
+
+use crate::cli::{CheckArgs, GenerateArgs, SimArgs};
+use crate::report;
+use anyhow::{Context, Result, bail};
+use formation_core::scenario::{Scenario, ScenarioFile, generate as generate_file, validate};
+use indicatif::{ProgressBar, ProgressStyle};
+use simulator::{Recording, RunOptions};
+use std::path::Path;
+
+/// Reads a scenario file without validating it (so CLI overrides can be applied first).
+pub fn read_file(path: &Path) -> Result<ScenarioFile> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading scenario {}", path.display()))?;
+    toml::from_str(&text)
+        .map_err(|e| formation_core::scenario::ConfigError::Parse(e.to_string()))
+        .with_context(|| format!("invalid scenario {}", path.display()))
+}
+
+/// Runs a validated scenario in process with a progress bar on stderr.
+pub fn run_with_progress(s: &Scenario, label: &str) -> Recording {
+    let bar = ProgressBar::new(s.sim.ticks as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix:>14} [{bar:30}] {msg} ({elapsed})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(label.to_string());
+    let period = s.sim.control_period;
+    let horizon = s.sim.horizon;
+    let update = |k: usize, _total: usize| {
+        bar.set_position(k as u64);
+        bar.set_message(format!("t = {:.1} / {horizon} s", k as f64 * period));
+    };
+    let opts = RunOptions { settling_history: true, progress: Some(&update), progress_every: 500 };
+    let rec = simulator::run(s, &opts);
+    bar.finish_and_clear();
+    rec
+}
+
+/// `fleet sim`.
+pub fn run(a: SimArgs) -> Result<()> {
+    let mut file = read_file(&a.scenario)?;
+    if let Some(i) = &a.integrator {
+        file.simulation.integrator = i.clone();
+    }
+    if let Some(p) = &a.neighbour_data {
+        file.simulation.neighbour_data = p.clone();
+    }
+    if let Some(h) = a.horizon {
+        file.simulation.horizon_s = h;
+    }
+    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
+    tracing::info!(scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks, "running in process");
+    let rec = run_with_progress(&s, &s.name);
+    let mut metrics = serde_json::to_value(rec.metrics(&s))?;
+    if a.compare_accurate {
+        let mut acc = file;
+        acc.simulation.integrator = "dopri5".into();
+        acc.simulation.rtol = 1e-10;
+        acc.simulation.atol = 1e-12;
+        let sa = validate(acc)?;
+        let ra = run_with_progress(&sa, "accurate");
+        let d = report::max_state_difference(&rec, &ra);
+        tracing::info!(
+            max_q_difference = d.q,
+            max_dq_difference = d.dq,
+            "fixed-step vs accurate mode (dopri5, rtol 1e-10)"
+        );
+        metrics["accurate_mode"] = serde_json::json!({
+            "integrator": "dopri5", "rtol": 1e-10, "atol": 1e-12,
+            "max_abs_q_difference": d.q, "max_abs_dq_difference": d.dq,
+            "formation_error_final": ra.formation_error_final,
+        });
+    }
+    report::write_run(&a.out, &s, &rec, &metrics, !a.no_figures)?;
+    println!(
+        "{}: formation error at T = {:.3e}, max speed at T = {:.3e} rad/s, wall {:.3} s -> {}",
+        s.name,
+        rec.formation_error_final,
+        metrics["max_speed_final"].as_f64().unwrap_or(f64::NAN),
+        rec.wall_time_s,
+        a.out.display()
+    );
+    Ok(())
+}
+
+/// `fleet generate`.
+pub fn generate(a: GenerateArgs) -> Result<()> {
+    if a.robots == 0 {
+        bail!("--robots: a fleet needs at least one robot");
+    }
+    if !(a.horizon.is_finite() && a.horizon > 0.0) {
+        bail!("--horizon: {} must be a positive number of seconds", a.horizon);
+    }
+    let file = generate_file(a.robots, a.horizon);
+    validate(file.clone()).context("the generated scenario does not validate (a bug)")?;
+    let text = format!("# {}\n{}", file.description, toml::to_string(&file)?);
+    match a.out {
+        Some(p) => std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?,
+        None => print!("{text}"),
+    }
+    Ok(())
+}
+
+/// `fleet check`.
+pub fn check(a: CheckArgs) -> Result<()> {
+    let mut bad = 0;
+    for p in &a.scenarios {
+        match crate::load_scenario(p) {
+            Ok(s) => {
+                let root = formation_core::graph::spanning_tree_root(&s.graph).map(|r| r + 1).unwrap_or(0);
+                let phi: Vec<String> = s.gauge.phi.iter().map(|x| format!("{x:+}")).collect();
+                println!(
+                    "{}: ok — {} robots, {} edges, Φ = diag({}), spanning-tree root robot {root}, {} ticks of {} s, {}{}",
+                    p.display(),
+                    s.len(),
+                    s.graph.edges().len(),
+                    phi.join(","),
+                    s.sim.ticks,
+                    s.sim.control_period,
+                    s.protocol.as_str(),
+                    s.tracking
+                        .as_ref()
+                        .map_or(String::new(), |t| format!(", {} tender phases", t.tenders.phases.len())),
+                );
+            }
+            Err(e) => {
+                bad += 1;
+                println!("{}: {e:#}", p.display());
+            }
+        }
+    }
+    if bad > 0 {
+        bail!("{bad} of {} scenario files are invalid", a.scenarios.len());
+    }
+    Ok(())
+}
