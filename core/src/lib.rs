@@ -18,6 +18,7 @@
 pub mod control;
 pub mod dynamics;
 pub mod graph;
+pub mod messages;
 pub mod scenario;
 
 /// Index of a robot inside the library (0-based). Files and messages use `index + 1`.

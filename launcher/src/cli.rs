@@ -28,6 +28,177 @@ pub enum Command {
     Check(CheckArgs),
     /// Measure simulator performance and print the figures (see BENCHMARKS.md).
     Bench(BenchArgs),
+    /// Start the whole fleet as processes (router, relay, tender-service, agents, simulator).
+    Up(UpArgs),
+    /// Run a Zenoh router (the fleet's own; `fleet up` starts one).
+    Router(RouterArgs),
+    /// Query a key expression and pretty-print every reply (like z_get).
+    Get(GetArgs),
+    /// Subscribe to a key expression and print a line per sample (like z_sub).
+    Sub(SubArgs),
+    /// Talk to the tender-service.
+    Tender(TenderArgs),
+    /// Measure the networked fleet: lockstep ticks per second, real-time latency, and the
+    /// router's own round trip (see BENCHMARKS.md).
+    NetBench(NetBenchArgs),
+}
+
+/// Connection flags of the inspection tools.
+#[derive(Debug, Clone, Args)]
+pub struct ToolBus {
+    /// Router endpoint.
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub connect: String,
+    /// Key prefix of the fleet.
+    #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
+    pub prefix: String,
+}
+
+/// `fleet up`.
+#[derive(Debug, Args)]
+pub struct UpArgs {
+    /// Scenario file; default: the paper's H4 / G2 / tender B2 experiment.
+    pub scenario: Option<PathBuf>,
+    /// Timing mode: lockstep (the simulator waits for every torque) or realtime (paced).
+    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+    pub mode: String,
+    /// Real-time rate (realtime mode): 1.0 = wall clock, 5.0 = five times faster.
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Output directory (outputs of the run, the resolved scenario, logs).
+    #[arg(long, default_value = "out/fleet")]
+    pub out: PathBuf,
+    /// Endpoint for our own router to listen on (default: tcp/127.0.0.1 on a free port).
+    #[arg(long, conflicts_with = "connect")]
+    pub listen: Option<String>,
+    /// Use an existing router (e.g. zenohd) at this endpoint instead of starting one.
+    #[arg(long)]
+    pub connect: Option<String>,
+    /// Key prefix, so several fleets can share one router.
+    #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
+    pub prefix: String,
+    /// Override the scenario's horizon (s).
+    #[arg(long)]
+    pub horizon: Option<f64>,
+    /// Override the trajectory.csv row period (s).
+    #[arg(long)]
+    pub record_every: Option<f64>,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_figures: bool,
+    /// How long the fleet may take to come alive (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub startup_timeout_s: f64,
+    /// Grace period between SIGTERM and SIGKILL when stopping children (s).
+    #[arg(long, default_value_t = 3.0)]
+    pub grace_s: f64,
+    /// Lockstep: wall-clock deadline for one tick's torques (ms).
+    #[arg(long, default_value_t = 2000.0)]
+    pub lockstep_deadline_ms: f64,
+    /// Directory holding the agent, simulator, tender-service and chaos binaries (default:
+    /// next to this `fleet` binary).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// No progress bar (for logs and CI).
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// `fleet router`.
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    /// Endpoint to listen on.
+    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
+    pub listen: Vec<String>,
+    /// A Zenoh configuration file (JSON5) instead of the defaults.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+/// `fleet get`.
+#[derive(Debug, Args)]
+pub struct GetArgs {
+    /// Key expression, e.g. fleet/agent/*/state.
+    pub key_expr: String,
+    /// JSON payload to send with the query.
+    #[arg(long)]
+    pub payload: Option<String>,
+    /// Query timeout (s).
+    #[arg(long, default_value_t = 5.0)]
+    pub timeout: f64,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
+}
+
+/// `fleet sub`.
+#[derive(Debug, Args)]
+pub struct SubArgs {
+    /// Key expression, e.g. fleet/agent/3/*.
+    pub key_expr: String,
+    /// Stop after this many samples.
+    #[arg(long)]
+    pub count: Option<u64>,
+    /// Stop after this many seconds.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
+}
+
+/// `fleet tender`.
+#[derive(Debug, Args)]
+pub struct TenderArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub action: TenderAction,
+}
+
+/// `fleet tender ...`.
+#[derive(Debug, Subcommand)]
+pub enum TenderAction {
+    /// Award tracking to robots from a sim time (refused with a reason when invalid).
+    Award(AwardArgs),
+    /// Print the tender-service's state (schedule, B and J now).
+    State(ToolBus),
+}
+
+/// `fleet tender award`.
+#[derive(Debug, Args)]
+pub struct AwardArgs {
+    /// Robots that track, e.g. 2,3.
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub robots: Vec<usize>,
+    /// Sim time from which they track (s).
+    #[arg(long = "from")]
+    pub from_s: f64,
+    /// Sim time until which they track (s); default: the horizon.
+    #[arg(long = "until")]
+    pub until_s: Option<f64>,
+    /// Tender value b (default 1).
+    #[arg(long)]
+    pub b: Option<f64>,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
+}
+
+/// `fleet net-bench`.
+#[derive(Debug, Args)]
+pub struct NetBenchArgs {
+    /// Scenario for the fleet runs.
+    #[arg(long, default_value = "scenarios/paper/h4-g2-b2.toml")]
+    pub scenario: PathBuf,
+    /// Horizon of the lockstep and real-time runs (s).
+    #[arg(long, default_value_t = 50.0)]
+    pub horizon: f64,
+    /// Round trips of the ping-pong.
+    #[arg(long, default_value_t = 20000)]
+    pub pings: usize,
+    /// Output directory for the fleet runs.
+    #[arg(long, default_value = "out/net-bench")]
+    pub out: PathBuf,
 }
 
 /// `fleet sim`.

@@ -2,33 +2,39 @@
 //! generates large scenarios and measures performance.
 
 mod bench;
+pub mod children;
 mod cli;
-mod report;
+mod netbench;
 mod reproduce;
 mod sim;
+mod tools;
+pub mod up;
 
-pub use cli::{Cli, Command};
+pub use cli::{Cli, Command, UpArgs};
 
 use anyhow::{Context, Result};
 use formation_core::scenario::Scenario;
 use std::path::Path;
 
-/// Logs to stderr; `RUST_LOG` overrides the default `info` level.
+/// Logs to stderr (`RUST_LOG` overrides the default `info`, Zenoh at `warn`).
 pub fn init_tracing() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    let _ =
-        tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_target(false).try_init();
+    formation_bus::init_tracing("fleet");
 }
 
 /// Runs one parsed command line.
-pub fn run(cli: Cli) -> Result<()> {
+pub async fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Sim(a) => sim::run(a),
         Command::Reproduce(a) => reproduce::run(a),
         Command::Generate(a) => sim::generate(a),
         Command::Check(a) => sim::check(a),
         Command::Bench(a) => bench::run(a),
+        Command::Up(a) => up::run(a).await.map(|_| ()),
+        Command::Router(a) => tools::router(a).await,
+        Command::Get(a) => tools::get(a).await,
+        Command::Sub(a) => tools::sub(a).await,
+        Command::Tender(a) => tools::tender(a).await,
+        Command::NetBench(a) => netbench::run(a).await,
     }
 }
 

@@ -2,10 +2,10 @@
 //! finite-time versus non-finite-time comparison (Fig 5) and Tables 2 and 3.
 
 use crate::cli::ReproduceArgs;
-use crate::report::{self, plots};
 use anyhow::{Context, Result};
 use formation_core::scenario::Scenario;
 use simulator::Recording;
+use simulator::output::{self as report, plots};
 use std::fmt::Write;
 
 /// The paper scenarios, in report order.

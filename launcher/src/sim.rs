@@ -1,10 +1,10 @@
 //! `fleet sim`, `fleet generate` and `fleet check`.
 
 use crate::cli::{CheckArgs, GenerateArgs, SimArgs};
-use crate::report;
 use anyhow::{Context, Result, bail};
 use formation_core::scenario::{Scenario, ScenarioFile, generate as generate_file, validate};
 use indicatif::{ProgressBar, ProgressStyle};
+use simulator::output as report;
 use simulator::{Recording, RunOptions};
 use std::path::Path;
 
@@ -47,7 +47,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         file.simulation.neighbour_data = p.clone();
     }
     if let Some(h) = a.horizon {
-        file.simulation.horizon_s = h;
+        file = file.with_horizon(h);
     }
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
     tracing::info!(scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks, "running in process");

@@ -64,9 +64,11 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
             NeighbourPattern::SameTick => &shared,
             NeighbourPattern::PreviousTick => &previous,
         };
+        // Weights of the graph in force at the consuming tick t_k (ERRATA 2: j -> i).
+        let graph = &s.topology_at(t).graph;
         for i in 0..n {
             let m = Measurement { q: plant.arms[i].q, dq: plant.arms[i].dq };
-            let nbrs = s.graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
+            let nbrs = graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
             let out = ctl[i].step(&m, &reference(b[i], &j), nbrs, period);
             tau[i] = plant.applied(&out.tau);
         }

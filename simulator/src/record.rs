@@ -55,12 +55,16 @@ pub struct PhaseTracking {
     pub samples: usize,
 }
 
+/// One graph of the timeline as the recorder needs it: (from sim time, edges (i, j) for each
+/// j -> i, gauge φ).
+type GraphAt = (f64, Vec<(usize, usize)>, Vec<f64>);
+
 /// Records a run tick by tick.
 #[derive(Debug, Clone)]
 pub struct Recorder {
     n: usize,
-    edges: Vec<(usize, usize)>,
-    phi: Vec<f64>,
+    /// Per graph of the timeline: (from sim time, edges (i, j) for j -> i, gauge).
+    topologies: Vec<GraphAt>,
     h: Vec<Vector2<f64>>,
     record_every: usize,
     period: f64,
@@ -100,8 +104,11 @@ impl Recorder {
         }
         Self {
             n,
-            edges: s.graph.edges().iter().map(|e| (e.to, e.from)).collect(),
-            phi: s.gauge.phi.clone(),
+            topologies: s
+                .topologies
+                .iter()
+                .map(|p| (p.from_s, p.graph.edges().iter().map(|e| (e.to, e.from)).collect(), p.gauge.phi.clone()))
+                .collect(),
             h: s.robots.iter().map(|r| r.h).collect(),
             record_every: s.sim.record_every,
             period: s.sim.control_period,
@@ -115,12 +122,11 @@ impl Recorder {
         }
     }
 
-    /// Formation error of the current r̄ (see the module doc).
-    fn formation_error_now(&self) -> f64 {
-        self.edges
-            .iter()
-            .map(|&(i, j)| (self.phi[i] * self.r_bar[i] - self.phi[j] * self.r_bar[j]).norm())
-            .fold(0.0, f64::max)
+    /// Formation error of the current r̄ under the graph in force at t (see the module doc).
+    fn formation_error_now(&self, t: f64) -> f64 {
+        let k = self.topologies.iter().rposition(|p| p.0 <= t).unwrap_or(0);
+        let (_, edges, phi) = &self.topologies[k];
+        edges.iter().map(|&(i, j)| (phi[i] * self.r_bar[i] - phi[j] * self.r_bar[j]).norm()).fold(0.0, f64::max)
     }
 
     /// Observes tick `tick` (time t = tick · period): the measured state, the applied torques
@@ -152,7 +158,7 @@ impl Recorder {
         if in_window.is_none() && !record {
             return;
         }
-        let fe = self.formation_error_now();
+        let fe = self.formation_error_now(t);
         if let Some(k) = in_window {
             let mut vel = 0.0f64;
             let mut lit = 0.0f64;

@@ -36,6 +36,22 @@ pub struct ScenarioFile {
     pub tracking: Option<TrackingFile>,
 }
 
+impl ScenarioFile {
+    /// The same scenario with another horizon: tender phases and topology switches after it are
+    /// dropped and phases that run past it are cut at it (so `--horizon` works on any file).
+    pub fn with_horizon(mut self, horizon_s: f64) -> Self {
+        self.simulation.horizon_s = horizon_s;
+        if let Some(t) = &mut self.tracking {
+            t.tenders.retain(|p| p.from_s < horizon_s);
+            for p in &mut t.tenders {
+                p.until_s = p.until_s.min(horizon_s);
+            }
+        }
+        self.topology.switch.retain(|s| s.at_s < horizon_s);
+        self
+    }
+}
+
 fn default_protocol() -> String {
     "finite-time".into()
 }
@@ -170,6 +186,22 @@ pub struct RobotFile {
 pub struct TopologyFile {
     /// Directed signed edges; `from = j, to = i` means robot i listens to robot j.
     pub edges: Vec<EdgeFile>,
+    /// Scheduled switches (`[[topology.switch]]`), applied by the relay at their sim time.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switch: Vec<TopologySwitchFile>,
+}
+
+/// `[[topology.switch]]`: from `at_s` on, the graph is `edges`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TopologySwitchFile {
+    /// Sim time of the switch (s), in (0, horizon), increasing.
+    pub at_s: f64,
+    /// The new edges (structural balance is required).
+    pub edges: Vec<EdgeFile>,
+    /// Accept a graph without a directed spanning tree for this interval (default false).
+    #[serde(default)]
+    pub allow_no_spanning_tree: bool,
 }
 
 /// One edge.

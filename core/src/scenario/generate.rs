@@ -86,7 +86,7 @@ pub fn generate(n: usize, horizon_s: f64) -> ScenarioFile {
             robot: robot_gains,
         },
         robots,
-        topology: TopologyFile { edges },
+        topology: TopologyFile { edges, switch: Vec::new() },
         formation: FormationFile {
             preset: Some("circle".into()),
             radius: Some((n as f64 / 4.0).max(2.0)),

@@ -11,7 +11,7 @@ pub use file::*;
 pub use generate::generate;
 pub use signal::{DampedSine, Signal, SignalSample};
 pub use tender::{TenderPhase, TenderSchedule};
-pub use validate::{ConfigError, validate};
+pub use validate::{ConfigError, validate, validate_tracking};
 
 use crate::control::{Gains, Protocol};
 use crate::dynamics::{ArmParams, Theta};
@@ -110,6 +110,19 @@ pub struct Tracking {
     pub tenders: TenderSchedule,
 }
 
+/// One graph of the topology timeline.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TopologyPhase {
+    /// Sim time from which it holds (s); 0 for the base `[topology]`.
+    pub from_s: f64,
+    /// The graph.
+    pub graph: Digraph,
+    /// Its gauge.
+    pub gauge: Gauge,
+    /// False when the graph has no directed spanning tree (allowed by the file).
+    pub spanning: bool,
+}
+
 /// A validated scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
@@ -121,10 +134,12 @@ pub struct Scenario {
     pub protocol: Protocol,
     /// The robots, index i is robot i + 1.
     pub robots: Vec<Robot>,
-    /// The topology.
+    /// The topology at t = 0.
     pub graph: Digraph,
     /// Its gauge Φ.
     pub gauge: Gauge,
+    /// The topology timeline: `[topology]` at 0 then every `[[topology.switch]]`, by time.
+    pub topologies: Vec<TopologyPhase>,
     /// Tracking, if any.
     pub tracking: Option<Tracking>,
     /// Per-joint plant torque limit.
@@ -150,6 +165,16 @@ impl Scenario {
     /// True with no robots (never for a validated scenario).
     pub fn is_empty(&self) -> bool {
         self.robots.is_empty()
+    }
+
+    /// Index into [`Self::topologies`] of the graph in force at sim time t.
+    pub fn topology_index(&self, t: f64) -> usize {
+        self.topologies.iter().rposition(|p| p.from_s <= t).unwrap_or(0)
+    }
+
+    /// The graph in force at sim time t.
+    pub fn topology_at(&self, t: f64) -> &TopologyPhase {
+        &self.topologies[self.topology_index(t)]
     }
 
     /// b_i(t) for every robot (zeros without tracking) and J(t) with derivatives.

@@ -3,12 +3,13 @@
 
 use super::file::*;
 use super::{
-    Integrator, NeighbourPattern, Robot, Scenario, Signal, SimSettings, TenderPhase, TenderSchedule, Tracking,
+    Integrator, NeighbourPattern, Robot, Scenario, Signal, SimSettings, TenderPhase, TenderSchedule, TopologyPhase,
+    Tracking,
 };
 use super::{formation, signal::DampedSine};
 use crate::control::{Gains, Protocol};
 use crate::dynamics::{ArmParams, Theta, mass_is_positive_definite};
-use crate::graph::{Digraph, Edge, GraphError, check_assumptions};
+use crate::graph::{Digraph, Edge, GraphError, check_assumptions, spanning_tree_root, structural_balance};
 use nalgebra::{SVector, Vector2};
 
 /// Why a scenario was refused.
@@ -143,15 +144,37 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         });
     }
 
-    let mut edges = Vec::with_capacity(file.topology.edges.len());
-    for (k, e) in file.topology.edges.iter().enumerate() {
-        let from = robot_index(&format!("topology.edges[{k}].from"), e.from, n)?;
-        let to = robot_index(&format!("topology.edges[{k}].to"), e.to, n)?;
-        finite(&format!("topology.edges[{k}].weight"), e.weight)?;
-        edges.push(Edge { from, to, weight: e.weight });
-    }
-    let graph = Digraph::new(n, edges)?;
+    let graph = edges_to_graph("topology.edges", &file.topology.edges, n)?;
     let gauge = check_assumptions(&graph)?;
+    let mut topologies =
+        vec![TopologyPhase { from_s: 0.0, graph: graph.clone(), gauge: gauge.clone(), spanning: true }];
+    for (k, sw) in file.topology.switch.iter().enumerate() {
+        let f = format!("topology.switch[{k}]");
+        let at = finite(&format!("{f}.at_s"), sw.at_s)?;
+        let prev = topologies.last().map_or(0.0, |p| p.from_s);
+        if at <= prev || at >= sim.horizon {
+            return Err(invalid(
+                format!("{f}.at_s"),
+                format!(
+                    "{at} s must come after the previous graph ({prev} s) and before the horizon {} s",
+                    sim.horizon
+                ),
+            ));
+        }
+        let g = edges_to_graph(&format!("{f}.edges"), &sw.edges, n)?;
+        let gauge = structural_balance(&g).map_err(|e| invalid(format!("{f}.edges"), e.to_string()))?;
+        let spanning = match spanning_tree_root(&g) {
+            Ok(_) => true,
+            Err(_) if sw.allow_no_spanning_tree => false,
+            Err(e) => {
+                return Err(invalid(
+                    format!("{f}.edges"),
+                    format!("{e} (set allow_no_spanning_tree = true to switch to it on purpose)"),
+                ));
+            }
+        };
+        topologies.push(TopologyPhase { from_s: at, graph: g, gauge, spanning });
+    }
 
     let tracking = match &file.tracking {
         None => None,
@@ -165,11 +188,24 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         robots,
         graph,
         gauge,
+        topologies,
         tracking,
         torque_limit,
         sim,
         file,
     })
+}
+
+fn edges_to_graph(field: &str, edges: &[EdgeFile], n: usize) -> Result<Digraph, ConfigError> {
+    let mut out = Vec::with_capacity(edges.len());
+    for (k, e) in edges.iter().enumerate() {
+        let from = robot_index(&format!("{field}[{k}].from"), e.from, n)?;
+        let to = robot_index(&format!("{field}[{k}].to"), e.to, n)?;
+        finite(&format!("{field}[{k}].weight"), e.weight)?;
+        out.push(Edge { from, to, weight: e.weight });
+    }
+    Digraph::new(n, out)
+        .map_err(|e| if field == "topology.edges" { ConfigError::Graph(e) } else { invalid(field, e.to_string()) })
 }
 
 fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
@@ -315,7 +351,9 @@ fn validate_gains(g: &GainsFile, n: usize, sig_delta: f64) -> Result<Vec<Gains>,
     Ok(out)
 }
 
-fn validate_tracking(t: &TrackingFile, n: usize, horizon: f64) -> Result<Tracking, ConfigError> {
+/// Validates a `[tracking]` section for `n` robots and the horizon (also used by agents for the
+/// schedules the tender-service sends, and by the tender-service for runtime awards).
+pub fn validate_tracking(t: &TrackingFile, n: usize, horizon: f64) -> Result<Tracking, ConfigError> {
     let signal = match &t.signal {
         SignalFile::PaperEq44 {} => Signal::paper_eq44(),
         SignalFile::DampedSines { x, y, offset } => {

@@ -6,9 +6,9 @@ pub mod plots;
 
 pub use markdown::{run_report, settling_table as markdown_settling, tracking_table as markdown_tracking};
 
+use crate::Recording;
 use anyhow::{Context, Result};
 use formation_core::scenario::Scenario;
-use simulator::Recording;
 use std::path::Path;
 
 /// Writes every output of one run into `dir`.

@@ -1,7 +1,7 @@
 //! report.md of one run.
 
+use crate::Recording;
 use formation_core::scenario::Scenario;
-use simulator::Recording;
 use std::fmt::Write;
 
 fn opt(x: Option<f64>, digits: usize) -> String {
@@ -26,7 +26,7 @@ pub fn settling_table(rec: &Recording, in_iterations: bool) -> String {
     for k in 0..2 {
         let _ = write!(s, "| q_i{} |", k + 1);
         for r in st {
-            let v = if in_iterations { r[k].map(|t| t / simulator::record::PAPER_STEP_S) } else { r[k] };
+            let v = if in_iterations { r[k].map(|t| t / crate::record::PAPER_STEP_S) } else { r[k] };
             let _ = write!(s, " {} |", opt(v, if in_iterations { 0 } else { 2 }));
         }
         s.push('\n');

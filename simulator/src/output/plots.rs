@@ -5,11 +5,11 @@
 //! Text needs a TrueType font: `FLEET_FONT`, else DejaVu Sans or Liberation Sans from the usual
 //! system folders (Debian: fonts-dejavu-core). Without one, figures are skipped with a warning.
 
+use crate::Recording;
 use anyhow::{Result, anyhow};
 use formation_core::scenario::Scenario;
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use simulator::Recording;
 use std::path::Path;
 use std::sync::OnceLock;
 
@@ -132,7 +132,7 @@ impl Figure for Plane<'_> {
         chart.configure_mesh().x_desc("q1 (rad)").y_desc("q2 (rad)").draw()?;
         let last = rec.times.len() - 1;
         // The final formation: every edge of the graph between final positions.
-        for e in self.s.graph.edges() {
+        for e in self.s.topology_at(self.s.sim.horizon).graph.edges() {
             let (a, b) = (rec.at(last, e.from), rec.at(last, e.to));
             let style = if e.weight < 0.0 {
                 RGBColor(200, 60, 60).mix(0.5).stroke_width(1)
@@ -186,7 +186,7 @@ impl Figure for TimeSeries<'_> {
         let panels = root.split_evenly((2, 1));
         let t1 = *rec.times.last().unwrap_or(&1.0);
         for (k, area) in panels.iter().enumerate() {
-            let val = |r: &simulator::record::RobotSample| match self.what {
+            let val = |r: &crate::record::RobotSample| match self.what {
                 Quantity::Displacement => r.q[k],
                 Quantity::Velocity => r.dq[k],
             };

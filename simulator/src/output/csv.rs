@@ -1,8 +1,8 @@
 //! trajectory.csv: one row per recorded time; per robot i: q1_i, q2_i, dq1_i, dq2_i, tau1_i,
 //! tau2_i, theta_hat_norm_i (rad, rad/s, N·m). The final row (t = T) has empty torques.
 
+use crate::Recording;
 use anyhow::{Context, Result};
-use simulator::Recording;
 use std::io::{BufWriter, Write};
 use std::path::Path;
 

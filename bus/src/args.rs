@@ -1,0 +1,84 @@
+//! Flags shared by every fleet process.
+
+use clap::{Args, ValueEnum};
+use std::path::PathBuf;
+
+/// How a process joins the Zenoh network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum SessionMode {
+    /// Connects to a router; cannot route around it (the default for fleet processes).
+    Client,
+    /// A peer (not used by the fleet: peers could bypass the relay).
+    Peer,
+    /// A router (the `fleet router` process).
+    Router,
+}
+
+impl SessionMode {
+    /// Zenoh's spelling.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Client => "client",
+            Self::Peer => "peer",
+            Self::Router => "router",
+        }
+    }
+}
+
+/// Zenoh connection flags.
+#[derive(Debug, Clone, Args)]
+pub struct BusArgs {
+    /// Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
+    #[arg(long = "connect", value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; routers).
+    #[arg(long = "listen", value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// A Zenoh configuration file (JSON5); --connect, --listen and --session-mode override it.
+    #[arg(long = "zenoh-config", value_name = "FILE")]
+    pub zenoh_config: Option<PathBuf>,
+    /// Session mode (default: client, or router for `fleet router`).
+    #[arg(long = "session-mode", value_enum)]
+    pub session_mode: Option<SessionMode>,
+    /// Key prefix of this fleet, so several fleets can share one router.
+    #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
+    pub prefix: String,
+}
+
+impl Default for BusArgs {
+    fn default() -> Self {
+        Self {
+            connect: Vec::new(),
+            listen: Vec::new(),
+            zenoh_config: None,
+            session_mode: None,
+            prefix: formation_core::messages::keys::DEFAULT_PREFIX.into(),
+        }
+    }
+}
+
+impl BusArgs {
+    /// Flags for a client connecting to `endpoint` under `prefix`.
+    pub fn client(endpoint: &str, prefix: &str) -> Self {
+        Self { connect: vec![endpoint.into()], prefix: prefix.into(), ..Default::default() }
+    }
+
+    /// The flags as command-line arguments (for the launcher's children).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        for c in &self.connect {
+            a.extend(["--connect".into(), c.clone()]);
+        }
+        for l in &self.listen {
+            a.extend(["--listen".into(), l.clone()]);
+        }
+        if let Some(f) = &self.zenoh_config {
+            a.extend(["--zenoh-config".into(), f.display().to_string()]);
+        }
+        if let Some(m) = self.session_mode {
+            a.extend(["--session-mode".into(), m.as_str().into()]);
+        }
+        a.extend(["--prefix".into(), self.prefix.clone()]);
+        a
+    }
+}

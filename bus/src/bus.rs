@@ -1,0 +1,426 @@
+//! The Zenoh session and the typed operations the fleet uses.
+
+use crate::args::{BusArgs, SessionMode};
+use serde::Serialize;
+use std::collections::HashSet;
+use std::time::Duration;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+use zenoh::Wait;
+use zenoh::bytes::Encoding;
+use zenoh::qos::CongestionControl;
+use zenoh::sample::SampleKind;
+
+/// Why a bus operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The Zenoh configuration was refused.
+    #[error("Zenoh configuration: {0}")]
+    Config(String),
+    /// Opening the session failed (e.g. nothing listens on the endpoint).
+    #[error("opening a Zenoh session ({mode}, connect {connect:?}, listen {listen:?}): {reason}")]
+    Open {
+        /// Session mode.
+        mode: &'static str,
+        /// Endpoints to connect to.
+        connect: Vec<String>,
+        /// Endpoints to listen on.
+        listen: Vec<String>,
+        /// Zenoh's error.
+        reason: String,
+    },
+    /// A declaration, put or query failed.
+    #[error("{op} on {key}: {reason}")]
+    Op {
+        /// Operation.
+        op: &'static str,
+        /// Key expression.
+        key: String,
+        /// Zenoh's error.
+        reason: String,
+    },
+    /// A wait ran out of time.
+    #[error("timed out after {0:?} waiting for {1}")]
+    Timeout(Duration, String),
+    /// The wait was cancelled.
+    #[error("cancelled while waiting for {0}")]
+    Cancelled(String),
+}
+
+fn op(op: &'static str, key: &str, e: impl std::fmt::Display) -> BusError {
+    BusError::Op { op, key: key.into(), reason: e.to_string() }
+}
+
+/// A received sample: key, payload and encoding.
+#[derive(Debug, Clone)]
+pub struct Incoming {
+    /// Key of the sample.
+    pub key: String,
+    /// Payload bytes.
+    pub payload: Vec<u8>,
+    /// Encoding as text (e.g. `application/json`).
+    pub encoding: String,
+    /// False for a delete (e.g. a liveliness token that went away).
+    pub put: bool,
+}
+
+/// A declared publisher (express, blocking congestion control: fleet traffic is never
+/// dropped by Zenoh itself; chaos decides what is lost).
+pub struct Publisher {
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+}
+
+impl Publisher {
+    /// Puts raw bytes (the publisher's encoding).
+    pub async fn put(&self, payload: Vec<u8>) -> Result<(), BusError> {
+        self.inner.put(payload).await.map_err(|e| op("put", &self.key, e))
+    }
+
+    /// Puts raw bytes from synchronous code (the fleet's hot loops run on their own threads).
+    pub fn put_blocking(&self, payload: Vec<u8>) -> Result<(), BusError> {
+        self.inner.put(payload).wait().map_err(|e| op("put", &self.key, e))
+    }
+
+    /// Puts a JSON value from synchronous code.
+    pub fn put_json_blocking<T: Serialize>(&self, value: &T) -> Result<(), BusError> {
+        let bytes = serde_json::to_vec(value).map_err(|e| op("encode JSON", &self.key, e))?;
+        self.put_blocking(bytes)
+    }
+
+    /// Puts a JSON value.
+    pub async fn put_json<T: Serialize>(&self, value: &T) -> Result<(), BusError> {
+        let bytes = serde_json::to_vec(value).map_err(|e| op("encode JSON", &self.key, e))?;
+        self.put(bytes).await
+    }
+
+    /// The key.
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+}
+
+/// Keeps a subscriber (or queryable) declared; dropping it undeclares.
+pub struct WatchedSub {
+    _sub: Option<zenoh::pubsub::Subscriber<()>>,
+    _queryable: Option<zenoh::query::Queryable<()>>,
+    _liveliness: Option<zenoh::pubsub::Subscriber<()>>,
+}
+
+/// A liveliness token; dropping it (or closing the session) withdraws it.
+pub struct Token {
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+/// A query received by a queryable.
+pub struct QueryRequest {
+    query: zenoh::query::Query,
+    reply_key: String,
+}
+
+impl QueryRequest {
+    /// The selector as sent.
+    pub fn selector(&self) -> String {
+        self.query.selector().to_string()
+    }
+
+    /// The payload, if any.
+    pub fn payload(&self) -> Option<Vec<u8>> {
+        self.query.payload().map(|p| p.to_bytes().into_owned())
+    }
+
+    /// Replies with a JSON value on the queryable's key.
+    pub async fn reply_json<T: Serialize>(&self, value: &T) -> Result<(), BusError> {
+        let bytes = serde_json::to_vec_pretty(value).map_err(|e| op("encode JSON", &self.reply_key, e))?;
+        self.query
+            .reply(self.reply_key.clone(), bytes)
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(|e| op("reply", &self.reply_key, e))
+    }
+
+    /// Replies with an error message (JSON `{"error": ...}`).
+    pub async fn reply_error(&self, message: &str) -> Result<(), BusError> {
+        let bytes = serde_json::to_vec(&serde_json::json!({ "error": message })).unwrap_or_default();
+        self.query
+            .reply_err(bytes)
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(|e| op("reply_err", &self.reply_key, e))
+    }
+}
+
+/// One reply to a query.
+#[derive(Debug, Clone)]
+pub struct Reply {
+    /// Key of the reply (None for an error reply).
+    pub key: Option<String>,
+    /// Payload.
+    pub payload: Vec<u8>,
+    /// Encoding as text.
+    pub encoding: String,
+    /// False for an error reply.
+    pub ok: bool,
+}
+
+/// All replies to one query.
+pub type Replies = Vec<Reply>;
+
+/// An open session with the fleet's prefix.
+pub struct Bus {
+    session: zenoh::Session,
+    prefix: String,
+}
+
+impl Bus {
+    /// Opens a session: the config file (if any), then mode, endpoints, and multicast scouting
+    /// off (explicit endpoints only, zenoh issue #1890).
+    pub async fn open(args: &BusArgs, default_mode: SessionMode) -> Result<Self, BusError> {
+        formation_core::messages::keys::check_prefix(&args.prefix)
+            .map_err(|e| BusError::Config(format!("--prefix: {e}")))?;
+        let mut config = match &args.zenoh_config {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| BusError::Config(format!("--zenoh-config {}: {e}", path.display())))?,
+            None => zenoh::Config::default(),
+        };
+        let mode = args.session_mode.unwrap_or(default_mode);
+        let set = |c: &mut zenoh::Config, key: &str, value: String| {
+            c.insert_json5(key, &value).map_err(|e| BusError::Config(format!("{key} = {value}: {e}")))
+        };
+        if args.session_mode.is_some() || args.zenoh_config.is_none() {
+            set(&mut config, "mode", format!("\"{}\"", mode.as_str()))?;
+        }
+        let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
+        if !args.connect.is_empty() {
+            set(&mut config, "connect/endpoints", list(&args.connect))?;
+        }
+        if !args.listen.is_empty() {
+            set(&mut config, "listen/endpoints", list(&args.listen))?;
+        }
+        if args.zenoh_config.is_none() {
+            set(&mut config, "scouting/multicast/enabled", "false".into())?;
+            if mode == SessionMode::Client && args.connect.is_empty() {
+                return Err(BusError::Config(
+                    "a client needs --connect tcp/HOST:PORT (or --zenoh-config): multicast scouting is off".into(),
+                ));
+            }
+        }
+        let session = zenoh::open(config).await.map_err(|e| BusError::Open {
+            mode: mode.as_str(),
+            connect: args.connect.clone(),
+            listen: args.listen.clone(),
+            reason: e.to_string(),
+        })?;
+        Ok(Self { session, prefix: args.prefix.clone() })
+    }
+
+    /// The key prefix of this fleet.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// Declares a publisher; `schema` None = JSON, Some(s) = binary with that schema.
+    pub async fn publisher(&self, key: &str, schema: Option<&str>) -> Result<Publisher, BusError> {
+        let encoding = match schema {
+            None => Encoding::APPLICATION_JSON,
+            Some(s) => Encoding::APPLICATION_OCTET_STREAM.with_schema(s.to_string()),
+        };
+        let inner = self
+            .session
+            .declare_publisher(key.to_string())
+            .encoding(encoding)
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .await
+            .map_err(|e| op("declare publisher", key, e))?;
+        Ok(Publisher { inner, key: key.into() })
+    }
+
+    /// Subscribes with a callback run on Zenoh's receive thread for every sample. The callback
+    /// must not block; decode and hand the value to a channel.
+    pub async fn subscribe<F>(&self, key: &str, f: F) -> Result<WatchedSub, BusError>
+    where
+        F: Fn(Incoming) + Send + Sync + 'static,
+    {
+        let sub = self
+            .session
+            .declare_subscriber(key.to_string())
+            .callback(move |s| {
+                f(Incoming {
+                    key: s.key_expr().as_str().to_string(),
+                    payload: s.payload().to_bytes().into_owned(),
+                    encoding: s.encoding().to_string(),
+                    put: s.kind() == SampleKind::Put,
+                })
+            })
+            .await
+            .map_err(|e| op("declare subscriber", key, e))?;
+        Ok(WatchedSub { _sub: Some(sub), _queryable: None, _liveliness: None })
+    }
+
+    /// Subscribes into an unbounded channel.
+    pub async fn subscribe_channel(
+        &self,
+        key: &str,
+    ) -> Result<(WatchedSub, mpsc::UnboundedReceiver<Incoming>), BusError> {
+        let (tx, rx) = mpsc::unbounded_channel();
+        let sub = self
+            .subscribe(key, move |s| {
+                let _ = tx.send(s);
+            })
+            .await?;
+        Ok((sub, rx))
+    }
+
+    /// Declares a queryable on `key`; queries arrive on the channel.
+    pub async fn queryable(&self, key: &str) -> Result<(WatchedSub, mpsc::UnboundedReceiver<QueryRequest>), BusError> {
+        let (tx, rx) = mpsc::unbounded_channel();
+        let reply_key = key.to_string();
+        let q = self
+            .session
+            .declare_queryable(key.to_string())
+            .callback(move |query| {
+                let _ = tx.send(QueryRequest { query, reply_key: reply_key.clone() });
+            })
+            .await
+            .map_err(|e| op("declare queryable", key, e))?;
+        Ok((WatchedSub { _sub: None, _queryable: Some(q), _liveliness: None }, rx))
+    }
+
+    /// Sends a query and collects every reply until all repliers answered or `timeout`.
+    pub async fn get(&self, selector: &str, payload: Option<Vec<u8>>, timeout: Duration) -> Result<Replies, BusError> {
+        let mut b = self.session.get(selector.to_string()).timeout(timeout);
+        if let Some(p) = payload {
+            b = b.payload(p).encoding(Encoding::APPLICATION_JSON);
+        }
+        let rx = b.await.map_err(|e| op("get", selector, e))?;
+        let mut out = Vec::new();
+        while let Ok(reply) = rx.recv_async().await {
+            match reply.result() {
+                Ok(s) => out.push(Reply {
+                    key: Some(s.key_expr().as_str().to_string()),
+                    payload: s.payload().to_bytes().into_owned(),
+                    encoding: s.encoding().to_string(),
+                    ok: true,
+                }),
+                Err(e) => out.push(Reply {
+                    key: None,
+                    payload: e.payload().to_bytes().into_owned(),
+                    encoding: e.encoding().to_string(),
+                    ok: false,
+                }),
+            }
+        }
+        Ok(out)
+    }
+
+    /// Queries `key` until a replier answers with JSON that parses as `T`, retrying every 100 ms
+    /// for up to `retry_for` (start-up: the replier may not be declared yet).
+    pub async fn get_json<T: serde::de::DeserializeOwned>(
+        &self,
+        key: &str,
+        retry_for: Duration,
+        cancel: &CancellationToken,
+    ) -> Result<T, BusError> {
+        let deadline = tokio::time::Instant::now() + retry_for;
+        loop {
+            let mut last = String::from("no reply");
+            for r in self.get(key, None, Duration::from_secs(2)).await? {
+                if !r.ok {
+                    last = String::from_utf8_lossy(&r.payload).into_owned();
+                    continue;
+                }
+                match serde_json::from_slice::<T>(&r.payload) {
+                    Ok(v) => return Ok(v),
+                    Err(e) => last = format!("malformed reply: {e}"),
+                }
+            }
+            if cancel.is_cancelled() {
+                return Err(BusError::Cancelled(key.into()));
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return Err(BusError::Timeout(retry_for, format!("a reply on {key} ({last})")));
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    /// Declares a liveliness token.
+    pub async fn token(&self, key: &str) -> Result<Token, BusError> {
+        let t =
+            self.session.liveliness().declare_token(key.to_string()).await.map_err(|e| op("declare token", key, e))?;
+        Ok(Token { _token: t })
+    }
+
+    /// Watches liveliness tokens under `key_expr`: the callback gets every appearance (put)
+    /// and disappearance (delete), starting with the tokens alive now.
+    pub async fn watch_alive<F>(&self, key_expr: &str, f: F) -> Result<WatchedSub, BusError>
+    where
+        F: Fn(Incoming) + Send + Sync + 'static,
+    {
+        let sub = self
+            .session
+            .liveliness()
+            .declare_subscriber(key_expr.to_string())
+            .history(true)
+            .callback(move |s| {
+                f(Incoming {
+                    key: s.key_expr().as_str().to_string(),
+                    payload: Vec::new(),
+                    encoding: String::new(),
+                    put: s.kind() == SampleKind::Put,
+                })
+            })
+            .await
+            .map_err(|e| op("declare liveliness subscriber", key_expr, e))?;
+        Ok(WatchedSub { _sub: None, _queryable: None, _liveliness: Some(sub) })
+    }
+
+    /// Waits until every key in `keys` has a liveliness token, bounded by `timeout` and the
+    /// cancellation token. The error names the keys still missing.
+    pub async fn wait_alive(
+        &self,
+        keys: &[String],
+        timeout: Duration,
+        cancel: &CancellationToken,
+    ) -> Result<(), BusError> {
+        let (tx, mut rx) = mpsc::unbounded_channel();
+        let _watch = self
+            .watch_alive(&format!("{}/alive/**", self.prefix), move |s| {
+                let _ = tx.send((s.key, s.put));
+            })
+            .await?;
+        let mut missing: HashSet<&str> = keys.iter().map(String::as_str).collect();
+        let deadline = tokio::time::Instant::now() + timeout;
+        while !missing.is_empty() {
+            tokio::select! {
+                _ = cancel.cancelled() => return Err(BusError::Cancelled(describe(&missing))),
+                _ = tokio::time::sleep_until(deadline) => return Err(BusError::Timeout(timeout, describe(&missing))),
+                m = rx.recv() => match m {
+                    Some((key, true)) => { missing.remove(key.as_str()); }
+                    Some((_, false)) => {}
+                    None => return Err(BusError::Cancelled(describe(&missing))),
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Closes the session (undeclares everything at once).
+    pub async fn close(self) {
+        if let Err(e) = self.session.close().await {
+            tracing::warn!(err = %e, "closing the Zenoh session");
+        }
+    }
+
+    /// Closes the session from synchronous code.
+    pub fn close_blocking(self) {
+        let _ = self.session.close().wait();
+    }
+}
+
+fn describe(missing: &HashSet<&str>) -> String {
+    let mut v: Vec<&str> = missing.iter().copied().collect();
+    v.sort();
+    format!("liveliness of {}", v.join(", "))
+}

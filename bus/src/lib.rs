@@ -1,0 +1,19 @@
+//! `formation-bus`: the only crate that knows Zenoh.
+//!
+//! - [`BusArgs`]: the flags every process shares (`--connect`, `--listen`, `--zenoh-config`,
+//!   `--prefix`), like zenoh's `examples/src/lib.rs`;
+//! - [`Bus`]: a session opened from explicit endpoints with multicast scouting off, and typed
+//!   helpers: binary/JSON publishers, subscribers that hand raw payloads to a callback,
+//!   queryables, queries, liveliness tokens and waits;
+//! - [`cancel_on_signals`] and [`init_tracing`]: one cancellation token per process, logs to
+//!   stderr.
+
+mod args;
+mod bus;
+mod shutdown;
+
+pub use args::{BusArgs, SessionMode};
+pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, Token, WatchedSub};
+pub use shutdown::{cancel_on_signals, init_tracing};
+pub use tokio_util::sync::CancellationToken;
+pub use tokio_util::task::TaskTracker;

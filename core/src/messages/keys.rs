@@ -1,0 +1,156 @@
+//! Every Zenoh key expression of the fleet, in one place. `prefix` is `fleet` by default
+//! (`--prefix`), so several fleets can share one router. Robots are numbered from 1.
+//!
+//! | key | kind | payload | publisher -> subscriber |
+//! |---|---|---|---|
+//! | `{p}/agent/{i}/sensor` | put | binary [`crate::messages::sim_to_agent::SensorSample`] | simulator -> agent i |
+//! | `{p}/agent/{i}/torque` | put | binary [`crate::messages::agent_to_sim::TorqueCommand`] | agent i -> simulator |
+//! | `{p}/agent/{i}/shared` | put | binary [`crate::messages::agent_to_agent::SharedData`] | agent i -> relay |
+//! | `{p}/agent/{i}/inbox` | put | binary [`crate::messages::agent_to_agent::Forwarded`] | relay -> agent i |
+//! | `{p}/agent/{i}/topology` | put | JSON [`crate::messages::agent_to_agent::InNeighbours`] | relay -> agent i |
+//! | `{p}/agent/{i}/state` | queryable | JSON [`crate::messages::state::AgentState`] | agent i |
+//! | `{p}/sim/state` | queryable | JSON [`crate::messages::state::SimState`] | simulator |
+//! | `{p}/sim/progress` | put | JSON [`crate::messages::state::SimProgress`] | simulator -> launcher, tender-service |
+//! | `{p}/tender/state` | queryable | JSON [`crate::messages::tender::TenderState`] | tender-service |
+//! | `{p}/tender/schedule` | put | JSON [`crate::messages::tender::TenderState`] | tender-service -> agents |
+//! | `{p}/tender/award` | queryable | JSON [`crate::messages::tender::AwardRequest`] in, [`crate::messages::tender::AwardReply`] out | CLI -> tender-service |
+//! | `{p}/chaos/state` | queryable | JSON [`crate::messages::state::RelayState`] | relay (chaos) |
+//! | `{p}/chaos/topology/{i}` | queryable | JSON [`crate::messages::agent_to_agent::InNeighbours`] | relay, asked by agent i at start |
+//! | `{p}/alive/{role}/{id}` | liveliness | — | every process (`agent/1`.., `simulator/0`, `tender/0`, `chaos/0`) |
+
+/// The default prefix.
+pub const DEFAULT_PREFIX: &str = "fleet";
+
+/// Roles that declare liveliness tokens.
+pub mod role {
+    /// One robot's controller (`id` = robot number).
+    pub const AGENT: &str = "agent";
+    /// The plant.
+    pub const SIMULATOR: &str = "simulator";
+    /// The tender-service.
+    pub const TENDER: &str = "tender";
+    /// The relay / chaos proxy.
+    pub const CHAOS: &str = "chaos";
+}
+
+/// Checks a prefix: non-empty Zenoh key made of plain chunks (no wildcards, no `$`, no leading
+/// or trailing `/`).
+pub fn check_prefix(prefix: &str) -> Result<(), String> {
+    if prefix.is_empty() {
+        return Err("the prefix is empty".into());
+    }
+    for chunk in prefix.split('/') {
+        if chunk.is_empty() {
+            return Err(format!("\"{prefix}\" has an empty chunk (leading, trailing or double '/')"));
+        }
+        if chunk.contains(['*', '$', '?', '#']) {
+            return Err(format!("\"{prefix}\" contains a wildcard or reserved character"));
+        }
+    }
+    Ok(())
+}
+
+/// `{p}/agent/{i}/sensor`.
+pub fn sensor(p: &str, robot: usize) -> String {
+    format!("{p}/agent/{robot}/sensor")
+}
+/// `{p}/agent/{i}/torque`.
+pub fn torque(p: &str, robot: usize) -> String {
+    format!("{p}/agent/{robot}/torque")
+}
+/// `{p}/agent/*/torque` (the simulator's subscription).
+pub fn all_torques(p: &str) -> String {
+    format!("{p}/agent/*/torque")
+}
+/// `{p}/agent/{i}/shared`.
+pub fn shared(p: &str, robot: usize) -> String {
+    format!("{p}/agent/{robot}/shared")
+}
+/// `{p}/agent/*/shared` (the relay's subscription).
+pub fn all_shared(p: &str) -> String {
+    format!("{p}/agent/*/shared")
+}
+/// `{p}/agent/{i}/inbox`.
+pub fn inbox(p: &str, robot: usize) -> String {
+    format!("{p}/agent/{robot}/inbox")
+}
+/// `{p}/agent/{i}/topology`.
+pub fn agent_topology(p: &str, robot: usize) -> String {
+    format!("{p}/agent/{robot}/topology")
+}
+/// `{p}/agent/{i}/state`.
+pub fn agent_state(p: &str, robot: usize) -> String {
+    format!("{p}/agent/{robot}/state")
+}
+/// `{p}/agent/*/state` (what a user queries).
+pub fn all_agent_states(p: &str) -> String {
+    format!("{p}/agent/*/state")
+}
+/// `{p}/sim/state`.
+pub fn sim_state(p: &str) -> String {
+    format!("{p}/sim/state")
+}
+/// `{p}/sim/progress`.
+pub fn sim_progress(p: &str) -> String {
+    format!("{p}/sim/progress")
+}
+/// `{p}/tender/state`.
+pub fn tender_state(p: &str) -> String {
+    format!("{p}/tender/state")
+}
+/// `{p}/tender/schedule`.
+pub fn tender_schedule(p: &str) -> String {
+    format!("{p}/tender/schedule")
+}
+/// `{p}/tender/award`.
+pub fn tender_award(p: &str) -> String {
+    format!("{p}/tender/award")
+}
+/// `{p}/chaos/state`.
+pub fn chaos_state(p: &str) -> String {
+    format!("{p}/chaos/state")
+}
+/// `{p}/chaos/topology/{i}`.
+pub fn chaos_topology(p: &str, robot: usize) -> String {
+    format!("{p}/chaos/topology/{robot}")
+}
+/// `{p}/alive/{role}/{id}`.
+pub fn alive(p: &str, role: &str, id: usize) -> String {
+    format!("{p}/alive/{role}/{id}")
+}
+/// `{p}/alive/**`.
+pub fn all_alive(p: &str) -> String {
+    format!("{p}/alive/**")
+}
+
+/// The robot number in a key `{p}/agent/{i}/...`, if the key has that shape.
+pub fn robot_of(p: &str, key: &str) -> Option<usize> {
+    let rest = key.strip_prefix(p)?.strip_prefix("/agent/")?;
+    let (id, _) = rest.split_once('/')?;
+    id.parse().ok()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_have_the_documented_shape() {
+        assert_eq!(sensor("fleet", 3), "fleet/agent/3/sensor");
+        assert_eq!(agent_state("a/b", 12), "a/b/agent/12/state");
+        assert_eq!(alive("fleet", role::AGENT, 4), "fleet/alive/agent/4");
+        assert_eq!(robot_of("fleet", "fleet/agent/7/torque"), Some(7));
+        assert_eq!(robot_of("fleet", "fleet/agent/x/torque"), None);
+        assert_eq!(robot_of("fleet", "other/agent/7/torque"), None);
+    }
+
+    #[test]
+    fn prefixes_are_checked() {
+        assert!(check_prefix("fleet").is_ok());
+        assert!(check_prefix("lab/fleet2").is_ok());
+        assert!(check_prefix("").is_err());
+        assert!(check_prefix("/fleet").is_err());
+        assert!(check_prefix("fleet/*").is_err());
+        assert!(check_prefix("a//b").is_err());
+    }
+}

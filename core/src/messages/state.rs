@@ -1,0 +1,174 @@
+//! JSON replies of the state queryables (`{p}/agent/{i}/state`, `{p}/sim/state`,
+//! `{p}/chaos/state`) and the simulator's progress message. Field by field in README.
+
+use serde::{Deserialize, Serialize};
+
+/// Timing mode of the fleet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// The simulator advances tick k once it holds every torque of tick k (or a deadline).
+    Lockstep,
+    /// The simulator paces ticks to the wall clock.
+    Realtime,
+}
+
+impl Mode {
+    /// Name on the command line.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Lockstep => "lockstep",
+            Self::Realtime => "realtime",
+        }
+    }
+}
+
+/// What an agent knows of one in-neighbour.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct NeighbourView {
+    /// Robot number j.
+    pub id: usize,
+    /// a_ij.
+    pub weight: f64,
+    /// Tick of the newest data held from j (None before any).
+    pub last_tick: Option<u64>,
+    /// Age of that data in sim time at the agent's current tick (s).
+    pub age_s: Option<f64>,
+    /// Samples accepted from j.
+    pub received: u64,
+}
+
+/// Message counters of a process.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Counters {
+    /// Samples accepted.
+    pub received: u64,
+    /// Samples dropped because they did not decode (malformed, non-finite, wrong robot).
+    pub dropped_malformed: u64,
+    /// Samples dropped because a newer one from the same sender was already held.
+    pub stale: u64,
+    /// Samples dropped as duplicates (same sequence number again).
+    pub duplicates: u64,
+    /// Ticks at which the agent computed with data older than its information pattern asks
+    /// (a neighbour silent past the wait deadline).
+    pub late_neighbour_data: u64,
+}
+
+/// `{p}/agent/{i}/state`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AgentState {
+    /// Robot number.
+    pub id: usize,
+    /// Sim time of the last sensor sample used (s).
+    pub t: f64,
+    /// Its tick.
+    pub tick: u64,
+    /// Timing mode.
+    pub mode: Mode,
+    /// q_i (rad).
+    pub q: [f64; 2],
+    /// q̇_i (rad/s).
+    pub dq: [f64; 2],
+    /// s̄_i = ∫ r̄_i dt (rad·s).
+    pub s: [f64; 2],
+    /// ε_i.
+    pub epsilon: [f64; 2],
+    /// ξ_i (rad/s).
+    pub xi: [f64; 2],
+    /// θ̂_i.
+    pub theta_hat: [f64; 5],
+    /// τ_i last sent (N·m).
+    pub tau: [f64; 2],
+    /// b_i(t).
+    pub b: f64,
+    /// Topology version of the neighbour table.
+    pub topology_version: u64,
+    /// In-neighbours.
+    pub neighbors: Vec<NeighbourView>,
+    /// Counters.
+    pub counters: Counters,
+}
+
+/// `{p}/sim/state`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimState {
+    /// Scenario name.
+    pub scenario: String,
+    /// Sim time (s).
+    pub t: f64,
+    /// Current tick.
+    pub tick: u64,
+    /// Ticks in the horizon.
+    pub ticks: u64,
+    /// Timing mode.
+    pub mode: Mode,
+    /// Real-time rate (1 = wall clock); None in lockstep.
+    pub rate: Option<f64>,
+    /// Robot count.
+    pub robots: usize,
+    /// Ticks at which at least one torque was missing at the deadline.
+    pub deadline_misses: u64,
+    /// Torques missing at their deadline (robot-ticks).
+    pub missing_torques: u64,
+    /// Torque messages dropped (malformed, stale, wrong robot).
+    pub dropped_torques: u64,
+    /// True once the horizon is reached.
+    pub done: bool,
+}
+
+/// `{p}/sim/progress`, put by the simulator a few times per wall second.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SimProgress {
+    /// Tick.
+    pub tick: u64,
+    /// Sim time (s).
+    pub t_s: f64,
+    /// Horizon (s).
+    pub horizon_s: f64,
+    /// True on the last message.
+    pub done: bool,
+    /// Sequence number.
+    pub seq: u64,
+}
+
+/// Per-link counters of the relay.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LinkCounters {
+    /// Sender j.
+    pub from: usize,
+    /// Receiver i.
+    pub to: usize,
+    /// a_ij now.
+    pub weight: f64,
+    /// Messages forwarded.
+    pub forwarded: u64,
+    /// Messages dropped on this link.
+    pub dropped: u64,
+    /// Messages delayed.
+    pub delayed: u64,
+    /// Messages duplicated.
+    pub duplicated: u64,
+    /// Messages reordered.
+    pub reordered: u64,
+}
+
+/// `{p}/chaos/state`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RelayState {
+    /// Newest sim time seen in forwarded data (s).
+    pub t: f64,
+    /// Timing mode.
+    pub mode: Mode,
+    /// Topology version.
+    pub topology_version: u64,
+    /// Index into the topology schedule in force.
+    pub topology_index: usize,
+    /// Scheduled switches: (sim time s, edge count).
+    pub schedule: Vec<(f64, usize)>,
+    /// Per directed link of the current topology.
+    pub links: Vec<LinkCounters>,
+    /// Shared-data messages that did not decode.
+    pub dropped_malformed: u64,
+    /// Shared-data messages from a robot that is nobody's in-neighbour now.
+    pub unrouted: u64,
+}

@@ -1,0 +1,168 @@
+//! The launcher's child processes: each in its own process group, its output prefixed with its
+//! name (and copied to `<out>/logs/<name>.log`), stopped with SIGTERM then SIGKILL after a grace
+//! period, and always reaped — also when the launcher fails (the supervisor's `Drop`), as
+//! dora's daemon does (STYLE §6).
+
+use anyhow::{Context, Result};
+use indicatif::ProgressBar;
+use nix::sys::signal::{Signal, killpg};
+use nix::unistd::Pid;
+use std::collections::VecDeque;
+use std::io::{BufRead, BufReader, Write};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Lines of each child's output kept for error reports.
+const TAIL: usize = 25;
+
+struct Proc {
+    name: String,
+    child: Child,
+    status: Option<ExitStatus>,
+    tail: Arc<Mutex<VecDeque<String>>>,
+}
+
+/// Supervises the fleet's processes.
+pub struct Supervisor {
+    procs: Vec<Proc>,
+    bar: ProgressBar,
+    log_dir: PathBuf,
+    quiet_logs: bool,
+}
+
+/// Describes an exit status for humans.
+pub fn describe(status: &ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit code {c}"),
+        (None, Some(s)) => {
+            let name = Signal::try_from(s).map(|s| s.as_str().to_string()).unwrap_or_else(|_| format!("signal {s}"));
+            format!("killed by {name}")
+        }
+        _ => "unknown status".into(),
+    }
+}
+
+impl Supervisor {
+    /// A supervisor writing logs under `log_dir`; lines are printed through `bar` so the
+    /// progress bar stays intact. With `quiet_logs`, only warnings and errors are echoed.
+    pub fn new(log_dir: &Path, bar: ProgressBar, quiet_logs: bool) -> Result<Self> {
+        std::fs::create_dir_all(log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
+        Ok(Self { procs: Vec::new(), bar, log_dir: log_dir.into(), quiet_logs })
+    }
+
+    /// Starts a child in its own process group.
+    pub fn spawn(&mut self, name: &str, program: &Path, args: &[String]) -> Result<()> {
+        let mut cmd = Command::new(program);
+        cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
+        cmd.env("NO_COLOR", "1");
+        let mut child = cmd.spawn().with_context(|| format!("starting {name} ({})", program.display()))?;
+        let tail = Arc::new(Mutex::new(VecDeque::with_capacity(TAIL)));
+        let log = std::fs::File::create(self.log_dir.join(format!("{name}.log")))
+            .with_context(|| format!("creating the log of {name}"))?;
+        let log = Arc::new(Mutex::new(log));
+        let streams: [Option<Box<dyn std::io::Read + Send>>; 2] = [
+            child.stdout.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+            child.stderr.take().map(|s| Box::new(s) as Box<dyn std::io::Read + Send>),
+        ];
+        for stream in streams.into_iter().flatten() {
+            let (name, bar, tail, log, quiet) =
+                (name.to_string(), self.bar.clone(), tail.clone(), log.clone(), self.quiet_logs);
+            std::thread::spawn(move || {
+                for line in BufReader::new(stream).lines().map_while(|l| l.ok()) {
+                    if let Ok(mut f) = log.lock() {
+                        let _ = writeln!(f, "{line}");
+                    }
+                    let important = line.contains("WARN") || line.contains("ERROR") || line.contains("panicked");
+                    if !quiet || important {
+                        // suspend() redraws the bar after the line, and still prints when the
+                        // bar is hidden (stderr not a terminal), unlike println().
+                        bar.suspend(|| eprintln!("{name:>12} | {line}"));
+                    }
+                    if let Ok(mut t) = tail.lock() {
+                        if t.len() == TAIL {
+                            t.pop_front();
+                        }
+                        t.push_back(line);
+                    }
+                }
+            });
+        }
+        tracing::debug!(child = name, pid = child.id(), "started");
+        self.procs.push(Proc { name: name.into(), child, status: None, tail });
+        Ok(())
+    }
+
+    /// The first child (in start order) that has exited since the last call, with its status.
+    pub fn poll(&mut self) -> Option<(String, ExitStatus)> {
+        for p in &mut self.procs {
+            if p.status.is_none()
+                && let Ok(Some(st)) = p.child.try_wait()
+            {
+                p.status = Some(st);
+                return Some((p.name.clone(), st));
+            }
+        }
+        None
+    }
+
+    /// True while `name` runs.
+    pub fn is_running(&mut self, name: &str) -> bool {
+        self.procs.iter_mut().any(|p| p.name == name && p.status.is_none() && matches!(p.child.try_wait(), Ok(None)))
+    }
+
+    /// The last lines `name` printed.
+    pub fn tail(&self, name: &str) -> Vec<String> {
+        self.procs
+            .iter()
+            .find(|p| p.name == name)
+            .and_then(|p| p.tail.lock().ok().map(|t| t.iter().cloned().collect()))
+            .unwrap_or_default()
+    }
+
+    /// Process ids of every child started.
+    pub fn pids(&self) -> Vec<u32> {
+        self.procs.iter().map(|p| p.child.id()).collect()
+    }
+
+    /// Stops every child: SIGTERM to its process group, SIGKILL after `grace`, then reaps all.
+    /// Returns the names of children that had to be killed.
+    pub fn stop_all(&mut self, grace: Duration) -> Vec<String> {
+        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+            let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGTERM);
+        }
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline {
+            let mut alive = false;
+            for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+                match p.child.try_wait() {
+                    Ok(Some(st)) => p.status = Some(st),
+                    _ => alive = true,
+                }
+            }
+            if !alive {
+                return Vec::new();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let mut killed = Vec::new();
+        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+            let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGKILL);
+            let _ = p.child.kill();
+            p.status = p.child.wait().ok();
+            killed.push(p.name.clone());
+        }
+        killed
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        let killed = self.stop_all(Duration::from_secs(2));
+        if !killed.is_empty() {
+            tracing::warn!(?killed, "children did not stop on SIGTERM and were killed");
+        }
+    }
+}

@@ -1,0 +1,268 @@
+//! `fleet up`: the docker-compose-free multi-process fleet on explicit endpoints.
+//!
+//! Order: validate the scenario (nothing starts on a bad one), write the resolved scenario to
+//! `<out>/scenario.toml` (every child reads that file), start our router (or use `--connect`),
+//! wait until it accepts connections, start the relay, the tender-service, one agent per robot
+//! and the simulator, wait on their liveliness tokens (never on a sleep), follow the
+//! simulator's progress, and stop everybody when the simulator has written the outputs. Any
+//! child that dies, or Ctrl-C, stops the fleet and makes `fleet up` exit non-zero naming it.
+
+use crate::children::{Supervisor, describe};
+use crate::cli::UpArgs;
+use anyhow::{Context, Result, anyhow, bail};
+use formation_bus::{Bus, BusArgs, SessionMode};
+use formation_core::messages::codec::decode_json;
+use formation_core::messages::keys;
+use formation_core::messages::state::SimProgress;
+use formation_core::scenario::validate;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use std::collections::HashSet;
+use std::net::{SocketAddr, TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// The paper's tender-tracking experiment, the default of `fleet up`.
+pub const DEFAULT_SCENARIO: &str = "scenarios/paper/h4-g2-b2.toml";
+
+/// Summary of a finished fleet run.
+#[derive(Debug)]
+pub struct UpOutcome {
+    /// Output directory.
+    pub out: PathBuf,
+    /// Process ids of every child started (all reaped when this is returned).
+    pub pids: Vec<u32>,
+    /// Wall time from the first child to the end (s).
+    pub wall_s: f64,
+}
+
+/// A free TCP port on 127.0.0.1.
+pub fn free_port() -> Result<u16> {
+    let l = TcpListener::bind("127.0.0.1:0").context("finding a free port on 127.0.0.1")?;
+    Ok(l.local_addr()?.port())
+}
+
+fn tcp_addr(endpoint: &str) -> Option<SocketAddr> {
+    endpoint.strip_prefix("tcp/")?.split('#').next()?.parse().ok()
+}
+
+fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
+    let p = dir.join(name);
+    if p.is_file() {
+        Ok(p)
+    } else {
+        bail!(
+            "binary `{name}` not found in {} (build the workspace: cargo build --release --workspace, or pass --bin-dir)",
+            dir.display()
+        )
+    }
+}
+
+/// `fleet up` (also used by tests and `fleet net-bench`).
+pub async fn run(a: UpArgs) -> Result<UpOutcome> {
+    let path = a.scenario.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
+    if a.scenario.is_none() && !path.exists() {
+        bail!(
+            "no scenario given and {DEFAULT_SCENARIO} not found: run from the repository root or pass a scenario file"
+        );
+    }
+    let mut file = crate::sim::read_file(&path)?;
+    if let Some(h) = a.horizon {
+        file = file.with_horizon(h);
+    }
+    if let Some(r) = a.record_every {
+        file.simulation.record_every_s = r;
+    }
+    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
+    if !(a.rate.is_finite() && a.rate > 0.0) {
+        bail!("--rate {}: must be a positive number", a.rate);
+    }
+    keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let resolved = a.out.join("scenario.toml");
+    std::fs::write(&resolved, toml::to_string(&file)?).with_context(|| format!("writing {}", resolved.display()))?;
+    let bin_dir = match &a.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()?.parent().map(Path::to_path_buf).context("locating the fleet binary")?,
+    };
+    let fleet = std::env::current_exe()?;
+    let programs = ["chaos", "tender-service", "agent", "simulator"]
+        .iter()
+        .map(|n| sibling_binary(&bin_dir, n).map(|p| (*n, p)))
+        .collect::<Result<std::collections::HashMap<_, _>>>()?;
+
+    let bar = if a.quiet {
+        ProgressBar::with_draw_target(Some(s.sim.ticks as u64), ProgressDrawTarget::hidden())
+    } else {
+        let b = ProgressBar::new(s.sim.ticks as u64);
+        b.set_style(
+            ProgressStyle::with_template("{prefix:>12} [{bar:30}] {msg} ({elapsed})")
+                .expect("static template")
+                .progress_chars("=> "),
+        );
+        b
+    };
+    bar.set_prefix("fleet");
+    bar.set_message("starting");
+    let started = Instant::now();
+    let mut sup = Supervisor::new(&a.out.join("logs"), bar.clone(), a.quiet)?;
+    let endpoint = match (&a.connect, &a.listen) {
+        (Some(c), _) => c.clone(),
+        (None, Some(l)) => l.clone(),
+        (None, None) => format!("tcp/127.0.0.1:{}", free_port()?),
+    };
+    if a.connect.is_none() {
+        sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.clone()])?;
+        if let Some(addr) = tcp_addr(&endpoint) {
+            wait_port(addr, Duration::from_secs(15), &mut sup)?;
+        }
+    }
+    tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = %a.mode, "starting the fleet");
+    let mut common = BusArgs::client(&endpoint, &a.prefix).to_args();
+    common.extend(["--scenario".into(), resolved.display().to_string()]);
+    let with = |extra: &[String]| -> Vec<String> { common.iter().cloned().chain(extra.iter().cloned()).collect() };
+    let mode = vec!["--mode".to_string(), a.mode.clone()];
+    sup.spawn("chaos", &programs["chaos"], &with(&mode))?;
+    sup.spawn("tender", &programs["tender-service"], &with(&[]))?;
+    for i in 1..=s.len() {
+        let mut extra = mode.clone();
+        extra.extend(["--id".into(), i.to_string()]);
+        sup.spawn(&format!("agent-{i}"), &programs["agent"], &with(&extra))?;
+    }
+    let mut sim_extra = mode.clone();
+    sim_extra.extend([
+        "--rate".into(),
+        a.rate.to_string(),
+        "--out".into(),
+        a.out.display().to_string(),
+        "--lockstep-deadline-ms".into(),
+        a.lockstep_deadline_ms.to_string(),
+        "--wait-fleet-s".into(),
+        a.startup_timeout_s.to_string(),
+    ]);
+    if a.no_figures {
+        sim_extra.push("--no-figures".into());
+    }
+    sup.spawn("simulator", &programs["simulator"], &with(&sim_extra))?;
+
+    let result = supervise(&a, &s, &endpoint, &mut sup, &bar).await;
+    bar.finish_and_clear();
+    let killed = sup.stop_all(Duration::from_secs_f64(a.grace_s));
+    if !killed.is_empty() {
+        tracing::warn!(?killed, "children did not stop on SIGTERM within the grace period and were killed");
+    }
+    let pids = sup.pids();
+    drop(sup);
+    result?;
+    let wall_s = started.elapsed().as_secs_f64();
+    println!("fleet finished in {wall_s:.1} s: outputs in {}", a.out.display());
+    Ok(UpOutcome { out: a.out.clone(), pids, wall_s })
+}
+
+fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Supervisor) -> Result<()> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok() {
+            return Ok(());
+        }
+        if let Some((name, st)) = sup.poll() {
+            bail!(
+                "{name} exited ({}) before the router accepted connections:\n{}",
+                describe(&st),
+                sup.tail(&name).join("\n")
+            );
+        }
+        if Instant::now() >= deadline {
+            bail!("the router did not accept connections on {addr} within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn child_failed(sup: &Supervisor, name: &str, st: &std::process::ExitStatus, when: &str) -> anyhow::Error {
+    let tail = sup.tail(name);
+    let last = if tail.is_empty() { String::new() } else { format!("; its last lines:\n  {}", tail.join("\n  ")) };
+    anyhow!("child {name} exited {when} ({}){last}", describe(st))
+}
+
+async fn supervise(
+    a: &UpArgs,
+    s: &formation_core::scenario::Scenario,
+    endpoint: &str,
+    sup: &mut Supervisor,
+    bar: &ProgressBar,
+) -> Result<()> {
+    let bus = Bus::open(&BusArgs::client(endpoint, &a.prefix), SessionMode::Client).await?;
+    let p = bus.prefix().to_string();
+    let mut need: HashSet<String> = (1..=s.len()).map(|i| keys::alive(&p, keys::role::AGENT, i)).collect();
+    for (role, id) in [(keys::role::SIMULATOR, 0), (keys::role::CHAOS, 0), (keys::role::TENDER, 0)] {
+        need.insert(keys::alive(&p, role, id));
+    }
+    let (ltx, mut lrx) = tokio::sync::mpsc::unbounded_channel();
+    let _alive = bus
+        .watch_alive(&keys::all_alive(&p), move |s| {
+            let _ = ltx.send((s.key, s.put));
+        })
+        .await?;
+    let (ptx, mut prx) = tokio::sync::mpsc::unbounded_channel();
+    let _progress = bus
+        .subscribe(&keys::sim_progress(&p), move |s| {
+            if let Ok(m) = decode_json::<SimProgress>(&s.payload) {
+                let _ = ptx.send(m);
+            }
+        })
+        .await?;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(a.startup_timeout_s);
+    let mut poll = tokio::time::interval(Duration::from_millis(50));
+    let total = need.len();
+    while !need.is_empty() {
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => bail!("interrupted (Ctrl-C) while the fleet was starting"),
+            _ = tokio::time::sleep_until(deadline) => {
+                let mut m: Vec<_> = need.iter().cloned().collect();
+                m.sort();
+                bail!("the fleet did not come alive within {} s: missing {}", a.startup_timeout_s, m.join(", "));
+            }
+            _ = poll.tick() => if let Some((name, st)) = sup.poll() {
+                return Err(child_failed(sup, &name, &st, "while the fleet was starting"));
+            },
+            ev = lrx.recv() => match ev {
+                Some((key, true)) => {
+                    need.remove(&key);
+                    bar.set_message(format!("{} of {total} processes alive", total - need.len()));
+                }
+                Some((key, false)) => tracing::warn!(%key, "liveliness token withdrawn during start-up"),
+                None => bail!("liveliness subscription closed"),
+            },
+        }
+    }
+    tracing::info!(processes = total + usize::from(a.connect.is_none()), "fleet alive");
+    let period = s.sim.control_period;
+    let horizon = s.sim.horizon;
+    let mut done = false;
+    loop {
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => bail!("interrupted (Ctrl-C): fleet stopped"),
+            _ = poll.tick() => {
+                if let Some((name, st)) = sup.poll() {
+                    if name == "simulator" && st.success() {
+                        if !done {
+                            tracing::warn!("the simulator ended before announcing the horizon");
+                        }
+                        return Ok(());
+                    }
+                    return Err(child_failed(sup, &name, &st, if done { "after the horizon" } else { "before the horizon" }));
+                }
+            }
+            m = prx.recv() => if let Some(m) = m {
+                bar.set_position(m.tick);
+                bar.set_message(format!("t = {:.2} / {horizon} s", m.tick as f64 * period));
+                done |= m.done;
+            },
+            ev = lrx.recv() => if let Some((key, false)) = ev {
+                // A process whose token goes away is dying (or done); its exit is reported by
+                // the poll, with its status.
+                if done { tracing::debug!(%key, "liveliness withdrawn") } else { tracing::warn!(%key, "liveliness lost") }
+            },
+        }
+    }
+}

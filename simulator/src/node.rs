@@ -1,0 +1,360 @@
+//! The plant as a fleet process: publishes each robot's measured state, takes each robot's
+//! torque, owns simulation time, and writes the run's outputs when the horizon is reached.
+//!
+//! Timing (README "Timing model"):
+//! - **lockstep**: tick k is published, then the simulator waits until it holds every agent's
+//!   torque for tick k, or a wall-clock deadline passes (then the previous torque is held and a
+//!   miss is counted); it runs as fast as the fleet can.
+//! - **realtime**: tick k is published at wall time k·T_c / rate; the simulator integrates at
+//!   `deadline_fraction` of the period with the newest torque it holds for each robot (a torque
+//!   for tick k that is not there yet counts as a miss and the previous one is held).
+//!
+//! The hot loop runs on its own OS thread with blocking channel waits, which have microsecond
+//! resolution (Tokio timers have a millisecond granularity, too coarse for a 1 kHz plant).
+
+use crate::output;
+use crate::plant::Plant;
+use crate::record::Recorder;
+use anyhow::{Context, Result, bail};
+use formation_bus::{Bus, BusArgs, CancellationToken, Publisher, SessionMode};
+use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::sim_to_agent::SensorSample;
+use formation_core::messages::state::{Mode, SimProgress, SimState};
+use formation_core::messages::{DecodeError, WireMessage, keys};
+use formation_core::scenario::Scenario;
+use hdrhistogram::Histogram;
+use nalgebra::Vector2;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Flags of the `simulator` process.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "simulator",
+    version,
+    about = "The plant of the formation fleet: integrates every arm with its true parameters, \
+             publishes each robot's measured state and applies the torques the agents send."
+)]
+pub struct Args {
+    /// Zenoh connection.
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Scenario file (the plant uses the robots' true parameters, initial state and timing).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Timing mode.
+    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+    pub mode: String,
+    /// Real-time rate: 1.0 is wall-clock speed, 5.0 five times faster (realtime mode).
+    #[arg(long, default_value_t = 1.0)]
+    pub rate: f64,
+    /// Lockstep: wall-clock deadline for the torques of one tick (ms).
+    #[arg(long, default_value_t = 2000.0)]
+    pub lockstep_deadline_ms: f64,
+    /// Realtime: fraction of the (scaled) control period after which the plant integrates.
+    #[arg(long, default_value_t = 0.8)]
+    pub deadline_fraction: f64,
+    /// How long to wait for every agent, the relay and the tender-service to be alive (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub wait_fleet_s: f64,
+    /// Output directory for trajectory.csv, metrics.json, figures and report.md.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_figures: bool,
+}
+
+impl Args {
+    fn mode(&self) -> Mode {
+        if self.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep }
+    }
+}
+
+/// Checks a torque sample: it decodes and the robot in it is the robot of its key.
+pub fn decode_torque(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<TorqueCommand, DecodeError> {
+    let cmd = TorqueCommand::decode(payload)?;
+    if keys::robot_of(prefix, key) != Some(cmd.robot) || cmd.robot > n {
+        return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", cmd.robot) });
+    }
+    if !cmd.b.is_finite() || cmd.b < 0.0 {
+        return Err(DecodeError::Range { field: "b", reason: format!("{}", cmd.b) });
+    }
+    Ok(cmd)
+}
+
+/// Runs the plant process until the horizon (then writes the outputs) or a shutdown.
+pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
+    let text =
+        std::fs::read_to_string(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
+    let s = Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", args.scenario.display()))?;
+    if !(args.rate.is_finite() && args.rate > 0.0) {
+        bail!("--rate {}: must be a positive number", args.rate);
+    }
+    if !(args.deadline_fraction > 0.0 && args.deadline_fraction <= 1.0) {
+        bail!("--deadline-fraction {}: must lie in (0, 1]", args.deadline_fraction);
+    }
+    if !(args.lockstep_deadline_ms.is_finite() && args.lockstep_deadline_ms > 0.0) {
+        bail!("--lockstep-deadline-ms {}: must be positive", args.lockstep_deadline_ms);
+    }
+    let mode = args.mode();
+    let n = s.len();
+    let bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    let p = bus.prefix().to_string();
+    let mut sensors = Vec::with_capacity(n);
+    for i in 1..=n {
+        sensors.push(bus.publisher(&keys::sensor(&p, i), Some(SensorSample::SCHEMA)).await?);
+    }
+    let progress = bus.publisher(&keys::sim_progress(&p), None).await?;
+
+    let dropped = Arc::new(AtomicU64::new(0));
+    let (tx, rx) = std::sync::mpsc::channel::<(TorqueCommand, Instant)>();
+    let (pfx, drop_count) = (p.clone(), dropped.clone());
+    let _torques = bus
+        .subscribe(&keys::all_torques(&p), move |sample| match decode_torque(&pfx, &sample.key, &sample.payload, n) {
+            Ok(cmd) => {
+                let _ = tx.send((cmd, Instant::now()));
+            }
+            Err(e) => {
+                let c = drop_count.fetch_add(1, Ordering::Relaxed);
+                if c < 10 || c.is_power_of_two() {
+                    tracing::warn!(key = %sample.key, err = %e, dropped = c + 1, "dropped malformed torque");
+                }
+            }
+        })
+        .await?;
+
+    let state = Arc::new(Mutex::new(SimState {
+        scenario: s.name.clone(),
+        t: 0.0,
+        tick: 0,
+        ticks: s.sim.ticks as u64,
+        mode,
+        rate: (mode == Mode::Realtime).then_some(args.rate),
+        robots: n,
+        deadline_misses: 0,
+        missing_torques: 0,
+        dropped_torques: 0,
+        done: false,
+    }));
+    let (_q, mut queries) = bus.queryable(&keys::sim_state(&p)).await?;
+    let (st, dr) = (state.clone(), dropped.clone());
+    tokio::spawn(async move {
+        while let Some(q) = queries.recv().await {
+            let mut snapshot = st.lock().map(|g| g.clone()).ok();
+            if let Some(sn) = snapshot.as_mut() {
+                sn.dropped_torques = dr.load(Ordering::Relaxed);
+            }
+            let r = match snapshot {
+                Some(sn) => q.reply_json(&sn).await,
+                None => q.reply_error("state unavailable").await,
+            };
+            if let Err(e) = r {
+                tracing::warn!(err = %e, "replying to a sim/state query");
+            }
+        }
+    });
+    let _token = bus.token(&keys::alive(&p, keys::role::SIMULATOR, 0)).await?;
+    let mut need: Vec<String> = (1..=n).map(|i| keys::alive(&p, keys::role::AGENT, i)).collect();
+    need.push(keys::alive(&p, keys::role::CHAOS, 0));
+    need.push(keys::alive(&p, keys::role::TENDER, 0));
+    tracing::info!(robots = n, mode = mode.as_str(), "waiting for the fleet");
+    bus.wait_alive(&need, Duration::from_secs_f64(args.wait_fleet_s), &shutdown)
+        .await
+        .context("waiting for the fleet")?;
+    tracing::info!(ticks = s.sim.ticks, horizon_s = s.sim.horizon, "fleet alive: running");
+
+    let timing = Timing {
+        mode,
+        rate: args.rate,
+        lockstep_deadline: Duration::from_secs_f64(args.lockstep_deadline_ms * 1e-3),
+        deadline_fraction: args.deadline_fraction,
+    };
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let (s2, st2, sd) = (s.clone(), state.clone(), shutdown.clone());
+    std::thread::Builder::new()
+        .name("plant".into())
+        .spawn(move || {
+            let r = run_loop(&s2, &timing, &sensors, &progress, &rx, &st2, &sd);
+            let _ = done_tx.send(r);
+        })
+        .context("starting the plant thread")?;
+    let out = done_rx.await.context("the plant thread ended without a result")??;
+
+    let mut metrics = serde_json::to_value(out.rec.metrics(&s))?;
+    metrics["fleet"] = serde_json::json!({
+        "mode": mode.as_str(),
+        "rate": (mode == Mode::Realtime).then_some(args.rate),
+        "deadline_misses": out.misses,
+        "missing_torques": out.missing,
+        "late_torques": out.late,
+        "dropped_torques": dropped.load(Ordering::Relaxed),
+        "sensor_to_torque_latency_us": {
+            "samples": out.latency.len(),
+            "p50": out.latency.value_at_quantile(0.5),
+            "p99": out.latency.value_at_quantile(0.99),
+            "max": out.latency.max(),
+        },
+        "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
+    });
+    tracing::info!(
+        formation_error_final = out.rec.formation_error_final,
+        misses = out.misses,
+        p50_us = out.latency.value_at_quantile(0.5),
+        p99_us = out.latency.value_at_quantile(0.99),
+        wall_s = out.rec.wall_time_s,
+        "horizon reached"
+    );
+    if let Some(dir) = &args.out {
+        output::write_run(dir, &s, &out.rec, &metrics, !args.no_figures)?;
+        tracing::info!(out = %dir.display(), "outputs written");
+    }
+    bus.close().await;
+    Ok(())
+}
+
+struct Timing {
+    mode: Mode,
+    rate: f64,
+    lockstep_deadline: Duration,
+    deadline_fraction: f64,
+}
+
+struct LoopOut {
+    rec: crate::Recording,
+    misses: u64,
+    missing: u64,
+    late: u64,
+    latency: Histogram<u64>,
+}
+
+fn run_loop(
+    s: &Scenario,
+    timing: &Timing,
+    sensors: &[Publisher],
+    progress: &Publisher,
+    rx: &Receiver<(TorqueCommand, Instant)>,
+    state: &Mutex<SimState>,
+    shutdown: &CancellationToken,
+) -> Result<LoopOut> {
+    let n = s.len();
+    let period = s.sim.control_period;
+    let wall_period = Duration::from_secs_f64(period / timing.rate);
+    let mut plant = Plant::new(s);
+    let mut rec = Recorder::new(s, true);
+    let mut tau = vec![Vector2::zeros(); n];
+    let mut applied = vec![Vector2::zeros(); n];
+    let mut held_tick: Vec<Option<u64>> = vec![None; n];
+    let mut fresh = vec![false; n];
+    let mut b = vec![0.0; n];
+    let mut b_sched = vec![0.0; n];
+    let mut theta_norm: Vec<f64> = s.robots.iter().map(|r| r.theta_hat0.norm()).collect();
+    let mut latency = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("latency histogram")?;
+    let (mut misses, mut missing, mut late) = (0u64, 0u64, 0u64);
+    let mut progress_seq = 0u64;
+    let mut last_progress = Instant::now();
+    let start = Instant::now();
+    let ticks = s.sim.ticks as u64;
+    for k in 0..=ticks {
+        if shutdown.is_cancelled() {
+            bail!("stopped at tick {k} of {ticks} (shutdown)");
+        }
+        let t = k as f64 * period;
+        if timing.mode == Mode::Realtime {
+            let at = start + wall_period.mul_f64(k as f64);
+            let now = Instant::now();
+            if at > now {
+                std::thread::sleep(at - now);
+            }
+        }
+        for (i, publisher) in sensors.iter().enumerate() {
+            let a = &plant.arms[i];
+            let msg = SensorSample { robot: i + 1, tick: k, seq: k, t, q: a.q, dq: a.dq };
+            publisher.put_blocking(msg.encode())?;
+        }
+        let sent = Instant::now();
+        let deadline = match timing.mode {
+            Mode::Lockstep => sent + timing.lockstep_deadline,
+            Mode::Realtime => start + wall_period.mul_f64(k as f64 + timing.deadline_fraction),
+        };
+        fresh.iter_mut().for_each(|f| *f = false);
+        let mut got = 0;
+        while got < n {
+            let now = Instant::now();
+            if now >= deadline {
+                break;
+            }
+            match rx.recv_timeout(deadline - now) {
+                Ok((cmd, at)) => {
+                    let i = cmd.robot - 1;
+                    if cmd.tick == k && !fresh[i] {
+                        fresh[i] = true;
+                        got += 1;
+                        latency.saturating_record((at - sent).as_micros().max(1) as u64);
+                    } else if cmd.tick < k {
+                        late += 1;
+                    }
+                    // Newest torque wins; never go back to an older one.
+                    if cmd.tick <= k && held_tick[i].is_none_or(|h| cmd.tick > h) {
+                        held_tick[i] = Some(cmd.tick);
+                        tau[i] = cmd.tau;
+                        b[i] = cmd.b;
+                        theta_norm[i] = cmd.theta_hat_norm;
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => break,
+                Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
+            }
+        }
+        if got < n {
+            misses += 1;
+            missing += (n - got) as u64;
+            if timing.mode == Mode::Lockstep || misses <= 10 || misses.is_power_of_two() {
+                let who: Vec<usize> = (0..n).filter(|&i| !fresh[i]).map(|i| i + 1).collect();
+                tracing::warn!(tick = k, missing = ?who, misses, "torques missing at the deadline: holding the previous ones");
+            }
+        }
+        let j = s.reference_at(t, &mut b_sched);
+        if k == ticks {
+            rec.observe(k as usize, &plant.arms, None, |i| theta_norm[i], &b, &j);
+            break;
+        }
+        for i in 0..n {
+            applied[i] = plant.applied(&tau[i]);
+        }
+        rec.observe(k as usize, &plant.arms, Some(&applied), |i| theta_norm[i], &b, &j);
+        for (i, a) in applied.iter().enumerate() {
+            plant.advance_arm(i, a, period);
+        }
+        if let Ok(mut st) = state.lock() {
+            st.t = t;
+            st.tick = k;
+            st.deadline_misses = misses;
+            st.missing_torques = missing;
+        }
+        if last_progress.elapsed() >= Duration::from_millis(100) {
+            last_progress = Instant::now();
+            progress_seq += 1;
+            let msg = SimProgress { tick: k, t_s: t, horizon_s: s.sim.horizon, done: false, seq: progress_seq };
+            progress.put_json_blocking(&msg)?;
+        }
+    }
+    let rec = rec.finish(plant.steps, start.elapsed().as_secs_f64());
+    if let Ok(mut st) = state.lock() {
+        st.t = s.sim.horizon;
+        st.tick = ticks;
+        st.done = true;
+    }
+    progress_seq += 1;
+    progress.put_json_blocking(&SimProgress {
+        tick: ticks,
+        t_s: s.sim.horizon,
+        horizon_s: s.sim.horizon,
+        done: true,
+        seq: progress_seq,
+    })?;
+    Ok(LoopOut { rec, misses, missing, late, latency })
+}

@@ -1,0 +1,124 @@
+//! The tender-service process: owns B(t) and J(t) of the scenario, publishes the schedule
+//! (with the signal's definition, so agents evaluate J, J̇, J̈ at their own tick), answers state
+//! queries and accepts or refuses awards at runtime. It follows sim time through the
+//! simulator's progress messages, to refuse awards that would start in the past.
+
+use crate::book::TenderBook;
+use anyhow::{Context, Result, bail};
+use formation_bus::{Bus, BusArgs, CancellationToken, SessionMode};
+use formation_core::messages::codec::decode_json;
+use formation_core::messages::keys;
+use formation_core::messages::state::SimProgress;
+use formation_core::messages::tender::{AwardReply, AwardRequest};
+use formation_core::scenario::Scenario;
+use std::path::PathBuf;
+
+/// Flags of the `tender-service` process.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "tender-service",
+    version,
+    about = "Owns the tender matrix B(t) and the tracking signal J(t): publishes the schedule and \
+             accepts (or refuses, with the reason) new awards at runtime."
+)]
+pub struct Args {
+    /// Zenoh connection.
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Scenario file (the service uses [tracking], the robot count and the horizon).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// An award must start at least this long after the current sim time (s).
+    #[arg(long, default_value_t = 0.05)]
+    pub min_lead_s: f64,
+}
+
+enum Input {
+    Time(f64),
+    Award(formation_bus::QueryRequest),
+    State(formation_bus::QueryRequest),
+}
+
+/// Runs the service until shutdown.
+pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
+    let text =
+        std::fs::read_to_string(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
+    let s = Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", args.scenario.display()))?;
+    if !(args.min_lead_s.is_finite() && args.min_lead_s >= 0.0) {
+        bail!("--min-lead-s {}: must be a non-negative number", args.min_lead_s);
+    }
+    let mut book = TenderBook::new(s.len(), s.sim.horizon, s.file.tracking.clone(), args.min_lead_s);
+    let bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    let p = bus.prefix().to_string();
+    let schedule = bus.publisher(&keys::tender_schedule(&p), None).await?;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Input>();
+    let t2 = tx.clone();
+    let _progress = bus
+        .subscribe(&keys::sim_progress(&p), move |sample| match decode_json::<SimProgress>(&sample.payload) {
+            Ok(m) => {
+                let _ = t2.send(Input::Time(m.t_s));
+            }
+            Err(e) => tracing::warn!(key = %sample.key, err = %e, "dropped malformed progress message"),
+        })
+        .await?;
+    let (_aq, mut awards) = bus.queryable(&keys::tender_award(&p)).await?;
+    let (_sq, mut states) = bus.queryable(&keys::tender_state(&p)).await?;
+    let (ta, ts) = (tx.clone(), tx);
+    tokio::spawn(async move {
+        while let Some(q) = awards.recv().await {
+            let _ = ta.send(Input::Award(q));
+        }
+    });
+    tokio::spawn(async move {
+        while let Some(q) = states.recv().await {
+            let _ = ts.send(Input::State(q));
+        }
+    });
+    let _token = bus.token(&keys::alive(&p, keys::role::TENDER, 0)).await?;
+    tracing::info!(tracking = s.tracking.is_some(), "tender-service ready");
+    loop {
+        let input = tokio::select! {
+            _ = shutdown.cancelled() => break,
+            i = rx.recv() => match i { Some(i) => i, None => break },
+        };
+        match input {
+            Input::Time(t) => book.observe_time(t),
+            Input::State(q) => {
+                if let Err(e) = q.reply_json(&book.state()).await {
+                    tracing::warn!(err = %e, "replying to a tender/state query");
+                }
+            }
+            Input::Award(q) => {
+                let parsed = q
+                    .payload()
+                    .ok_or_else(|| {
+                        "the award query carries no payload: send JSON {\"robots\": [..], \"from_s\": ..}".to_string()
+                    })
+                    .and_then(|b| decode_json::<AwardRequest>(&b).map_err(|e| format!("malformed award: {e}")));
+                let outcome = parsed.and_then(|req| book.award(&req).map(|()| req));
+                match outcome {
+                    Ok(req) => {
+                        tracing::info!(robots = ?req.robots, from_s = req.from_s, until_s = ?req.until_s, version = book.version(), "award accepted");
+                        let st = book.state();
+                        if let Err(e) = schedule.put_json(&st).await {
+                            tracing::warn!(err = %e, "publishing the new schedule");
+                        }
+                        let reply = AwardReply {
+                            accepted: true,
+                            reason: None,
+                            version: book.version(),
+                            tenders: book.tenders(),
+                        };
+                        let _ = q.reply_json(&reply).await;
+                    }
+                    Err(reason) => {
+                        tracing::warn!(%reason, "award refused");
+                        let _ = q.reply_error(&reason).await;
+                    }
+                }
+            }
+        }
+    }
+    bus.close().await;
+    Ok(())
+}
