@@ -25,7 +25,6 @@ use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::scenario::{Scenario, Tracking, validate_tracking};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -87,56 +86,10 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     }
     let id = args.id;
     let mode = if args.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep };
-    let bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    bus.set_express(false);
     let p = bus.prefix().to_string();
     let atomics = Arc::new(Atomics::default());
-    let (tx, rx) = std::sync::mpsc::channel::<Event>();
-
-    let _sensor = subscribe(&bus, &keys::sensor(&p, id), tx.clone(), atomics.clone(), move |b| {
-        let m = SensorSample::decode(b)?;
-        if m.robot != id {
-            return Err(DecodeError::Range { field: "robot", reason: format!("{} on robot {id}'s key", m.robot) });
-        }
-        Ok(Event::Sensor(m))
-    })
-    .await?;
-    let _inbox = subscribe(&bus, &keys::inbox(&p, id), tx.clone(), atomics.clone(), move |b| {
-        let f = Forwarded::decode(b)?;
-        if f.to != id || f.from > n {
-            return Err(DecodeError::Range {
-                field: "to/from",
-                reason: format!("{} -> {} on robot {id}'s inbox", f.from, f.to),
-            });
-        }
-        Ok(Event::Inbox(f))
-    })
-    .await?;
-    let _table = subscribe(&bus, &keys::agent_topology(&p, id), tx.clone(), atomics.clone(), move |b| {
-        let t: InNeighbours = decode_json(b)?;
-        t.validate(n)?;
-        if t.robot != id {
-            return Err(DecodeError::Range { field: "robot", reason: format!("table for {}", t.robot) });
-        }
-        Ok(Event::Table(t))
-    })
-    .await?;
-    let _schedule = subscribe(&bus, &keys::tender_schedule(&p), tx.clone(), atomics.clone(), |b| {
-        Ok(Event::Schedule(Box::new(decode_json::<TenderState>(b)?)))
-    })
-    .await?;
-
-    let wait = Duration::from_secs_f64(args.wait_s);
-    bus.wait_alive(&[keys::alive(&p, keys::role::CHAOS, 0), keys::alive(&p, keys::role::TENDER, 0)], wait, &shutdown)
-        .await
-        .context("waiting for the relay and the tender-service")?;
-    let tables: Vec<InNeighbours> = bus.get_json(&keys::chaos_topology(&p, id), wait, &shutdown).await?;
-    for t in tables {
-        t.validate(n).context("topology table from the relay")?;
-        let _ = tx.send(Event::Table(t));
-    }
-    let tender: TenderState = bus.get_json(&keys::tender_state(&p), wait, &shutdown).await?;
-    let _ = tx.send(Event::Schedule(Box::new(tender)));
-
     let torque = bus.publisher(&keys::torque(&p, id), Some(TorqueCommand::SCHEMA)).await?;
     let shared = bus.publisher(&keys::shared(&p, id), Some(SharedData::SCHEMA)).await?;
     let robot = &s.robots[id - 1];
@@ -157,6 +110,64 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         neighbors: Vec::new(),
         counters: Counters::default(),
     }));
+    let ctl = AgentController::new(robot.h, robot.gains, s.protocol, robot.theta_hat0);
+    let cfg = LoopConfig {
+        id,
+        n,
+        mode,
+        period: s.sim.control_period,
+        ticks: s.sim.ticks as u64,
+        horizon: s.sim.horizon,
+        wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3),
+        timeout_s: args.neighbour_timeout_s,
+    };
+    let core = Arc::new(Mutex::new(Loop::new(cfg, ctl, torque, shared, snapshot.clone())));
+
+    let _sensor = subscribe(&bus, &keys::sensor(&p, id), core.clone(), atomics.clone(), move |b| {
+        let m = SensorSample::decode(b)?;
+        if m.robot != id {
+            return Err(DecodeError::Range { field: "robot", reason: format!("{} on robot {id}'s key", m.robot) });
+        }
+        Ok(Event::Sensor(m))
+    })
+    .await?;
+    let _inbox = subscribe(&bus, &keys::inbox(&p, id), core.clone(), atomics.clone(), move |b| {
+        let f = Forwarded::decode(b)?;
+        if f.to != id || f.from > n {
+            return Err(DecodeError::Range {
+                field: "to/from",
+                reason: format!("{} -> {} on robot {id}'s inbox", f.from, f.to),
+            });
+        }
+        Ok(Event::Inbox(f))
+    })
+    .await?;
+    let _table = subscribe(&bus, &keys::agent_topology(&p, id), core.clone(), atomics.clone(), move |b| {
+        let t: InNeighbours = decode_json(b)?;
+        t.validate(n)?;
+        if t.robot != id {
+            return Err(DecodeError::Range { field: "robot", reason: format!("table for {}", t.robot) });
+        }
+        Ok(Event::Table(t))
+    })
+    .await?;
+    let _schedule = subscribe(&bus, &keys::tender_schedule(&p), core.clone(), atomics.clone(), |b| {
+        Ok(Event::Schedule(Box::new(decode_json::<TenderState>(b)?)))
+    })
+    .await?;
+
+    let wait = Duration::from_secs_f64(args.wait_s);
+    bus.wait_alive(&[keys::alive(&p, keys::role::CHAOS, 0), keys::alive(&p, keys::role::TENDER, 0)], wait, &shutdown)
+        .await
+        .context("waiting for the relay and the tender-service")?;
+    let tables: Vec<InNeighbours> = bus.get_json(&keys::chaos_topology(&p, id), wait, &shutdown).await?;
+    for t in tables {
+        t.validate(n).context("topology table from the relay")?;
+        lock(&core).on_event(Event::Table(t));
+    }
+    let tender: TenderState = bus.get_json(&keys::tender_state(&p), wait, &shutdown).await?;
+    lock(&core).on_event(Event::Schedule(Box::new(tender)));
+
     let (_q, mut queries) = bus.queryable(&keys::agent_state(&p, id)).await?;
     let (snap, at) = (snapshot.clone(), atomics.clone());
     tokio::spawn(async move {
@@ -178,49 +189,40 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let _token = bus.token(&keys::alive(&p, keys::role::AGENT, id)).await?;
     tracing::info!(robot = id, mode = mode.as_str(), "agent ready");
 
-    let ctl = AgentController::new(robot.h, robot.gains, s.protocol, robot.theta_hat0);
-    let cfg = LoopConfig {
-        id,
-        n,
-        mode,
-        period: s.sim.control_period,
-        ticks: s.sim.ticks as u64,
-        horizon: s.sim.horizon,
-        wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3),
-        timeout_s: args.neighbour_timeout_s,
-    };
-    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
-    let sd = shutdown.clone();
-    std::thread::Builder::new()
-        .name(format!("agent-{id}"))
-        .spawn(move || {
-            let r = Loop::new(cfg, ctl).run(&rx, &torque, &shared, &snapshot, &sd);
-            let _ = done_tx.send(r);
-        })
-        .context("starting the control thread")?;
-    let r = done_rx.await.context("the control thread ended without a result")?;
+    // The control law runs inside the Zenoh callbacks (lowest latency: no thread hop); this
+    // watchdog only releases a lockstep tick whose neighbour data did not come in time.
+    // 10 ms is fine-grained enough against a deadline of seconds, and keeps eight agents from
+    // waking a 2-core machine thousands of times a second.
+    let mut watchdog = tokio::time::interval(Duration::from_millis(10));
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = watchdog.tick() => lock(&core).drive(Instant::now()),
+        }
+    }
     bus.close().await;
-    r
+    Ok(())
+}
+
+fn lock(core: &Mutex<Loop>) -> std::sync::MutexGuard<'_, Loop> {
+    // A panic inside the law would poison the lock; the state is still consistent enough to
+    // keep serving (and the panic was logged), so recover the guard.
+    core.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 async fn subscribe<F>(
     bus: &Bus,
     key: &str,
-    tx: Sender<Event>,
+    core: Arc<Mutex<Loop>>,
     at: Arc<Atomics>,
     decode: F,
 ) -> Result<formation_bus::WatchedSub>
 where
     F: Fn(&[u8]) -> Result<Event, DecodeError> + Send + Sync + 'static,
 {
-    let tx = Mutex::new(tx);
     Ok(bus
         .subscribe(key, move |sample| match decode(&sample.payload) {
-            Ok(ev) => {
-                if let Ok(tx) = tx.lock() {
-                    let _ = tx.send(ev);
-                }
-            }
+            Ok(ev) => lock(&core).on_event(ev),
             Err(e) => {
                 let c = at.dropped_malformed.fetch_add(1, Ordering::Relaxed);
                 if c < 10 || c.is_power_of_two() {
@@ -242,6 +244,7 @@ struct LoopConfig {
     timeout_s: f64,
 }
 
+/// The agent's whole state, driven by events (each under the one lock).
 struct Loop {
     cfg: LoopConfig,
     ctl: AgentController,
@@ -251,12 +254,24 @@ struct Loop {
     last_tick: Option<u64>,
     counters: Counters,
     torque_seq: u64,
-    pending: std::collections::VecDeque<SensorSample>,
+    /// Sensor samples not yet answered, with their arrival time (lockstep may wait) and
+    /// whether their shared data went out.
+    pending: std::collections::VecDeque<(SensorSample, Instant, bool)>,
     used: Vec<(f64, NeighbourData)>,
+    torque: Publisher,
+    shared: Publisher,
+    snapshot: Arc<Mutex<AgentState>>,
+    publish_errors: u64,
 }
 
 impl Loop {
-    fn new(cfg: LoopConfig, ctl: AgentController) -> Self {
+    fn new(
+        cfg: LoopConfig,
+        ctl: AgentController,
+        torque: Publisher,
+        shared: Publisher,
+        snapshot: Arc<Mutex<AgentState>>,
+    ) -> Self {
         let n = cfg.n;
         Self {
             cfg,
@@ -269,12 +284,23 @@ impl Loop {
             torque_seq: 0,
             pending: Default::default(),
             used: Vec::with_capacity(n),
+            torque,
+            shared,
+            snapshot,
+            publish_errors: 0,
         }
     }
 
-    fn handle(&mut self, ev: Event) {
+    fn on_event(&mut self, ev: Event) {
         match ev {
-            Event::Sensor(m) => self.pending.push_back(m),
+            Event::Sensor(m) => {
+                let newest = self.pending.back().map(|(p, _, _)| p.tick).or(self.last_tick);
+                if newest.is_some_and(|k| m.tick <= k) || m.tick > self.cfg.ticks {
+                    self.counters.stale += 1;
+                    return;
+                }
+                self.pending.push_back((m, Instant::now(), false));
+            }
             Event::Inbox(f) => match self.nb.accept(&f) {
                 Accept::Ok => self.counters.received += 1,
                 Accept::Duplicate => self.counters.duplicates += 1,
@@ -286,6 +312,75 @@ impl Loop {
                 }
             }
             Event::Schedule(st) => self.set_schedule(*st),
+        }
+        self.drive(Instant::now());
+    }
+
+    fn publish(&mut self, shared: bool, bytes: Vec<u8>) {
+        let r = if shared { self.shared.put_blocking(bytes) } else { self.torque.put_blocking(bytes) };
+        if let Err(e) = r {
+            self.publish_errors += 1;
+            if self.publish_errors < 10 || self.publish_errors.is_power_of_two() {
+                tracing::warn!(err = %e, errors = self.publish_errors, "publishing failed");
+            }
+        }
+    }
+
+    /// Answers every pending sensor sample whose information pattern is satisfied (lockstep:
+    /// neighbours' data of tick k-1 held, or the wait deadline passed; realtime: at once).
+    fn drive(&mut self, now: Instant) {
+        while let Some(&(m, arrived, shared_sent)) = self.pending.front() {
+            // Tick 0 needs the neighbours' tick-0 data, so its shared data goes out before the
+            // wait; later ticks use tick k-1 data, so their shared data goes out right after the
+            // torque, off the simulator's critical path. Either way it leaves once every earlier
+            // tick is answered, so s̄ is up to date.
+            if !shared_sent && m.tick == 0 {
+                self.send_shared(&m);
+                if let Some(front) = self.pending.front_mut() {
+                    front.2 = true;
+                }
+            }
+            let target = match self.cfg.mode {
+                Mode::Lockstep => Some(m.tick.saturating_sub(1)),
+                Mode::Realtime => None,
+            };
+            let t = m.tick as f64 * self.cfg.period;
+            if let Some(tg) = target
+                && m.tick < self.cfg.ticks
+                && !self.ready(tg, t)
+            {
+                if now < arrived + self.cfg.wait {
+                    return;
+                }
+                tracing::warn!(
+                    robot = self.cfg.id,
+                    tick = m.tick,
+                    "neighbour data of the previous tick missing at the deadline"
+                );
+            }
+            self.pending.pop_front();
+            self.last_tick = Some(m.tick);
+            // s̄ of tick k is the integral up to t_k: share it before the step advances it.
+            let own = self.ctl.share(&Measurement { q: m.q, dq: m.dq }, &self.reference(t));
+            self.tick(m, target);
+            if !shared_sent && m.tick != 0 {
+                let msg = SharedData { robot: self.cfg.id, tick: m.tick, seq: m.tick, data: own };
+                self.publish(true, msg.encode());
+            }
+        }
+    }
+
+    fn send_shared(&mut self, m: &SensorSample) {
+        let t = m.tick as f64 * self.cfg.period;
+        let own = self.ctl.share(&Measurement { q: m.q, dq: m.dq }, &self.reference(t));
+        let msg = SharedData { robot: self.cfg.id, tick: m.tick, seq: m.tick, data: own };
+        self.publish(true, msg.encode());
+    }
+
+    fn ready(&self, target: u64, t: f64) -> bool {
+        match self.nb.table_at(t) {
+            None => false,
+            Some(table) => table.edges.iter().all(|e| self.nb.newest(e.from, None).is_some_and(|h| h.tick >= target)),
         }
     }
 
@@ -319,51 +414,12 @@ impl Loop {
         }
     }
 
-    fn run(
-        mut self,
-        rx: &Receiver<Event>,
-        torque: &Publisher,
-        shared: &Publisher,
-        snapshot: &Mutex<AgentState>,
-        shutdown: &CancellationToken,
-    ) -> Result<()> {
-        loop {
-            if shutdown.is_cancelled() {
-                return Ok(());
-            }
-            let Some(m) = self.pending.pop_front() else {
-                match rx.recv_timeout(Duration::from_millis(100)) {
-                    Ok(ev) => self.handle(ev),
-                    Err(RecvTimeoutError::Timeout) => {}
-                    Err(RecvTimeoutError::Disconnected) => bail!("input channel closed"),
-                }
-                continue;
-            };
-            if self.last_tick.is_some_and(|k| m.tick <= k) || m.tick > self.cfg.ticks {
-                self.counters.stale += 1;
-                continue;
-            }
-            self.last_tick = Some(m.tick);
-            self.tick(m, rx, torque, shared, snapshot, shutdown)?;
-        }
-    }
-
-    fn tick(
-        &mut self,
-        m: SensorSample,
-        rx: &Receiver<Event>,
-        torque: &Publisher,
-        shared: &Publisher,
-        snapshot: &Mutex<AgentState>,
-        shutdown: &CancellationToken,
-    ) -> Result<()> {
+    fn tick(&mut self, m: SensorSample, target: Option<u64>) {
         let k = m.tick;
         // The same t_k as the in-process run (not the float in the message).
         let t = k as f64 * self.cfg.period;
         let meas = Measurement { q: m.q, dq: m.dq };
         let r = self.reference(t);
-        let own = self.ctl.share(&meas, &r);
-        shared.put_blocking(SharedData { robot: self.cfg.id, tick: k, seq: k, data: own }.encode())?;
         if k == self.cfg.ticks {
             let msg = TorqueCommand {
                 robot: self.cfg.id,
@@ -373,15 +429,8 @@ impl Loop {
                 theta_hat_norm: self.ctl.theta_hat.norm(),
                 b: r.b,
             };
-            torque.put_blocking(msg.encode())?;
-            return Ok(());
-        }
-        let target = match self.cfg.mode {
-            Mode::Lockstep => Some(k.saturating_sub(1)),
-            Mode::Realtime => None,
-        };
-        if let Some(target) = target {
-            self.wait_for(target, t, rx, shutdown);
+            self.publish(false, msg.encode());
+            return;
         }
         self.used.clear();
         let mut late = false;
@@ -415,13 +464,14 @@ impl Loop {
             theta_hat_norm: self.ctl.theta_hat.norm(),
             b: r.b,
         };
-        torque.put_blocking(msg.encode())?;
-        if let Ok(mut st) = snapshot.lock() {
+        self.publish(false, msg.encode());
+        let own_s = self.ctl.s_bar;
+        if let Ok(mut st) = self.snapshot.lock() {
             st.t = t;
             st.tick = k;
             st.q = m.q.into();
             st.dq = m.dq.into();
-            st.s = own.s_bar.into();
+            st.s = own_s.into();
             st.epsilon = out.epsilon.into();
             st.xi = out.xi.into();
             st.theta_hat.copy_from_slice(self.ctl.theta_hat.as_slice());
@@ -443,38 +493,6 @@ impl Loop {
                         received: self.nb.received(e.from),
                     });
                 }
-            }
-        }
-        Ok(())
-    }
-
-    /// Lockstep: handle events until every in-neighbour's data of tick `target` is held, or
-    /// the wait deadline passes.
-    fn wait_for(&mut self, target: u64, t: f64, rx: &Receiver<Event>, shutdown: &CancellationToken) {
-        let deadline = Instant::now() + self.cfg.wait;
-        loop {
-            let ready = match self.nb.table_at(t) {
-                None => false,
-                Some(table) => {
-                    table.edges.iter().all(|e| self.nb.newest(e.from, None).is_some_and(|h| h.tick >= target))
-                }
-            };
-            if ready || shutdown.is_cancelled() {
-                return;
-            }
-            let now = Instant::now();
-            if now >= deadline {
-                tracing::warn!(
-                    robot = self.cfg.id,
-                    tick = target + 1,
-                    "neighbour data of the previous tick missing at the deadline"
-                );
-                return;
-            }
-            match rx.recv_timeout(deadline - now) {
-                Ok(Event::Sensor(m)) => self.pending.push_back(m),
-                Ok(ev) => self.handle(ev),
-                Err(_) => return,
             }
         }
     }

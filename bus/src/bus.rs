@@ -64,8 +64,17 @@ pub struct Incoming {
     pub put: bool,
 }
 
-/// A declared publisher (express, blocking congestion control: fleet traffic is never
-/// dropped by Zenoh itself; chaos decides what is lost).
+/// `FLEET_EXPRESS=1` / `=0` forces express publishers on or off, whatever the process asked.
+fn express_override() -> Option<bool> {
+    match std::env::var("FLEET_EXPRESS").ok()?.as_str() {
+        "1" | "true" => Some(true),
+        "0" | "false" => Some(false),
+        _ => None,
+    }
+}
+
+/// A declared publisher (blocking congestion control: fleet traffic is never dropped by Zenoh
+/// itself; the chaos proxy decides what is lost).
 pub struct Publisher {
     inner: zenoh::pubsub::Publisher<'static>,
     key: String,
@@ -170,6 +179,7 @@ pub type Replies = Vec<Reply>;
 pub struct Bus {
     session: zenoh::Session,
     prefix: String,
+    express: bool,
 }
 
 impl Bus {
@@ -199,6 +209,7 @@ impl Bus {
         }
         if args.zenoh_config.is_none() {
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
+
             if mode == SessionMode::Client && args.connect.is_empty() {
                 return Err(BusError::Config(
                     "a client needs --connect tcp/HOST:PORT (or --zenoh-config): multicast scouting is off".into(),
@@ -211,7 +222,16 @@ impl Bus {
             listen: args.listen.clone(),
             reason: e.to_string(),
         })?;
-        Ok(Self { session, prefix: args.prefix.clone() })
+        Ok(Self { session, prefix: args.prefix.clone(), express: false })
+    }
+
+    /// Chooses "express" publishers (never batched: lowest latency) or batched ones (highest
+    /// throughput) for the publishers declared from now on. Measured on this 2-core machine
+    /// (BENCHMARKS.md): an express put costs ~40 µs against ~2 µs queued for batching, and
+    /// batching took the lockstep fleet from 525 to 860 ticks/s, while real-time mode needs the
+    /// lower latency. `FLEET_EXPRESS` overrides the choice.
+    pub fn set_express(&mut self, express: bool) {
+        self.express = express_override().unwrap_or(express);
     }
 
     /// The key prefix of this fleet.
@@ -230,7 +250,7 @@ impl Bus {
             .declare_publisher(key.to_string())
             .encoding(encoding)
             .congestion_control(CongestionControl::Block)
-            .express(true)
+            .express(self.express)
             .await
             .map_err(|e| op("declare publisher", key, e))?;
         Ok(Publisher { inner, key: key.into() })

@@ -18,7 +18,6 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 /// Flags of the `chaos` process (the relay).
 #[derive(Debug, clap::Parser)]
@@ -62,7 +61,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let mode = if args.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep };
     let n = s.len();
     let timeline = Arc::new(Timeline::new(&s));
-    let bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    bus.set_express(false);
     let p = bus.prefix().to_string();
     let mut inbox = Vec::with_capacity(n);
     for i in 1..=n {
@@ -83,14 +83,21 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         links: BTreeMap::new(),
     }));
 
-    let (tx, rx) = std::sync::mpsc::channel::<SharedData>();
-    let (pfx, bad) = (p.clone(), malformed.clone());
-    let tx = Mutex::new(tx);
+    // Forwarding runs inside the Zenoh callback: no thread hop on the agents' critical path.
+    let forwarder = Arc::new(Mutex::new(Forwarder {
+        inbox,
+        timeline: timeline.clone(),
+        mode,
+        period: s.sim.control_period,
+        link_seq: BTreeMap::new(),
+        errors: 0,
+    }));
+    let (pfx, bad, sh, fw) = (p.clone(), malformed.clone(), shared.clone(), forwarder.clone());
     let _sub = bus
         .subscribe(&keys::all_shared(&p), move |sample| match decode_shared(&pfx, &sample.key, &sample.payload, n) {
             Ok(m) => {
-                if let Ok(tx) = tx.lock() {
-                    let _ = tx.send(m);
+                if let Ok(mut f) = fw.lock() {
+                    f.forward(&m, &sh);
                 }
             }
             Err(e) => {
@@ -137,47 +144,34 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let _token = bus.token(&keys::alive(&p, keys::role::CHAOS, 0)).await?;
     tracing::info!(robots = n, graphs = timeline.phases.len(), mode = mode.as_str(), "relay ready");
 
-    let period = s.sim.control_period;
-    let sd = shutdown.clone();
-    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
-    std::thread::Builder::new()
-        .name("relay".into())
-        .spawn(move || {
-            let r = forward_loop(&rx, &inbox, &timeline, &shared, mode, period, &sd);
-            let _ = done_tx.send(r);
-        })
-        .context("starting the relay thread")?;
-    let r = done_rx.await.context("the relay thread ended without a result")?;
+    shutdown.cancelled().await;
+    drop(_sub);
     bus.close().await;
-    r
+    Ok(())
 }
 
-fn forward_loop(
-    rx: &std::sync::mpsc::Receiver<SharedData>,
-    inbox: &[formation_bus::Publisher],
-    timeline: &Timeline,
-    shared: &Mutex<Shared>,
+struct Forwarder {
+    inbox: Vec<formation_bus::Publisher>,
+    timeline: Arc<Timeline>,
     mode: Mode,
     period: f64,
-    shutdown: &CancellationToken,
-) -> Result<()> {
-    let mut link_seq: BTreeMap<(usize, usize), u64> = BTreeMap::new();
-    while !shutdown.is_cancelled() {
-        let m = match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(m) => m,
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => continue,
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
-        };
-        let consume_tick = match mode {
+    link_seq: BTreeMap<(usize, usize), u64>,
+    errors: u64,
+}
+
+impl Forwarder {
+    /// Forwards one robot's shared data to every robot that listens to it under the graph in
+    /// force at the consuming tick, and counts it per link.
+    fn forward(&mut self, m: &SharedData, shared: &Mutex<Shared>) {
+        let consume_tick = match self.mode {
             Mode::Lockstep => m.tick + 1,
             Mode::Realtime => m.tick,
         };
-        let t = consume_tick as f64 * period;
-        let k = timeline.index_at(t);
-        let phase = &timeline.phases[k];
+        let k = self.timeline.index_at(consume_tick as f64 * self.period);
+        let phase = &self.timeline.phases[k];
         let targets = &phase.out[m.robot - 1];
         for &(to, weight) in targets {
-            let seq = link_seq.entry((m.robot, to)).or_insert(0);
+            let seq = self.link_seq.entry((m.robot, to)).or_insert(0);
             *seq += 1;
             let f = Forwarded {
                 to,
@@ -189,10 +183,15 @@ fn forward_loop(
                 weight,
                 data: m.data,
             };
-            inbox[to - 1].put_blocking(f.encode())?;
+            if let Err(e) = self.inbox[to - 1].put_blocking(f.encode()) {
+                self.errors += 1;
+                if self.errors < 10 || self.errors.is_power_of_two() {
+                    tracing::warn!(err = %e, to, "forwarding failed");
+                }
+            }
         }
         if let Ok(mut g) = shared.lock() {
-            g.state.t = g.state.t.max(m.tick as f64 * period);
+            g.state.t = g.state.t.max(m.tick as f64 * self.period);
             g.state.topology_index = k;
             g.state.topology_version = phase.version;
             if targets.is_empty() {
@@ -209,5 +208,4 @@ fn forward_loop(
             }
         }
     }
-    Ok(())
 }

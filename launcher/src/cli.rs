@@ -218,6 +218,9 @@ pub struct SimArgs {
     /// Override the horizon (s).
     #[arg(long)]
     pub horizon: Option<f64>,
+    /// Override the trajectory.csv row period (s).
+    #[arg(long)]
+    pub record_every: Option<f64>,
     /// Skip the PNG/SVG figures (metrics.json, trajectory.csv and report.md are still written).
     #[arg(long)]
     pub no_figures: bool,

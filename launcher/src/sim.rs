@@ -49,6 +49,9 @@ pub fn run(a: SimArgs) -> Result<()> {
     if let Some(h) = a.horizon {
         file = file.with_horizon(h);
     }
+    if let Some(r) = a.record_every {
+        file.simulation.record_every_s = r;
+    }
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
     tracing::info!(scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks, "running in process");
     let rec = run_with_progress(&s, &s.name);

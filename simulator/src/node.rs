@@ -54,8 +54,9 @@ pub struct Args {
     /// Lockstep: wall-clock deadline for the torques of one tick (ms).
     #[arg(long, default_value_t = 2000.0)]
     pub lockstep_deadline_ms: f64,
-    /// Realtime: fraction of the (scaled) control period after which the plant integrates.
-    #[arg(long, default_value_t = 0.8)]
+    /// Realtime: a sensor sample published later than this fraction of its period counts as
+    /// an overrun (the plant loop fell behind the wall clock).
+    #[arg(long, default_value_t = 0.5)]
     pub deadline_fraction: f64,
     /// How long to wait for every agent, the relay and the tender-service to be alive (s).
     #[arg(long, default_value_t = 60.0)]
@@ -102,7 +103,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     }
     let mode = args.mode();
     let n = s.len();
-    let bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    bus.set_express(false);
     let p = bus.prefix().to_string();
     let mut sensors = Vec::with_capacity(n);
     for i in 1..=n {
@@ -198,6 +200,12 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             "p99": out.latency.value_at_quantile(0.99),
             "max": out.latency.max(),
         },
+        "overruns": out.overruns,
+        "sensor_publish_us": {
+            "p50": out.publish.value_at_quantile(0.5),
+            "p99": out.publish.value_at_quantile(0.99),
+            "max": out.publish.max(),
+        },
         "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
     });
     tracing::info!(
@@ -216,6 +224,43 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     Ok(())
 }
 
+/// Sensor send times kept to measure sensor-to-torque latency.
+const RING: u64 = 64;
+
+/// Takes a received torque if it is the newest for its robot and answers a tick before
+/// `before`; records its sensor-to-torque latency.
+#[allow(clippy::too_many_arguments)]
+fn take(
+    cmd: &TorqueCommand,
+    at: Instant,
+    before: u64,
+    held_tick: &mut [Option<u64>],
+    tau: &mut [Vector2<f64>],
+    b: &mut [f64],
+    theta_norm: &mut [f64],
+    sent_ring: &[(u64, Instant); RING as usize],
+    latency: &mut Histogram<u64>,
+    late: &mut u64,
+) {
+    let i = cmd.robot - 1;
+    if cmd.tick >= before {
+        return; // answers a sensor sample not sent yet: impossible unless forged
+    }
+    let (tick, sent) = sent_ring[(cmd.tick % RING) as usize];
+    if tick == cmd.tick {
+        latency.saturating_record(at.saturating_duration_since(sent).as_micros().max(1) as u64);
+    }
+    // Newest torque wins; never go back to an older one.
+    if held_tick[i].is_none_or(|h| cmd.tick > h) {
+        held_tick[i] = Some(cmd.tick);
+        tau[i] = cmd.tau;
+        b[i] = cmd.b;
+        theta_norm[i] = cmd.theta_hat_norm;
+    } else {
+        *late += 1;
+    }
+}
+
 struct Timing {
     mode: Mode,
     rate: f64,
@@ -228,7 +273,12 @@ struct LoopOut {
     misses: u64,
     missing: u64,
     late: u64,
+    /// Realtime ticks whose sensor data went out after their own deadline (the plant loop was
+    /// behind the wall clock).
+    overruns: u64,
     latency: Histogram<u64>,
+    /// Time to publish one tick's sensor samples (µs).
+    publish: Histogram<u64>,
 }
 
 fn run_loop(
@@ -249,11 +299,14 @@ fn run_loop(
     let mut applied = vec![Vector2::zeros(); n];
     let mut held_tick: Vec<Option<u64>> = vec![None; n];
     let mut fresh = vec![false; n];
+    let mut done_frac = vec![0.0f64; n];
     let mut b = vec![0.0; n];
     let mut b_sched = vec![0.0; n];
     let mut theta_norm: Vec<f64> = s.robots.iter().map(|r| r.theta_hat0.norm()).collect();
     let mut latency = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("latency histogram")?;
-    let (mut misses, mut missing, mut late) = (0u64, 0u64, 0u64);
+    let mut sent_ring = [(u64::MAX, Instant::now()); RING as usize];
+    let (mut misses, mut missing, mut late, mut overruns) = (0u64, 0u64, 0u64, 0u64);
+    let mut publish = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("publish histogram")?;
     let mut progress_seq = 0u64;
     let mut last_progress = Instant::now();
     let start = Instant::now();
@@ -270,49 +323,56 @@ fn run_loop(
                 std::thread::sleep(at - now);
             }
         }
+        let publish_start = Instant::now();
+        if timing.mode == Mode::Realtime
+            && publish_start > start + wall_period.mul_f64(k as f64 + timing.deadline_fraction)
+        {
+            overruns += 1;
+        }
         for (i, publisher) in sensors.iter().enumerate() {
             let a = &plant.arms[i];
             let msg = SensorSample { robot: i + 1, tick: k, seq: k, t, q: a.q, dq: a.dq };
             publisher.put_blocking(msg.encode())?;
         }
         let sent = Instant::now();
-        let deadline = match timing.mode {
-            Mode::Lockstep => sent + timing.lockstep_deadline,
-            Mode::Realtime => start + wall_period.mul_f64(k as f64 + timing.deadline_fraction),
-        };
-        fresh.iter_mut().for_each(|f| *f = false);
-        let mut got = 0;
-        while got < n {
-            let now = Instant::now();
-            if now >= deadline {
-                break;
-            }
-            match rx.recv_timeout(deadline - now) {
-                Ok((cmd, at)) => {
-                    let i = cmd.robot - 1;
-                    if cmd.tick == k && !fresh[i] {
-                        fresh[i] = true;
-                        got += 1;
-                        latency.saturating_record((at - sent).as_micros().max(1) as u64);
-                    } else if cmd.tick < k {
-                        late += 1;
-                    }
-                    // Newest torque wins; never go back to an older one.
-                    if cmd.tick <= k && held_tick[i].is_none_or(|h| cmd.tick > h) {
-                        held_tick[i] = Some(cmd.tick);
-                        tau[i] = cmd.tau;
-                        b[i] = cmd.b;
-                        theta_norm[i] = cmd.theta_hat_norm;
-                    }
+        sent_ring[(k % RING) as usize] = (k, sent);
+        publish.saturating_record((sent - publish_start).as_micros().max(1) as u64);
+        if timing.mode == Mode::Lockstep {
+            let deadline = sent + timing.lockstep_deadline;
+            fresh.iter_mut().for_each(|f| *f = false);
+            let mut got = 0;
+            while got < n {
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
                 }
-                Err(RecvTimeoutError::Timeout) => break,
-                Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
+                match rx.recv_timeout(deadline - now) {
+                    Ok((cmd, at)) => {
+                        let i = cmd.robot - 1;
+                        if cmd.tick == k && !fresh[i] {
+                            fresh[i] = true;
+                            got += 1;
+                        }
+                        take(
+                            &cmd,
+                            at,
+                            k + 1,
+                            &mut held_tick,
+                            &mut tau,
+                            &mut b,
+                            &mut theta_norm,
+                            &sent_ring,
+                            &mut latency,
+                            &mut late,
+                        );
+                    }
+                    Err(RecvTimeoutError::Timeout) => break,
+                    Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
+                }
             }
-        }
-        if got < n {
-            misses += 1;
-            missing += (n - got) as u64;
-            if timing.mode == Mode::Lockstep || misses <= 10 || misses.is_power_of_two() {
+            if got < n {
+                misses += 1;
+                missing += (n - got) as u64;
                 let who: Vec<usize> = (0..n).filter(|&i| !fresh[i]).map(|i| i + 1).collect();
                 tracing::warn!(tick = k, missing = ?who, misses, "torques missing at the deadline: holding the previous ones");
             }
@@ -326,8 +386,72 @@ fn run_loop(
             applied[i] = plant.applied(&tau[i]);
         }
         rec.observe(k as usize, &plant.arms, Some(&applied), |i| theta_norm[i], &b, &j);
-        for (i, a) in applied.iter().enumerate() {
-            plant.advance_arm(i, a, period);
+        if timing.mode == Mode::Realtime {
+            // Real time: like a real robot, the plant applies each torque from the moment it
+            // arrives: arm i is integrated with its previous torque up to the arrival (as a
+            // fraction of the wall period) and with the new one after it. A robot with no
+            // torque for tick k by the end of the period holds its previous one (a miss).
+            let tick_start = start + wall_period.mul_f64(k as f64);
+            let tick_end = start + wall_period.mul_f64(k as f64 + 1.0);
+            done_frac.iter_mut().for_each(|f| *f = 0.0);
+            fresh.iter_mut().for_each(|f| *f = false);
+            loop {
+                let now = Instant::now();
+                if now >= tick_end {
+                    break;
+                }
+                match rx.recv_timeout(tick_end - now) {
+                    Ok((cmd, at)) => {
+                        let i = cmd.robot - 1;
+                        if cmd.tick == k {
+                            fresh[i] = true;
+                        }
+                        let before = held_tick[i];
+                        take(
+                            &cmd,
+                            at,
+                            k + 1,
+                            &mut held_tick,
+                            &mut tau,
+                            &mut b,
+                            &mut theta_norm,
+                            &sent_ring,
+                            &mut latency,
+                            &mut late,
+                        );
+                        if held_tick[i] != before {
+                            let f = (at.saturating_duration_since(tick_start).as_secs_f64()
+                                / wall_period.as_secs_f64())
+                            .clamp(0.0, 1.0);
+                            plant.advance_arm_span(i, &applied[i], (f - done_frac[i]) * period);
+                            done_frac[i] = f;
+                            applied[i] = plant.applied(&tau[i]);
+                        }
+                    }
+                    Err(RecvTimeoutError::Timeout) => break,
+                    Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
+                }
+            }
+            for i in 0..n {
+                plant.advance_arm_span(i, &applied[i], (1.0 - done_frac[i]) * period);
+            }
+            let missed = fresh.iter().filter(|f| !**f).count();
+            if missed > 0 {
+                misses += 1;
+                missing += missed as u64;
+                if misses <= 10 || misses.is_power_of_two() {
+                    tracing::warn!(
+                        tick = k,
+                        missed,
+                        misses,
+                        "torques of tick k did not arrive within the period: held"
+                    );
+                }
+            }
+        } else {
+            for (i, a) in applied.iter().enumerate() {
+                plant.advance_arm(i, a, period);
+            }
         }
         if let Ok(mut st) = state.lock() {
             st.t = t;
@@ -356,5 +480,5 @@ fn run_loop(
         done: true,
         seq: progress_seq,
     })?;
-    Ok(LoopOut { rec, misses, missing, late, latency })
+    Ok(LoopOut { rec, misses, missing, late, overruns, latency, publish })
 }

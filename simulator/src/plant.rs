@@ -63,6 +63,32 @@ impl Plant {
         }
     }
 
+    /// Advances arm `i` by `span` seconds (less than a control period: the real-time plant
+    /// applies a torque from the moment it arrives), with RK4 steps of at most `dt`.
+    pub fn advance_arm_span(&mut self, i: usize, tau: &Vector2<f64>, span: f64) {
+        if span <= 0.0 {
+            return;
+        }
+        match self.integrator {
+            Integrator::Rk4 => {
+                let steps = ((span / self.dt) - 1e-9).ceil().max(1.0) as usize;
+                let theta = self.theta[i];
+                let f = |x: &Vector4<f64>| {
+                    let ddq = forward_dynamics(&theta, &Vector2::new(x[0], x[1]), &Vector2::new(x[2], x[3]), tau);
+                    Vector4::new(x[2], x[3], ddq[0], ddq[1])
+                };
+                let mut x = self.arms[i].pack();
+                let h = span / steps as f64;
+                for _ in 0..steps {
+                    x = rk4_step(&f, &x, h);
+                }
+                self.steps += steps as u64;
+                self.arms[i] = ArmState::unpack(&x);
+            }
+            Integrator::Dopri5 { .. } => self.advance_arm(i, tau, span),
+        }
+    }
+
     /// Advances arm `i` by one control period under the (already limited) torque `tau`.
     #[inline]
     pub fn advance_arm(&mut self, i: usize, tau: &Vector2<f64>, period: f64) {

@@ -126,7 +126,11 @@ impl Recorder {
     fn formation_error_now(&self, t: f64) -> f64 {
         let k = self.topologies.iter().rposition(|p| p.0 <= t).unwrap_or(0);
         let (_, edges, phi) = &self.topologies[k];
-        edges.iter().map(|&(i, j)| (phi[i] * self.r_bar[i] - phi[j] * self.r_bar[j]).norm()).fold(0.0, f64::max)
+        // NaN-propagating max: a diverged run must not report a formation error of 0.
+        edges
+            .iter()
+            .map(|&(i, j)| (phi[i] * self.r_bar[i] - phi[j] * self.r_bar[j]).norm())
+            .fold(0.0, |a, e| if e.is_nan() || a.is_nan() { f64::NAN } else { a.max(e) })
     }
 
     /// Observes tick `tick` (time t = tick · period): the measured state, the applied torques
@@ -284,6 +288,7 @@ impl Recording {
             steps: self.steps,
             ticks: s.sim.ticks,
             wall_time_s: self.wall_time_s,
+            formation_error_initial: self.formation_error.first().copied().unwrap_or(f64::NAN),
             formation_error_final: self.formation_error_final,
             max_speed_final,
             settling_time_s: self.settling_time_s.clone(),
@@ -321,6 +326,8 @@ pub struct Metrics {
     pub ticks: usize,
     /// Wall time (s).
     pub wall_time_s: f64,
+    /// The same at t = 0.
+    pub formation_error_initial: f64,
     /// max over edges of ‖φ_i r̄_i(T) − φ_j r̄_j(T)‖₂.
     pub formation_error_final: f64,
     /// max_i ‖q̇_i(T)‖₂.

@@ -1,0 +1,11 @@
+//! Multi-process tests of the fleet (one test binary, a module per scenario). Every test runs
+//! `fleet up` on loopback with a free port and a unique prefix; the harness bounds every wait
+//! and kills every process at the end, also on failure.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod lockstep;
+mod python;
+mod realtime;
+mod supervision;
+mod tender;

@@ -1,0 +1,43 @@
+//! `fleet up` supervises its children: a dead agent stops the fleet and is named, a bad
+//! scenario starts nothing, and no child is ever left behind.
+
+use fleet_tests::{Fleet, bin_dir, processes_with, root, wait_until};
+use std::process::Command;
+use std::time::Duration;
+
+#[test]
+fn killing_one_agent_stops_the_fleet_and_names_it() {
+    let mut f = Fleet::start("killagent", "scenarios/paper/h4-g2-b2.toml", &["--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+    let needle = format!("--prefix {}", f.prefix);
+    let victim = wait_until(Duration::from_secs(5), "agent 3's process", || {
+        processes_with(&needle).into_iter().find(|(_, cmd)| cmd.contains("agent ") && cmd.contains("--id 3"))
+    });
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(victim.0), nix::sys::signal::Signal::SIGKILL).unwrap();
+    let st = f.wait(Duration::from_secs(30));
+    assert!(!st.success(), "fleet up must fail when an agent dies");
+    let err = f.stderr();
+    assert!(err.contains("agent-3") && err.contains("SIGKILL"), "the error must name agent-3 and why: {err}");
+    assert!(processes_with(&needle).is_empty(), "children left: {:?}", processes_with(&needle));
+}
+
+#[test]
+fn an_invalid_scenario_starts_nothing_and_names_the_field() {
+    let dir = fleet_tests::out_dir("badscenario");
+    let bad = dir.join("bad.toml");
+    let text = std::fs::read_to_string(root().join("scenarios/paper/h1-g1-ft.toml"))
+        .unwrap()
+        .replace("alpha = 0.333", "alpha = 1.5");
+    std::fs::write(&bad, text).unwrap();
+    let o = Command::new(bin_dir().join("fleet"))
+        .args(["up"])
+        .arg(&bad)
+        .args(["--out"])
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("gains.alpha") && err.contains("(0, 1)"), "{err}");
+    assert!(!dir.join("out/logs").exists(), "no process may start on an invalid scenario");
+}

@@ -1,0 +1,248 @@
+//! Harness of the multi-process tests (STYLE §7): builds the workspace binaries once, finds
+//! free loopback ports, starts `fleet up` in its own process group, bounds every wait, and
+//! kills every child at the end — also on failure, when it prints the fleet's logs.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)] // a harness failure should panic loudly
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::Once;
+use std::time::{Duration, Instant};
+
+/// The repository root.
+pub fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
+}
+
+/// The target profile directory the test runs from (target/debug or target/release).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    // target/<profile>/deps/<test-binary>
+    exe.parent().unwrap().parent().unwrap().to_path_buf()
+}
+
+/// Builds the fleet's binaries once, in the profile of this test binary. Cargo sets
+/// `CARGO_BIN_EXE_*` only for the test's own package, so the harness builds them itself.
+pub fn ensure_binaries() -> PathBuf {
+    static BUILD: Once = Once::new();
+    let dir = bin_dir();
+    BUILD.call_once(|| {
+        let release = dir.file_name().is_some_and(|n| n == "release");
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(root()).args([
+            "build",
+            "-p",
+            "launcher",
+            "-p",
+            "agent",
+            "-p",
+            "simulator",
+            "-p",
+            "chaos",
+            "-p",
+            "tender-service",
+        ]);
+        if release {
+            cmd.arg("--release");
+        }
+        let st = cmd.status().expect("running cargo build for the fleet binaries");
+        assert!(st.success(), "building the fleet binaries failed");
+    });
+    for b in ["fleet", "agent", "simulator", "chaos", "tender-service"] {
+        assert!(dir.join(b).is_file(), "{} missing", dir.join(b).display());
+    }
+    dir
+}
+
+/// A free TCP port on 127.0.0.1.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// A fresh output directory under target/fleet-tests.
+pub fn out_dir(name: &str) -> PathBuf {
+    let d = bin_dir().join("fleet-tests").join(format!("{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Polls `f` every 50 ms until it returns Some or the timeout passes.
+pub fn wait_until<T>(timeout: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "timed out after {timeout:?} waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Processes whose command line contains `needle` (used to find the fleet's children by their
+/// unique prefix, and to check none is left).
+pub fn processes_with(needle: &str) -> Vec<(i32, String)> {
+    let mut out = Vec::new();
+    let me = std::process::id() as i32;
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else { continue };
+        if pid == me {
+            continue;
+        }
+        let Ok(raw) = std::fs::read(e.path().join("cmdline")) else { continue };
+        let cmd = String::from_utf8_lossy(&raw).replace('\0', " ");
+        if cmd.contains(needle) {
+            out.push((pid, cmd));
+        }
+    }
+    out
+}
+
+/// A `fleet up` run in its own process group, killed with its children when dropped.
+pub struct Fleet {
+    /// The `fleet up` process.
+    pub child: Option<Child>,
+    /// Its router endpoint.
+    pub endpoint: String,
+    /// Its unique key prefix.
+    pub prefix: String,
+    /// Its output directory.
+    pub out: PathBuf,
+    stdout: PathBuf,
+    stderr: PathBuf,
+    status: Option<ExitStatus>,
+}
+
+impl Fleet {
+    /// Starts `fleet up <scenario> --out <out> --listen <free port> --prefix <unique> ...extra`.
+    pub fn start(name: &str, scenario: &str, extra: &[&str]) -> Self {
+        let bins = ensure_binaries();
+        let out = out_dir(name);
+        let port = free_port();
+        let endpoint = format!("tcp/127.0.0.1:{port}");
+        let prefix = format!("t{}x{}", std::process::id(), name.replace(['-', '_'], ""));
+        let stdout = out.join("fleet-up.stdout");
+        let stderr = out.join("fleet-up.stderr");
+        let scenario_path = root().join(scenario);
+        let mut cmd = Command::new(bins.join("fleet"));
+        cmd.arg("up")
+            .arg(&scenario_path)
+            .args(["--out", out.to_str().unwrap(), "--listen", &endpoint, "--prefix", &prefix, "--quiet"])
+            .args(extra)
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(&stdout).unwrap())
+            .stderr(std::fs::File::create(&stderr).unwrap());
+        std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
+        let child = cmd.spawn().expect("starting fleet up");
+        Self { child: Some(child), endpoint, prefix, out, stdout, stderr, status: None }
+    }
+
+    /// Waits for `fleet up` to end, at most `timeout`.
+    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        if let Some(st) = self.status {
+            return st;
+        }
+        let child = self.child.as_mut().unwrap();
+        let st = wait_until(timeout, "fleet up to end", || child.try_wait().unwrap());
+        self.status = Some(st);
+        st
+    }
+
+    /// `fleet up`'s stderr so far.
+    pub fn stderr(&self) -> String {
+        let mut s = String::new();
+        let _ = std::fs::File::open(&self.stderr).and_then(|mut f| f.read_to_string(&mut s));
+        s
+    }
+
+    /// Runs the `fleet` CLI against this fleet (`fleet get ...`, `fleet tender award ...`).
+    pub fn cli(&self, args: &[&str]) -> std::process::Output {
+        let mut cmd = Command::new(bin_dir().join("fleet"));
+        cmd.args(args).args(["--connect", &self.endpoint, "--prefix", &self.prefix]);
+        cmd.output().expect("running the fleet CLI")
+    }
+
+    /// `fleet get <key>` parsed: one JSON value per reply (empty on no reply).
+    pub fn get(&self, key: &str) -> Vec<serde_json::Value> {
+        let o = self.cli(&["get", &format!("{}/{key}", self.prefix), "--timeout", "3"]);
+        parse_replies(&String::from_utf8_lossy(&o.stdout))
+    }
+
+    /// Sim time of the running fleet, if the simulator answers.
+    pub fn sim_time(&self) -> Option<f64> {
+        self.get("sim/state").first().and_then(|v| v["t"].as_f64())
+    }
+
+    /// The metrics.json the simulator wrote.
+    pub fn metrics(&self) -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(self.out.join("metrics.json")).unwrap()).unwrap()
+    }
+}
+
+/// Splits `fleet get` output ("key:\n{json}\n" per reply) into JSON values.
+pub fn parse_replies(text: &str) -> Vec<serde_json::Value> {
+    let mut out = Vec::new();
+    let mut rest = text;
+    while let Some(start) = rest.find(":\n{") {
+        let body = &rest[start + 2..];
+        let mut it = serde_json::Deserializer::from_str(body).into_iter::<serde_json::Value>();
+        match it.next() {
+            Some(Ok(v)) => {
+                out.push(v);
+                rest = &body[it.byte_offset()..];
+            }
+            _ => break,
+        }
+    }
+    out
+}
+
+impl Drop for Fleet {
+    fn drop(&mut self) {
+        if let Some(child) = &mut self.child
+            && matches!(child.try_wait(), Ok(None))
+        {
+            let _ = nix::sys::signal::killpg(
+                nix::unistd::Pid::from_raw(child.id() as i32),
+                nix::sys::signal::Signal::SIGTERM,
+            );
+            let deadline = Instant::now() + Duration::from_secs(5);
+            while Instant::now() < deadline && matches!(child.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        // Children of `fleet up` live in their own process groups: kill any left behind.
+        for (pid, _) in processes_with(&format!("--prefix {}", self.prefix)) {
+            let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
+        }
+        if std::thread::panicking() {
+            eprintln!("---- fleet up stdout ----\n{}", std::fs::read_to_string(&self.stdout).unwrap_or_default());
+            eprintln!("---- fleet up stderr ----\n{}", self.stderr());
+            if let Ok(dir) = std::fs::read_dir(self.out.join("logs")) {
+                for e in dir.flatten() {
+                    let text = std::fs::read_to_string(e.path()).unwrap_or_default();
+                    let tail: Vec<&str> = text.lines().rev().take(15).collect();
+                    eprintln!("---- {} (last lines) ----", e.file_name().to_string_lossy());
+                    for l in tail.iter().rev() {
+                        eprintln!("{l}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Reads a trajectory.csv into rows of numbers (empty cells as NaN).
+pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap().split(',').map(String::from).collect();
+    let rows = lines
+        .map(|l| l.split(',').map(|c| if c.is_empty() { f64::NAN } else { c.parse().unwrap() }).collect())
+        .collect();
+    (header, rows)
+}
