@@ -125,7 +125,7 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
         for (f, cap) in [
             (
                 "plane",
-                "Trajectories in the (q1, q2) plane: hollow = start, filled = end; lines are the graph's edges at T (red = competitive).",
+                "Trajectories in the (q1, q2) plane: hollow = start, filled = end; black: the formation's polygons through the final positions (for other formations, the graph's edges at T, red = competitive).",
             ),
             ("displacements", "Displacements q_i1, q_i2 against time."),
             ("velocities", "Velocities q̇_i1, q̇_i2 against time."),

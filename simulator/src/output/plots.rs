@@ -131,15 +131,27 @@ impl Figure for Plane<'_> {
             .build_cartesian_2d(x0..x1, y0..y1)?;
         chart.configure_mesh().x_desc("q1 (rad)").y_desc("q2 (rad)").draw()?;
         let last = rec.times.len() - 1;
-        // The final formation: every edge of the graph between final positions.
-        for e in self.s.topology_at(self.s.sim.horizon).graph.edges() {
-            let (a, b) = (rec.at(last, e.from), rec.at(last, e.to));
-            let style = if e.weight < 0.0 {
-                RGBColor(200, 60, 60).mix(0.5).stroke_width(1)
-            } else {
-                BLACK.mix(0.35).stroke_width(1)
-            };
-            chart.draw_series(LineSeries::new([(a.q[0], a.q[1]), (b.q[0], b.q[1])], style))?;
+        // The final formation: the preset's polygons through the final positions (octagon,
+        // two squares, triangle and pentagon, circle); otherwise the graph's edges.
+        let at = |i: usize| (rec.at(last, i).q[0], rec.at(last, i).q[1]);
+        match formation_polygons(self.s) {
+            Some(polys) => {
+                for poly in polys {
+                    let mut pts: Vec<(f64, f64)> = poly.iter().map(|&i| at(i)).collect();
+                    pts.push(at(poly[0]));
+                    chart.draw_series(LineSeries::new(pts, BLACK.mix(0.6).stroke_width(2)))?;
+                }
+            }
+            None => {
+                for e in self.s.topology_at(self.s.sim.horizon).graph.edges() {
+                    let style = if e.weight < 0.0 {
+                        RGBColor(200, 60, 60).mix(0.5).stroke_width(1)
+                    } else {
+                        BLACK.mix(0.35).stroke_width(1)
+                    };
+                    chart.draw_series(LineSeries::new([at(e.from), at(e.to)], style))?;
+                }
+            }
         }
         for i in 0..rec.n {
             let c = colour(i);
@@ -164,6 +176,18 @@ impl Figure for Plane<'_> {
                 .draw()?;
         }
         Ok(())
+    }
+}
+
+/// Closed polygons (0-based robot indices) that outline a preset formation.
+fn formation_polygons(s: &Scenario) -> Option<Vec<Vec<usize>>> {
+    let n = s.len();
+    match s.file.formation.preset.as_deref()? {
+        "H1" if n == 8 => Some(vec![(0..8).collect()]),
+        "H3" if n == 8 => Some(vec![(0..4).collect(), (4..8).collect()]),
+        "H4" if n == 8 => Some(vec![(0..3).collect(), (3..8).collect()]),
+        "circle" if n >= 3 => Some(vec![(0..n).collect()]),
+        _ => None,
     }
 }
 
