@@ -13,7 +13,7 @@
 
 use crate::neighbours::{Accept, Neighbours};
 use anyhow::{Context, Result, bail};
-use formation_bus::{Bus, BusArgs, CancellationToken, Publisher, SessionMode};
+use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode};
 use formation_core::control::{AgentController, Measurement, NeighbourData, Reference};
 use formation_core::messages::agent_to_agent::{Forwarded, InNeighbours, SharedData};
 use formation_core::messages::agent_to_sim::TorqueCommand;
@@ -46,9 +46,9 @@ pub struct Args {
     /// Scenario file (the agent reads only its own robot: h_i, gains, θ̂_i(0), and the timing).
     #[arg(long)]
     pub scenario: PathBuf,
-    /// Timing mode (must match the simulator's).
-    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
-    pub mode: String,
+    /// Timing mode.
+    #[command(flatten)]
+    pub timing: ModeArgs,
     /// Lockstep: how long to wait for the in-neighbours' data of tick k-1 (ms).
     #[arg(long, default_value_t = 2000.0)]
     pub neighbour_wait_ms: f64,
@@ -85,7 +85,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         bail!("--neighbour-timeout-s {}: must be positive", args.neighbour_timeout_s);
     }
     let id = args.id;
-    let mode = if args.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep };
+    let mode = args.timing.mode();
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
     let p = bus.prefix().to_string();

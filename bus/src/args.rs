@@ -82,3 +82,20 @@ impl BusArgs {
         a
     }
 }
+
+/// The timing-mode flag every fleet process takes (it must be the same across the fleet).
+#[derive(Debug, Clone, Args)]
+pub struct ModeArgs {
+    /// Timing mode: lockstep (the simulator waits for every torque) or realtime (paced by the
+    /// wall clock); see README "Timing model".
+    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
+    pub mode: String,
+}
+
+impl ModeArgs {
+    /// The parsed mode.
+    pub fn mode(&self) -> formation_core::messages::state::Mode {
+        use formation_core::messages::state::Mode;
+        if self.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep }
+    }
+}

@@ -9,7 +9,7 @@
 
 use crate::topology::Timeline;
 use anyhow::{Context, Result};
-use formation_bus::{Bus, BusArgs, CancellationToken, SessionMode};
+use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, SessionMode};
 use formation_core::messages::agent_to_agent::{Forwarded, SharedData};
 use formation_core::messages::state::{LinkCounters, Mode, RelayState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
@@ -34,9 +34,9 @@ pub struct Args {
     /// Scenario file (the relay uses the topology, its switches and the timing).
     #[arg(long)]
     pub scenario: PathBuf,
-    /// Timing mode (must match the simulator's).
-    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
-    pub mode: String,
+    /// Timing mode.
+    #[command(flatten)]
+    pub timing: ModeArgs,
 }
 
 struct Shared {
@@ -58,7 +58,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let text =
         std::fs::read_to_string(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
     let s = Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", args.scenario.display()))?;
-    let mode = if args.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep };
+    let mode = args.timing.mode();
     let n = s.len();
     let timeline = Arc::new(Timeline::new(&s));
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;

@@ -16,7 +16,7 @@ use crate::output;
 use crate::plant::Plant;
 use crate::record::Recorder;
 use anyhow::{Context, Result, bail};
-use formation_bus::{Bus, BusArgs, CancellationToken, Publisher, SessionMode};
+use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode};
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
@@ -46,8 +46,8 @@ pub struct Args {
     #[arg(long)]
     pub scenario: PathBuf,
     /// Timing mode.
-    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
-    pub mode: String,
+    #[command(flatten)]
+    pub timing: ModeArgs,
     /// Real-time rate: 1.0 is wall-clock speed, 5.0 five times faster (realtime mode).
     #[arg(long, default_value_t = 1.0)]
     pub rate: f64,
@@ -67,12 +67,6 @@ pub struct Args {
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
-}
-
-impl Args {
-    fn mode(&self) -> Mode {
-        if self.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep }
-    }
 }
 
 /// Checks a torque sample: it decodes and the robot in it is the robot of its key.
@@ -101,7 +95,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     if !(args.lockstep_deadline_ms.is_finite() && args.lockstep_deadline_ms > 0.0) {
         bail!("--lockstep-deadline-ms {}: must be positive", args.lockstep_deadline_ms);
     }
-    let mode = args.mode();
+    let mode = args.timing.mode();
     let n = s.len();
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
@@ -227,37 +221,46 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
 /// Sensor send times kept to measure sensor-to-torque latency.
 const RING: u64 = 64;
 
-/// Takes a received torque if it is the newest for its robot and answers a tick before
-/// `before`; records its sensor-to-torque latency.
-#[allow(clippy::too_many_arguments)]
-fn take(
-    cmd: &TorqueCommand,
-    at: Instant,
-    before: u64,
-    held_tick: &mut [Option<u64>],
-    tau: &mut [Vector2<f64>],
-    b: &mut [f64],
-    theta_norm: &mut [f64],
-    sent_ring: &[(u64, Instant); RING as usize],
-    latency: &mut Histogram<u64>,
-    late: &mut u64,
-) {
-    let i = cmd.robot - 1;
-    if cmd.tick >= before {
-        return; // answers a sensor sample not sent yet: impossible unless forged
-    }
-    let (tick, sent) = sent_ring[(cmd.tick % RING) as usize];
-    if tick == cmd.tick {
-        latency.saturating_record(at.saturating_duration_since(sent).as_micros().max(1) as u64);
-    }
-    // Newest torque wins; never go back to an older one.
-    if held_tick[i].is_none_or(|h| cmd.tick > h) {
-        held_tick[i] = Some(cmd.tick);
-        tau[i] = cmd.tau;
-        b[i] = cmd.b;
-        theta_norm[i] = cmd.theta_hat_norm;
-    } else {
-        *late += 1;
+/// The torque each robot's plant holds, with what came with it.
+struct Held {
+    /// Tick the held torque answers (None before the first).
+    tick: Vec<Option<u64>>,
+    tau: Vec<Vector2<f64>>,
+    b: Vec<f64>,
+    theta_norm: Vec<f64>,
+}
+
+/// Sensor send times (to measure sensor-to-torque latency) and the latency figures.
+struct LatencyBook {
+    sent: [(u64, Instant); RING as usize],
+    hist: Histogram<u64>,
+    /// Torques older than the one held when they arrived.
+    late: u64,
+}
+
+impl Held {
+    /// Takes a received torque if it is the newest for its robot and answers a tick before
+    /// `before`; records its latency. Returns true when the held torque changed.
+    fn take(&mut self, cmd: &TorqueCommand, at: Instant, before: u64, book: &mut LatencyBook) -> bool {
+        let i = cmd.robot - 1;
+        if cmd.tick >= before {
+            return false; // answers a sensor sample not sent yet: impossible unless forged
+        }
+        let (tick, sent) = book.sent[(cmd.tick % RING) as usize];
+        if tick == cmd.tick {
+            book.hist.saturating_record(at.saturating_duration_since(sent).as_micros().max(1) as u64);
+        }
+        // Newest torque wins; never go back to an older one.
+        if self.tick[i].is_none_or(|h| cmd.tick > h) {
+            self.tick[i] = Some(cmd.tick);
+            self.tau[i] = cmd.tau;
+            self.b[i] = cmd.b;
+            self.theta_norm[i] = cmd.theta_hat_norm;
+            true
+        } else {
+            book.late += 1;
+            false
+        }
     }
 }
 
@@ -295,17 +298,22 @@ fn run_loop(
     let wall_period = Duration::from_secs_f64(period / timing.rate);
     let mut plant = Plant::new(s);
     let mut rec = Recorder::new(s, true);
-    let mut tau = vec![Vector2::zeros(); n];
+    let mut held = Held {
+        tick: vec![None; n],
+        tau: vec![Vector2::zeros(); n],
+        b: vec![0.0; n],
+        theta_norm: s.robots.iter().map(|r| r.theta_hat0.norm()).collect(),
+    };
     let mut applied = vec![Vector2::zeros(); n];
-    let mut held_tick: Vec<Option<u64>> = vec![None; n];
     let mut fresh = vec![false; n];
     let mut done_frac = vec![0.0f64; n];
-    let mut b = vec![0.0; n];
     let mut b_sched = vec![0.0; n];
-    let mut theta_norm: Vec<f64> = s.robots.iter().map(|r| r.theta_hat0.norm()).collect();
-    let mut latency = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("latency histogram")?;
-    let mut sent_ring = [(u64::MAX, Instant::now()); RING as usize];
-    let (mut misses, mut missing, mut late, mut overruns) = (0u64, 0u64, 0u64, 0u64);
+    let mut book = LatencyBook {
+        sent: [(u64::MAX, Instant::now()); RING as usize],
+        hist: Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("latency histogram")?,
+        late: 0,
+    };
+    let (mut misses, mut missing, mut overruns) = (0u64, 0u64, 0u64);
     let mut publish = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("publish histogram")?;
     let mut progress_seq = 0u64;
     let mut last_progress = Instant::now();
@@ -335,7 +343,7 @@ fn run_loop(
             publisher.put_blocking(msg.encode())?;
         }
         let sent = Instant::now();
-        sent_ring[(k % RING) as usize] = (k, sent);
+        book.sent[(k % RING) as usize] = (k, sent);
         publish.saturating_record((sent - publish_start).as_micros().max(1) as u64);
         if timing.mode == Mode::Lockstep {
             let deadline = sent + timing.lockstep_deadline;
@@ -353,18 +361,7 @@ fn run_loop(
                             fresh[i] = true;
                             got += 1;
                         }
-                        take(
-                            &cmd,
-                            at,
-                            k + 1,
-                            &mut held_tick,
-                            &mut tau,
-                            &mut b,
-                            &mut theta_norm,
-                            &sent_ring,
-                            &mut latency,
-                            &mut late,
-                        );
+                        held.take(&cmd, at, k + 1, &mut book);
                     }
                     Err(RecvTimeoutError::Timeout) => break,
                     Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
@@ -379,13 +376,13 @@ fn run_loop(
         }
         let j = s.reference_at(t, &mut b_sched);
         if k == ticks {
-            rec.observe(k as usize, &plant.arms, None, |i| theta_norm[i], &b, &j);
+            rec.observe(k as usize, &plant.arms, None, |i| held.theta_norm[i], &held.b, &j);
             break;
         }
-        for i in 0..n {
-            applied[i] = plant.applied(&tau[i]);
+        for (a, t) in applied.iter_mut().zip(&held.tau) {
+            *a = plant.applied(t);
         }
-        rec.observe(k as usize, &plant.arms, Some(&applied), |i| theta_norm[i], &b, &j);
+        rec.observe(k as usize, &plant.arms, Some(&applied), |i| held.theta_norm[i], &held.b, &j);
         if timing.mode == Mode::Realtime {
             // Real time: like a real robot, the plant applies each torque from the moment it
             // arrives: arm i is integrated with its previous torque up to the arrival (as a
@@ -406,26 +403,13 @@ fn run_loop(
                         if cmd.tick == k {
                             fresh[i] = true;
                         }
-                        let before = held_tick[i];
-                        take(
-                            &cmd,
-                            at,
-                            k + 1,
-                            &mut held_tick,
-                            &mut tau,
-                            &mut b,
-                            &mut theta_norm,
-                            &sent_ring,
-                            &mut latency,
-                            &mut late,
-                        );
-                        if held_tick[i] != before {
+                        if held.take(&cmd, at, k + 1, &mut book) {
                             let f = (at.saturating_duration_since(tick_start).as_secs_f64()
                                 / wall_period.as_secs_f64())
                             .clamp(0.0, 1.0);
                             plant.advance_arm_span(i, &applied[i], (f - done_frac[i]) * period);
                             done_frac[i] = f;
-                            applied[i] = plant.applied(&tau[i]);
+                            applied[i] = plant.applied(&held.tau[i]);
                         }
                     }
                     Err(RecvTimeoutError::Timeout) => break,
@@ -480,5 +464,5 @@ fn run_loop(
         done: true,
         seq: progress_seq,
     })?;
-    Ok(LoopOut { rec, misses, missing, late, overruns, latency, publish })
+    Ok(LoopOut { rec, misses, missing, late: book.late, overruns, latency: book.hist, publish })
 }
