@@ -53,12 +53,18 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let schedule = bus.publisher(&keys::tender_schedule(&p), None).await?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Input>();
     let t2 = tx.clone();
+    let dropped = std::sync::atomic::AtomicU64::new(0);
     let _progress = bus
         .subscribe(&keys::sim_progress(&p), move |sample| match decode_json::<SimProgress>(&sample.payload) {
             Ok(m) => {
                 let _ = t2.send(Input::Time(m.t_s));
             }
-            Err(e) => tracing::warn!(key = %sample.key, err = %e, "dropped malformed progress message"),
+            Err(e) => {
+                let c = dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if c < 10 || c.is_power_of_two() {
+                    tracing::warn!(key = %sample.key, err = %e, dropped = c + 1, "dropped malformed progress message");
+                }
+            }
         })
         .await?;
     let (_aq, mut awards) = bus.queryable(&keys::tender_award(&p)).await?;

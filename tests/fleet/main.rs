@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod lockstep;
+mod malformed;
 mod python;
 mod realtime;
 mod supervision;

@@ -1,0 +1,68 @@
+#!/usr/bin/env python3
+"""Sends malformed traffic on every key the fleet uses, with the unmodified Python client.
+
+Usage: garbage.py --connect tcp/127.0.0.1:7447 --prefix fleet --robots 8 [--rounds 20]
+
+Puts, on every per-robot key (sensor, torque, shared, inbox, topology) and every fleet key
+(tender/schedule, sim/progress): an empty payload, one byte, random bytes of each binary
+message's exact size, a valid header with NaN fields, and broken or wrong JSON. Sends queries
+with garbage payloads to every queryable. Prints how many of each were sent; exits 0.
+"""
+import argparse
+import json
+import os
+import struct
+
+import zenoh
+
+SIZES = {"sensor": (64, 1), "torque": (56, 2), "shared": (72, 3), "inbox": (100, 4)}
+
+
+def payloads(kind):
+    out = [b"", b"\x00", b"{", b'{"robots": "all"}', json.dumps({"version": 99, "junk": True}).encode()]
+    for name, (size, k) in SIZES.items():
+        out.append(os.urandom(size))
+        nan = struct.pack("<4B", 0xF0, 1, k, 0) + struct.pack("<I", 1) + struct.pack("<d", float("nan")) * ((size - 8) // 8)
+        out.append(nan[:size].ljust(size, b"\x00"))
+        robot0 = struct.pack("<4B", 0xF0, 1, k, 0) + bytes(size - 4)
+        out.append(robot0)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--connect", required=True)
+    ap.add_argument("--prefix", default="fleet")
+    ap.add_argument("--robots", type=int, required=True)
+    ap.add_argument("--rounds", type=int, default=20)
+    a = ap.parse_args()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([a.connect]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    p = a.prefix
+    keys = [f"{p}/tender/schedule", f"{p}/sim/progress"]
+    for i in range(1, a.robots + 1):
+        keys += [f"{p}/agent/{i}/{k}" for k in ("sensor", "torque", "shared", "inbox", "topology")]
+    queryables = [f"{p}/tender/award", f"{p}/tender/state", f"{p}/sim/state", f"{p}/chaos/state"]
+    queryables += [f"{p}/agent/{i}/state" for i in range(1, a.robots + 1)]
+    queryables += [f"{p}/chaos/topology/{i}" for i in range(1, a.robots + 1)]
+    sent = 0
+    queried = 0
+    with zenoh.open(conf) as s:
+        for _ in range(a.rounds):
+            for key in keys:
+                for body in payloads(key):
+                    s.put(key, body)
+                    sent += 1
+        for q in queryables:
+            for body in (b"", b"\xff\xfe", b"{", b'{"robots": [1], "from_s": "soon"}', b'{"robots": [1], "from_s": 1e308}'):
+                for _ in s.get(q, payload=body, timeout=2.0):
+                    pass
+                queried += 1
+    print(json.dumps({"puts": sent, "queries": queried}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
