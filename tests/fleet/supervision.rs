@@ -41,3 +41,16 @@ fn an_invalid_scenario_starts_nothing_and_names_the_field() {
     assert!(err.contains("gains.alpha") && err.contains("(0, 1)"), "{err}");
     assert!(!dir.join("out/logs").exists(), "no process may start on an invalid scenario");
 }
+
+#[test]
+fn ctrl_c_stops_the_whole_fleet_and_exits_non_zero() {
+    let mut f = Fleet::start("ctrlc", "scenarios/paper/h4-g2-b2.toml", &["--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+    let pid = f.child.as_ref().unwrap().id() as i32;
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGINT).unwrap();
+    let st = f.wait(Duration::from_secs(30));
+    assert!(!st.success(), "Ctrl-C must make fleet up exit non-zero");
+    assert!(f.stderr().contains("Ctrl-C"), "{}", f.stderr());
+    let needle = format!("--prefix {}", f.prefix);
+    assert!(processes_with(&needle).is_empty(), "children left after Ctrl-C: {:?}", processes_with(&needle));
+}
