@@ -22,7 +22,7 @@ use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{AgentState, Counters, Mode, NeighbourView};
 use formation_core::messages::tender::TenderState;
 use formation_core::messages::{DecodeError, WireMessage, keys};
-use formation_core::scenario::{Scenario, Tracking, validate_tracking};
+use formation_core::scenario::{Tracking, validate_tracking};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
@@ -74,9 +74,7 @@ struct Atomics {
 
 /// Runs the agent until shutdown.
 pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
-    let text =
-        std::fs::read_to_string(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
-    let s = Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", args.scenario.display()))?;
+    let s = formation_bus::load_scenario(&args.scenario)?;
     let n = s.len();
     if !(1..=n).contains(&args.id) {
         bail!("--id {}: the scenario has robots 1..={n}", args.id);

@@ -99,3 +99,33 @@ impl ModeArgs {
         if self.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep }
     }
 }
+
+/// Why a scenario file could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioLoadError {
+    /// The file could not be read.
+    #[error("reading {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file was refused by validation (the error names the field and the reason).
+    #[error("invalid scenario {path}: {source}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// The validation error.
+        source: formation_core::scenario::ConfigError,
+    },
+}
+
+/// Reads and validates the scenario file every fleet process takes with `--scenario`.
+pub fn load_scenario(path: &std::path::Path) -> Result<formation_core::scenario::Scenario, ScenarioLoadError> {
+    let shown = path.display().to_string();
+    let text =
+        std::fs::read_to_string(path).map_err(|source| ScenarioLoadError::Read { path: shown.clone(), source })?;
+    formation_core::scenario::Scenario::from_toml(&text)
+        .map_err(|source| ScenarioLoadError::Invalid { path: shown, source })
+}

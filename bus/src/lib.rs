@@ -12,7 +12,7 @@ mod args;
 mod bus;
 mod shutdown;
 
-pub use args::{BusArgs, ModeArgs, SessionMode};
+pub use args::{BusArgs, ModeArgs, ScenarioLoadError, SessionMode, load_scenario};
 pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, Token, WatchedSub};
 pub use shutdown::{cancel_on_signals, init_tracing};
 pub use tokio_util::sync::CancellationToken;

@@ -8,12 +8,11 @@
 //! t_{k+1} (lockstep) or t_k (realtime) — the same weights the in-process run uses.
 
 use crate::topology::Timeline;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, SessionMode};
 use formation_core::messages::agent_to_agent::{Forwarded, SharedData};
 use formation_core::messages::state::{LinkCounters, Mode, RelayState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
-use formation_core::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -55,9 +54,7 @@ pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize) -> Resul
 
 /// Runs the relay until shutdown.
 pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
-    let text =
-        std::fs::read_to_string(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
-    let s = Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", args.scenario.display()))?;
+    let s = formation_bus::load_scenario(&args.scenario)?;
     let mode = args.timing.mode();
     let n = s.len();
     let timeline = Arc::new(Timeline::new(&s));

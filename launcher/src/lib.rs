@@ -12,7 +12,7 @@ pub mod up;
 
 pub use cli::{Cli, Command, UpArgs};
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use formation_core::scenario::Scenario;
 use std::path::Path;
 
@@ -40,6 +40,5 @@ pub async fn run(cli: Cli) -> Result<()> {
 
 /// Reads and validates a scenario file; the error names the file, the field and the reason.
 pub fn load_scenario(path: &Path) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading scenario {}", path.display()))?;
-    Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", path.display()))
+    Ok(formation_bus::load_scenario(path)?)
 }

@@ -83,9 +83,7 @@ pub fn decode_torque(prefix: &str, key: &str, payload: &[u8], n: usize) -> Resul
 
 /// Runs the plant process until the horizon (then writes the outputs) or a shutdown.
 pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
-    let text =
-        std::fs::read_to_string(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
-    let s = Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", args.scenario.display()))?;
+    let s = formation_bus::load_scenario(&args.scenario)?;
     if !(args.rate.is_finite() && args.rate > 0.0) {
         bail!("--rate {}: must be a positive number", args.rate);
     }

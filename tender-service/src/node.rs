@@ -4,13 +4,12 @@
 //! simulator's progress messages, to refuse awards that would start in the past.
 
 use crate::book::TenderBook;
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, SessionMode};
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::keys;
 use formation_core::messages::state::SimProgress;
 use formation_core::messages::tender::{AwardReply, AwardRequest};
-use formation_core::scenario::Scenario;
 use std::path::PathBuf;
 
 /// Flags of the `tender-service` process.
@@ -41,9 +40,7 @@ enum Input {
 
 /// Runs the service until shutdown.
 pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
-    let text =
-        std::fs::read_to_string(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
-    let s = Scenario::from_toml(&text).with_context(|| format!("invalid scenario {}", args.scenario.display()))?;
+    let s = formation_bus::load_scenario(&args.scenario)?;
     if !(args.min_lead_s.is_finite() && args.min_lead_s >= 0.0) {
         bail!("--min-lead-s {}: must be a non-negative number", args.min_lead_s);
     }
