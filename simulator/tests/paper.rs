@@ -35,18 +35,16 @@ fn all_finite(rec: &Recording) -> bool {
 
 #[test]
 fn every_paper_scenario_reaches_its_formation_with_finite_numbers() {
-    for name in [
-        "h1-g1-ft",
-        "h1-g1-nft",
-        "h2-g1-ft",
-        "h2-g1-nft",
-        "h3-g1-ft",
-        "h3-g1-nft",
-        "h4-g1-ft",
-        "h4-g2-ft",
-        "h4-g2-b1",
-        "h4-g2-b2",
-    ] {
+    // Every file of scenarios/paper, not a list kept here: a new paper scenario is covered too.
+    let dir = path("h1-g1-ft").parent().unwrap().to_path_buf();
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(String::from))
+        .collect();
+    names.sort();
+    assert_eq!(names.len(), 10, "the ten paper scenarios: {names:?}");
+    for name in &names {
+        let name = name.as_str();
         let s = scenario(name);
         let rec = simulate(&s);
         assert!(all_finite(&rec), "{name}: non-finite state");
