@@ -1,7 +1,7 @@
 //! The `agent` process: one robot's controller on the fleet bus.
 //!
-//! - [`neighbours`]: the in-neighbour table and the per-sender duplicate / reorder rules;
-//! - [`node`]: the process (flags, start-up, the control loop).
+//! - [`node`]: the process (flags, start-up, the control loop). The neighbour rules (bundles,
+//!   duplicates, reordering, silence) are `formation_core::chaos::Inbox`, shared with the
+//!   in-process simulator.
 
-pub mod neighbours;
 pub mod node;

@@ -4,18 +4,20 @@
 //!
 //! Per sensor sample of tick k (t_k = k·T_c):
 //! 1. publish its shared data (r̄, dr̄, s̄)(t_k) to the relay;
-//! 2. lockstep: wait (bounded by `--neighbour-wait-ms`) until it holds every in-neighbour's data
-//!    of tick k-1 (tick 0 at k = 0), then use exactly that; realtime: use the newest data held;
-//! 3. drop from the sums a neighbour whose newest data is older than `--neighbour-timeout-s`
-//!    of sim time (its last value is held until then);
+//! 2. lockstep: wait (bounded by `--neighbour-wait-ms`) for the relay's bundle of consuming
+//!    tick k (the in-neighbours' data of tick k-1, or tick 0 at k = 0, as the fault plan let
+//!    it through), apply it and every earlier one; realtime: bundles are applied on arrival;
+//! 3. use the newest data held from each in-neighbour of the bundle's table; drop from the
+//!    sums a neighbour whose newest data is older than `simulation.neighbour_timeout_s` of sim
+//!    time (`--neighbour-timeout-s` overrides it): its last value is held until then;
 //! 4. run the law once, publish τ_i for tick k. At the final tick (T) it reports b and ‖θ̂‖
 //!    with τ = 0 and does not adapt, so the recorded final state matches the in-process run.
 
-use crate::neighbours::{Accept, Neighbours};
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode};
+use formation_core::chaos::Inbox;
 use formation_core::control::{AgentController, Measurement, NeighbourData, Reference};
-use formation_core::messages::agent_to_agent::{Forwarded, InNeighbours, SharedData};
+use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::sim_to_agent::SensorSample;
@@ -52,9 +54,10 @@ pub struct Args {
     /// Lockstep: how long to wait for the in-neighbours' data of tick k-1 (ms).
     #[arg(long, default_value_t = 2000.0)]
     pub neighbour_wait_ms: f64,
-    /// Stop using a neighbour whose newest data is older than this (sim seconds).
-    #[arg(long, default_value_t = 0.5)]
-    pub neighbour_timeout_s: f64,
+    /// Stop using a neighbour whose newest data is older than this (sim seconds); default:
+    /// the scenario's `simulation.neighbour_timeout_s` (0.5 s unless set).
+    #[arg(long)]
+    pub neighbour_timeout_s: Option<f64>,
     /// How long to wait for the relay and the tender-service at start-up (s).
     #[arg(long, default_value_t = 60.0)]
     pub wait_s: f64,
@@ -62,8 +65,7 @@ pub struct Args {
 
 enum Event {
     Sensor(SensorSample),
-    Inbox(Forwarded),
-    Table(InNeighbours),
+    Inbox(Bundle),
     Schedule(Box<TenderState>),
 }
 
@@ -79,8 +81,9 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     if !(1..=n).contains(&args.id) {
         bail!("--id {}: the scenario has robots 1..={n}", args.id);
     }
-    if !(args.neighbour_timeout_s.is_finite() && args.neighbour_timeout_s > 0.0) {
-        bail!("--neighbour-timeout-s {}: must be positive", args.neighbour_timeout_s);
+    let timeout_s = args.neighbour_timeout_s.unwrap_or(s.sim.neighbour_timeout);
+    if !(timeout_s.is_finite() && timeout_s > 0.0) {
+        bail!("--neighbour-timeout-s {timeout_s}: must be a positive number of seconds");
     }
     let id = args.id;
     let mode = args.timing.mode();
@@ -117,7 +120,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         ticks: s.sim.ticks as u64,
         horizon: s.sim.horizon,
         wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3),
-        timeout_s: args.neighbour_timeout_s,
+        timeout_s,
     };
     let core = Arc::new(Mutex::new(Loop::new(cfg, ctl, torque, shared, snapshot.clone())));
 
@@ -130,23 +133,14 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     })
     .await?;
     let _inbox = subscribe(&bus, &keys::inbox(&p, id), core.clone(), atomics.clone(), move |b| {
-        let f = Forwarded::decode(b)?;
-        if f.to != id || f.from > n {
+        let bd = Bundle::decode(b, n)?;
+        if bd.to != id {
             return Err(DecodeError::Range {
-                field: "to/from",
-                reason: format!("{} -> {} on robot {id}'s inbox", f.from, f.to),
+                field: "to",
+                reason: format!("bundle for {} on robot {id}'s inbox", bd.to),
             });
         }
-        Ok(Event::Inbox(f))
-    })
-    .await?;
-    let _table = subscribe(&bus, &keys::agent_topology(&p, id), core.clone(), atomics.clone(), move |b| {
-        let t: InNeighbours = decode_json(b)?;
-        t.validate(n)?;
-        if t.robot != id {
-            return Err(DecodeError::Range { field: "robot", reason: format!("table for {}", t.robot) });
-        }
-        Ok(Event::Table(t))
+        Ok(Event::Inbox(bd))
     })
     .await?;
     let _schedule = subscribe(&bus, &keys::tender_schedule(&p), core.clone(), atomics.clone(), |b| {
@@ -158,11 +152,6 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     bus.wait_alive(&[keys::alive(&p, keys::role::CHAOS, 0), keys::alive(&p, keys::role::TENDER, 0)], wait, &shutdown)
         .await
         .context("waiting for the relay and the tender-service")?;
-    let tables: Vec<InNeighbours> = bus.get_json(&keys::chaos_topology(&p, id), wait, &shutdown).await?;
-    for t in tables {
-        t.validate(n).context("topology table from the relay")?;
-        lock(&core).on_event(Event::Table(t));
-    }
     let tender: TenderState = bus.get_json(&keys::tender_state(&p), wait, &shutdown).await?;
     lock(&core).on_event(Event::Schedule(Box::new(tender)));
 
@@ -246,7 +235,7 @@ struct LoopConfig {
 struct Loop {
     cfg: LoopConfig,
     ctl: AgentController,
-    nb: Neighbours,
+    nb: Inbox,
     tracking: Option<Tracking>,
     tender_version: Option<u64>,
     last_tick: Option<u64>,
@@ -274,7 +263,7 @@ impl Loop {
         Self {
             cfg,
             ctl,
-            nb: Neighbours::new(n),
+            nb: Inbox::new(n),
             tracking: None,
             tender_version: None,
             last_tick: None,
@@ -299,16 +288,14 @@ impl Loop {
                 }
                 self.pending.push_back((m, Instant::now(), false));
             }
-            Event::Inbox(f) => match self.nb.accept(&f) {
-                Accept::Ok => self.counters.received += 1,
-                Accept::Duplicate => self.counters.duplicates += 1,
-                Accept::Stale => self.counters.stale += 1,
-            },
-            Event::Table(t) => {
-                if self.nb.set_table(t) {
-                    tracing::debug!(robot = self.cfg.id, "topology table installed");
+            Event::Inbox(b) => match self.cfg.mode {
+                Mode::Lockstep => {
+                    if !self.nb.stash(b) {
+                        self.counters.stale += 1;
+                    }
                 }
-            }
+                Mode::Realtime => self.nb.apply(&b),
+            },
             Event::Schedule(st) => self.set_schedule(*st),
         }
         self.drive(Instant::now());
@@ -338,29 +325,27 @@ impl Loop {
                     front.2 = true;
                 }
             }
-            let target = match self.cfg.mode {
-                Mode::Lockstep => Some(m.tick.saturating_sub(1)),
-                Mode::Realtime => None,
-            };
-            let t = m.tick as f64 * self.cfg.period;
-            if let Some(tg) = target
-                && m.tick < self.cfg.ticks
-                && !self.ready(tg, t)
-            {
+            let lockstep = self.cfg.mode == Mode::Lockstep;
+            if lockstep && m.tick < self.cfg.ticks && !self.nb.has(m.tick) {
                 if now < arrived + self.cfg.wait {
                     return;
                 }
                 tracing::warn!(
                     robot = self.cfg.id,
                     tick = m.tick,
-                    "neighbour data of the previous tick missing at the deadline"
+                    "the relay's bundle for this tick missing at the deadline"
                 );
+                self.counters.late_neighbour_data += 1;
             }
             self.pending.pop_front();
             self.last_tick = Some(m.tick);
             // s̄ of tick k is the integral up to t_k: share it before the step advances it.
+            let t = m.tick as f64 * self.cfg.period;
             let own = self.ctl.share(&Measurement { q: m.q, dq: m.dq }, &self.reference(t));
-            self.tick(m, target);
+            if lockstep {
+                self.nb.apply_through(m.tick);
+            }
+            self.tick(m);
             if !shared_sent && m.tick != 0 {
                 let msg = SharedData { robot: self.cfg.id, tick: m.tick, seq: m.tick, data: own };
                 self.publish(true, msg.encode());
@@ -373,13 +358,6 @@ impl Loop {
         let own = self.ctl.share(&Measurement { q: m.q, dq: m.dq }, &self.reference(t));
         let msg = SharedData { robot: self.cfg.id, tick: m.tick, seq: m.tick, data: own };
         self.publish(true, msg.encode());
-    }
-
-    fn ready(&self, target: u64, t: f64) -> bool {
-        match self.nb.table_at(t) {
-            None => false,
-            Some(table) => table.edges.iter().all(|e| self.nb.newest(e.from, None).is_some_and(|h| h.tick >= target)),
-        }
     }
 
     fn set_schedule(&mut self, st: TenderState) {
@@ -412,7 +390,7 @@ impl Loop {
         }
     }
 
-    fn tick(&mut self, m: SensorSample, target: Option<u64>) {
+    fn tick(&mut self, m: SensorSample) {
         let k = m.tick;
         // The same t_k as the in-process run (not the float in the message).
         let t = k as f64 * self.cfg.period;
@@ -430,28 +408,9 @@ impl Loop {
             self.publish(false, msg.encode());
             return;
         }
-        self.used.clear();
-        let mut late = false;
-        if let Some(table) = self.nb.table_at(t) {
-            for e in &table.edges {
-                match self.nb.newest(e.from, target) {
-                    Some(h) => {
-                        if target.is_some_and(|tg| h.tick < tg) {
-                            late = true;
-                        }
-                        let age = t - h.tick as f64 * self.cfg.period;
-                        if age <= self.cfg.timeout_s {
-                            self.used.push((e.weight, h.data));
-                        } else {
-                            late = true;
-                        }
-                    }
-                    None => late = true,
-                }
-            }
-        }
-        if late {
-            self.counters.late_neighbour_data += 1;
+        let missing = self.nb.select(t, self.cfg.period, self.cfg.timeout_s, &mut self.used);
+        if missing > 0 {
+            self.counters.silent_neighbours += 1;
         }
         let out = self.ctl.step(&meas, &r, self.used.iter().map(|(w, d)| (*w, d)), self.cfg.period);
         let msg = TorqueCommand {
@@ -476,21 +435,27 @@ impl Loop {
             st.tau = out.tau.into();
             st.b = r.b;
             let dm = st.counters.dropped_malformed;
+            let tot = self.nb.totals();
             st.counters = self.counters.clone();
+            st.counters.received = tot.received;
+            st.counters.duplicates = tot.duplicates;
+            st.counters.stale += tot.stale;
             st.counters.dropped_malformed = dm;
+            st.topology_version = self.nb.topology_version();
             st.neighbors.clear();
-            if let Some(table) = self.nb.table_at(t) {
-                st.topology_version = table.version;
-                for e in &table.edges {
-                    let h = self.nb.newest(e.from, None);
-                    st.neighbors.push(NeighbourView {
-                        id: e.from,
-                        weight: e.weight,
-                        last_tick: h.map(|h| h.tick),
-                        age_s: h.map(|h| t - h.tick as f64 * self.cfg.period),
-                        received: self.nb.received(e.from),
-                    });
-                }
+            for e in self.nb.edges() {
+                let h = self.nb.newest(e.from);
+                let age = h.map(|h| t - h.tick as f64 * self.cfg.period);
+                st.neighbors.push(NeighbourView {
+                    id: e.from,
+                    weight: e.weight,
+                    last_tick: h.map(|h| h.tick),
+                    age_s: age,
+                    used: age.is_some_and(|a| a <= self.cfg.timeout_s + 1e-12),
+                    received: self.nb.sender(e.from).received,
+                    duplicates: self.nb.sender(e.from).duplicates,
+                    stale: self.nb.sender(e.from).stale,
+                });
             }
         }
     }

@@ -1,7 +1,4 @@
-//! `chaos`: the relay every agent-to-agent message crosses.
-//!
-//! - [`topology`]: the topology timeline (graphs by sim time) and the tables handed to agents;
-//! - [`relay`]: the process that forwards shared data along the graph in force.
+//! `chaos`: the chaos proxy every agent-to-agent message crosses. The routing, the fault
+//! engine and the plans are in `formation_core::chaos` (no I/O); [`relay`] is the process.
 
 pub mod relay;
-pub mod topology;

@@ -1,46 +1,60 @@
-//! The relay process: every agent-to-agent message crosses it. It subscribes to every
-//! robot's shared data and forwards it, with the weight a_ij of the graph in force, to each
-//! robot that listens to the sender. Agents are Zenoh clients of the router, so they cannot
-//! reach each other except through here.
+//! The relay process, the chaos proxy: every agent-to-agent message crosses it. It subscribes
+//! to every robot's shared data, routes it along the graph in force, passes each message of
+//! each directed link through the fault engine of the plan in force, and delivers one
+//! [`Bundle`] per receiver. Agents are Zenoh clients of the router, so they cannot reach each
+//! other except through here.
 //!
-//! Which graph: the data of tick k is consumed at tick k+1 in lockstep (the information
-//! pattern) and at once in realtime, so the relay forwards it under the graph in force at
-//! t_{k+1} (lockstep) or t_k (realtime) — the same weights the in-process run uses.
+//! - lockstep: [`LockstepRelay`] (formation-core) routes tick by tick once every robot's data
+//!   of the tick is in; delays are in sim time, quantised to control periods; a failing run
+//!   replays bit for bit from its seed. If a tick stays incomplete for `--tick-deadline-ms`
+//!   while later data waits, it is routed without the missing robots (logged and counted).
+//! - realtime: each message is routed on arrival; delays are wall-clock, served by a delay
+//!   line thread.
+//!
+//! At runtime `{p}/chaos/plan` (a query whose payload is a plan file) replaces the plan and
+//! `{p}/chaos/clear` removes every fault; `{p}/chaos/state` reports the plan, the active
+//! faults, the topology and per-link counters.
 
-use crate::topology::Timeline;
 use anyhow::Result;
-use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, SessionMode};
-use formation_core::messages::agent_to_agent::{Forwarded, SharedData};
-use formation_core::messages::state::{LinkCounters, Mode, RelayState};
+use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, QueryRequest, SessionMode};
+use formation_core::chaos::relay::route_now;
+use formation_core::chaos::{ChaosPlan, Engine, LockstepRelay, Offer, Routed, Timeline};
+use formation_core::messages::agent_to_agent::{Bundle, Item, SharedData};
+use formation_core::messages::state::{ChaosFaultView, Mode, RelayState, TopologyEdge};
 use formation_core::messages::{DecodeError, WireMessage, keys};
-use std::collections::BTreeMap;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Condvar, Mutex};
+use std::time::{Duration, Instant};
 
-/// Flags of the `chaos` process (the relay).
+/// Flags of the `chaos` process (the relay / chaos proxy).
 #[derive(Debug, clap::Parser)]
 #[command(
     name = "chaos",
     version,
-    about = "The relay every agent-to-agent message crosses: owns the topology (and its scheduled \
-             switches) and forwards each robot's shared data to the robots that listen to it."
+    about = "The chaos proxy every agent-to-agent message crosses: owns the topology (and its scheduled \
+             switches), applies the fault plan (delay, loss, duplication, reordering, partitions) per \
+             directed link, and delivers each robot's in-neighbour data in one bundle per tick."
 )]
 pub struct Args {
     /// Zenoh connection.
     #[command(flatten)]
     pub bus: BusArgs,
-    /// Scenario file (the relay uses the topology, its switches and the timing).
+    /// Scenario file (topology, its switches, the timing and the `[chaos]` plan).
     #[arg(long)]
     pub scenario: PathBuf,
     /// Timing mode.
     #[command(flatten)]
     pub timing: ModeArgs,
-}
-
-struct Shared {
-    state: RelayState,
-    links: BTreeMap<(usize, usize), LinkCounters>,
+    /// Override the seed of the scenario's fault plan.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Lockstep: route a tick without its missing robots after this long (ms) while later
+    /// data waits (a robot whose message was lost on the way in).
+    #[arg(long, default_value_t = 2000)]
+    pub tick_deadline_ms: u64,
 }
 
 /// Checks a shared-data sample: it decodes and its robot is the robot of its key.
@@ -52,76 +66,340 @@ pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize) -> Resul
     Ok(m)
 }
 
+enum Router {
+    Lockstep(Box<LockstepRelay>),
+    Realtime { timeline: Timeline, engine: Box<Engine>, seq: Vec<u64> },
+}
+
+struct Core {
+    router: Router,
+    period: f64,
+    t: f64,
+    inbox: Arc<Vec<Publisher>>,
+    bundles: Vec<Bundle>,
+    routed: Vec<Routed>,
+    delay_line: Arc<DelayLine>,
+    duplicate_offers: u64,
+    out_of_window: u64,
+    forced_ticks: u64,
+    publish_errors: u64,
+    plan_version: u64,
+    waiting_since: Option<(u64, Instant)>,
+}
+
+impl Core {
+    fn engine(&self) -> &Engine {
+        match &self.router {
+            Router::Lockstep(r) => r.engine(),
+            Router::Realtime { engine, .. } => engine,
+        }
+    }
+
+    fn engine_mut(&mut self) -> &mut Engine {
+        match &mut self.router {
+            Router::Lockstep(r) => r.engine_mut(),
+            Router::Realtime { engine, .. } => engine,
+        }
+    }
+
+    fn timeline(&self) -> &Timeline {
+        match &self.router {
+            Router::Lockstep(r) => r.timeline(),
+            Router::Realtime { timeline, .. } => timeline,
+        }
+    }
+
+    fn publish(&mut self, b: &Bundle) {
+        if let Err(e) = self.inbox[b.to - 1].put_blocking(b.encode()) {
+            self.publish_errors += 1;
+            if self.publish_errors < 10 || self.publish_errors.is_power_of_two() {
+                tracing::warn!(err = %e, to = b.to, "delivering a bundle failed");
+            }
+        }
+    }
+
+    fn on_shared(&mut self, m: SharedData) {
+        self.t = self.t.max(m.tick as f64 * self.period);
+        match &mut self.router {
+            Router::Lockstep(r) => {
+                match r.offer(m) {
+                    Offer::Accepted => {}
+                    Offer::Duplicate => self.duplicate_offers += 1,
+                    Offer::OutOfWindow => self.out_of_window += 1,
+                }
+                self.bundles.clear();
+                r.drain(&mut self.bundles, None);
+                let waiting = r.next_tick();
+                self.waiting_since = match self.waiting_since {
+                    Some((k, since)) if k == waiting => Some((k, since)),
+                    _ => Some((waiting, Instant::now())),
+                };
+                let bundles = std::mem::take(&mut self.bundles);
+                for b in &bundles {
+                    self.publish(b);
+                }
+                self.bundles = bundles;
+            }
+            Router::Realtime { timeline, engine, seq } => {
+                let t = m.tick as f64 * self.period;
+                self.routed.clear();
+                route_now(timeline, engine, &m, t, &mut self.routed);
+                let phase = timeline.at(t);
+                let item = Item { from: m.robot, tick: m.tick, seq: m.seq, data: m.data };
+                let mut now = Vec::new();
+                for r in &self.routed {
+                    if r.verdict.copies == 0 {
+                        continue;
+                    }
+                    seq[r.to - 1] += 1;
+                    let b = Bundle {
+                        to: r.to,
+                        tick: m.tick,
+                        seq: seq[r.to - 1],
+                        topology_version: phase.version,
+                        edges: phase.inn[r.to - 1].clone(),
+                        items: vec![item; r.verdict.copies as usize],
+                    };
+                    if r.verdict.delay_s > 0.0 {
+                        self.delay_line.push(Instant::now() + Duration::from_secs_f64(r.verdict.delay_s), b);
+                    } else {
+                        now.push(b);
+                    }
+                }
+                for b in &now {
+                    self.publish(b);
+                }
+            }
+        }
+    }
+
+    /// Lockstep: routes a tick that stayed incomplete past the deadline.
+    fn check_deadline(&mut self, deadline: Duration) {
+        let Router::Lockstep(r) = &mut self.router else { return };
+        let Some((k, since)) = self.waiting_since else { return };
+        if since.elapsed() < deadline || r.next_tick() != k || !r.has_later_data() {
+            return;
+        }
+        let missing = r.missing(k);
+        tracing::warn!(tick = k, missing = ?missing, "tick incomplete past the deadline: routing it without them");
+        self.forced_ticks += 1;
+        self.bundles.clear();
+        r.force_next(&mut self.bundles);
+        r.drain(&mut self.bundles, None);
+        self.waiting_since = Some((r.next_tick(), Instant::now()));
+        let bundles = std::mem::take(&mut self.bundles);
+        for b in &bundles {
+            self.publish(b);
+        }
+        self.bundles = bundles;
+    }
+
+    fn state(&self, mode: Mode, malformed: u64) -> RelayState {
+        let tl = self.timeline();
+        let k = tl.index_at(self.t);
+        let phase = &tl.phases[k];
+        let plan = self.engine().plan();
+        RelayState {
+            t: self.t,
+            mode,
+            topology_version: phase.version,
+            topology_index: k,
+            schedule: tl.phases.iter().map(|ph| (ph.from_s, ph.edges)).collect(),
+            topology: phase
+                .inn
+                .iter()
+                .enumerate()
+                .flat_map(|(i, row)| {
+                    row.iter().map(move |e| TopologyEdge { from: e.from, to: i + 1, weight: e.weight })
+                })
+                .collect(),
+            seed: plan.seed,
+            plan_version: self.plan_version,
+            faults: plan
+                .faults
+                .iter()
+                .enumerate()
+                .map(|(index, f)| ChaosFaultView {
+                    index,
+                    active: f.active(self.t),
+                    from_s: f.from_s,
+                    until_s: f.until_s.is_finite().then_some(f.until_s),
+                    scope: f.scope.clone(),
+                    effect: f.effect,
+                })
+                .collect(),
+            links: self.engine().counters().cloned().collect(),
+            dropped_malformed: malformed,
+            duplicate_offers: self.duplicate_offers,
+            out_of_window: self.out_of_window,
+            forced_ticks: self.forced_ticks,
+            unrouted: match &self.router {
+                Router::Lockstep(r) => r.unrouted(),
+                Router::Realtime { .. } => 0,
+            },
+        }
+    }
+}
+
+/// Realtime delay line: bundles due at a wall-clock instant, served by one thread.
+struct DelayLine {
+    heap: Mutex<BinaryHeap<Reverse<(Instant, u64, usize)>>>,
+    slots: Mutex<std::collections::HashMap<u64, Bundle>>,
+    wake: Condvar,
+    next: AtomicU64,
+}
+
+impl DelayLine {
+    fn new() -> Self {
+        Self {
+            heap: Mutex::new(BinaryHeap::new()),
+            slots: Mutex::new(Default::default()),
+            wake: Condvar::new(),
+            next: AtomicU64::new(0),
+        }
+    }
+
+    fn push(&self, due: Instant, b: Bundle) {
+        let id = self.next.fetch_add(1, Ordering::Relaxed);
+        if let Ok(mut s) = self.slots.lock() {
+            s.insert(id, b);
+        }
+        if let Ok(mut h) = self.heap.lock() {
+            h.push(Reverse((due, id, 0)));
+        }
+        self.wake.notify_one();
+    }
+
+    /// Serves due bundles until `stop` is cancelled.
+    fn serve(&self, inbox: &[Publisher], stop: &CancellationToken) {
+        let mut errors = 0u64;
+        while !stop.is_cancelled() {
+            let Ok(mut h) = self.heap.lock() else { return };
+            let now = Instant::now();
+            match h.peek() {
+                Some(Reverse((due, _, _))) if *due <= now => {
+                    let Some(Reverse((_, id, _))) = h.pop() else { continue };
+                    drop(h);
+                    let b = self.slots.lock().ok().and_then(|mut s| s.remove(&id));
+                    if let Some(b) = b
+                        && let Err(e) = inbox[b.to - 1].put_blocking(b.encode())
+                    {
+                        errors += 1;
+                        if errors < 10 || errors.is_power_of_two() {
+                            tracing::warn!(err = %e, "delivering a delayed bundle failed");
+                        }
+                    }
+                }
+                Some(Reverse((due, _, _))) => {
+                    let wait = (*due - now).min(Duration::from_millis(50));
+                    let _ = self.wake.wait_timeout(h, wait);
+                }
+                None => {
+                    let _ = self.wake.wait_timeout(h, Duration::from_millis(50));
+                }
+            }
+        }
+    }
+}
+
 /// Runs the relay until shutdown.
 pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let s = formation_bus::load_scenario(&args.scenario)?;
     let mode = args.timing.mode();
     let n = s.len();
-    let timeline = Arc::new(Timeline::new(&s));
+    let mut plan = s.chaos.clone();
+    if let Some(seed) = args.seed {
+        plan.seed = seed;
+    }
+    let timeline = Timeline::new(&s);
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
     let p = bus.prefix().to_string();
     let mut inbox = Vec::with_capacity(n);
     for i in 1..=n {
-        inbox.push(bus.publisher(&keys::inbox(&p, i), Some(Forwarded::SCHEMA)).await?);
+        inbox.push(bus.publisher(&keys::inbox(&p, i), Some(Bundle::SCHEMA)).await?);
     }
-    let malformed = Arc::new(AtomicU64::new(0));
-    let shared = Arc::new(Mutex::new(Shared {
-        state: RelayState {
-            t: 0.0,
-            mode,
-            topology_version: 1,
-            topology_index: 0,
-            schedule: timeline.phases.iter().map(|ph| (ph.from_s, ph.edges)).collect(),
-            links: Vec::new(),
-            dropped_malformed: 0,
-            unrouted: 0,
-        },
-        links: BTreeMap::new(),
-    }));
-
-    // Forwarding runs inside the Zenoh callback: no thread hop on the agents' critical path.
-    let forwarder = Arc::new(Mutex::new(Forwarder {
-        inbox,
-        timeline: timeline.clone(),
-        mode,
+    let inbox = Arc::new(inbox);
+    let faults = plan.faults.len();
+    let seed = plan.seed;
+    let engine = Engine::new(plan);
+    let router = match mode {
+        Mode::Lockstep => Router::Lockstep(Box::new(LockstepRelay::new(
+            n,
+            s.sim.control_period,
+            s.sim.ticks as u64,
+            timeline.clone(),
+            engine,
+        ))),
+        Mode::Realtime => Router::Realtime { timeline: timeline.clone(), engine: Box::new(engine), seq: vec![0; n] },
+    };
+    let delay_line = Arc::new(DelayLine::new());
+    let core = Arc::new(Mutex::new(Core {
+        router,
         period: s.sim.control_period,
-        link_seq: BTreeMap::new(),
-        errors: 0,
+        t: 0.0,
+        inbox: inbox.clone(),
+        bundles: Vec::with_capacity(2 * n),
+        routed: Vec::with_capacity(n),
+        delay_line: delay_line.clone(),
+        duplicate_offers: 0,
+        out_of_window: 0,
+        forced_ticks: 0,
+        publish_errors: 0,
+        plan_version: 1,
+        waiting_since: None,
     }));
-    let (pfx, bad, sh, fw) = (p.clone(), malformed.clone(), shared.clone(), forwarder.clone());
+    let line = {
+        let (dl, ib, stop) = (delay_line.clone(), inbox.clone(), shutdown.clone());
+        std::thread::Builder::new().name("delay-line".into()).spawn(move || dl.serve(&ib, &stop))?
+    };
+
+    let malformed = Arc::new(AtomicU64::new(0));
+    let (pfx, bad, c) = (p.clone(), malformed.clone(), core.clone());
+    // Routing runs inside the Zenoh callback: no thread hop on the agents' critical path.
     let _sub = bus
         .subscribe(&keys::all_shared(&p), move |sample| match decode_shared(&pfx, &sample.key, &sample.payload, n) {
-            Ok(m) => {
-                if let Ok(mut f) = fw.lock() {
-                    f.forward(&m, &sh);
-                }
-            }
+            Ok(m) => lock(&c).on_shared(m),
             Err(e) => {
-                let c = bad.fetch_add(1, Ordering::Relaxed);
-                if c < 10 || c.is_power_of_two() {
-                    tracing::warn!(key = %sample.key, err = %e, dropped = c + 1, "dropped malformed shared data");
+                let k = bad.fetch_add(1, Ordering::Relaxed);
+                if k < 10 || k.is_power_of_two() {
+                    tracing::warn!(key = %sample.key, err = %e, dropped = k + 1, "dropped malformed shared data");
                 }
             }
         })
         .await?;
 
     let (_state_q, mut state_queries) = bus.queryable(&keys::chaos_state(&p)).await?;
-    let (sh, bad) = (shared.clone(), malformed.clone());
+    let (c, bad) = (core.clone(), malformed.clone());
     tokio::spawn(async move {
         while let Some(q) = state_queries.recv().await {
-            let snapshot = sh.lock().ok().map(|g| {
-                let mut st = g.state.clone();
-                st.links = g.links.values().cloned().collect();
-                st.dropped_malformed = bad.load(Ordering::Relaxed);
-                st
-            });
-            let r = match snapshot {
-                Some(st) => q.reply_json(&st).await,
-                None => q.reply_error("state unavailable").await,
-            };
-            if let Err(e) = r {
+            let st = lock(&c).state(mode, bad.load(Ordering::Relaxed));
+            if let Err(e) = q.reply_json(&st).await {
                 tracing::warn!(err = %e, "replying to a chaos/state query");
+            }
+        }
+    });
+    let (_plan_q, mut plan_queries) = bus.queryable(&keys::chaos_plan(&p)).await?;
+    let c = core.clone();
+    tokio::spawn(async move {
+        while let Some(q) = plan_queries.recv().await {
+            on_plan_query(&c, &q, n).await;
+        }
+    });
+    let (_clear_q, mut clear_queries) = bus.queryable(&keys::chaos_clear(&p)).await?;
+    let c = core.clone();
+    tokio::spawn(async move {
+        while let Some(q) = clear_queries.recv().await {
+            let reply = {
+                let mut g = lock(&c);
+                let seed = g.engine().plan().seed;
+                g.engine_mut().set_plan(ChaosPlan { seed, faults: Vec::new() });
+                g.plan_version += 1;
+                tracing::info!(t = g.t, "fault plan cleared: the relay is transparent");
+                serde_json::json!({ "ok": true, "plan_version": g.plan_version, "t": g.t })
+            };
+            if let Err(e) = q.reply_json(&reply).await {
+                tracing::warn!(err = %e, "replying to a chaos/clear query");
             }
         }
     });
@@ -139,70 +417,69 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         });
     }
     let _token = bus.token(&keys::alive(&p, keys::role::CHAOS, 0)).await?;
-    tracing::info!(robots = n, graphs = timeline.phases.len(), mode = mode.as_str(), "relay ready");
+    tracing::info!(robots = n, graphs = timeline.phases.len(), faults, seed, mode = mode.as_str(), "chaos proxy ready");
 
-    shutdown.cancelled().await;
+    let deadline = Duration::from_millis(args.tick_deadline_ms);
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = tick.tick() => lock(&core).check_deadline(deadline),
+        }
+    }
     drop(_sub);
+    delay_line.wake.notify_all();
+    let _ = line.join();
     bus.close().await;
     Ok(())
 }
 
-struct Forwarder {
-    inbox: Vec<formation_bus::Publisher>,
-    timeline: Arc<Timeline>,
-    mode: Mode,
-    period: f64,
-    link_seq: BTreeMap<(usize, usize), u64>,
-    errors: u64,
-}
-
-impl Forwarder {
-    /// Forwards one robot's shared data to every robot that listens to it under the graph in
-    /// force at the consuming tick, and counts it per link.
-    fn forward(&mut self, m: &SharedData, shared: &Mutex<Shared>) {
-        let consume_tick = match self.mode {
-            Mode::Lockstep => m.tick + 1,
-            Mode::Realtime => m.tick,
-        };
-        let k = self.timeline.index_at(consume_tick as f64 * self.period);
-        let phase = &self.timeline.phases[k];
-        let targets = &phase.out[m.robot - 1];
-        for &(to, weight) in targets {
-            let seq = self.link_seq.entry((m.robot, to)).or_insert(0);
-            *seq += 1;
-            let f = Forwarded {
-                to,
-                from: m.robot,
-                tick: m.tick,
-                seq: m.seq,
-                relay_seq: *seq,
-                topology_version: phase.version,
-                weight,
-                data: m.data,
-            };
-            if let Err(e) = self.inbox[to - 1].put_blocking(f.encode()) {
-                self.errors += 1;
-                if self.errors < 10 || self.errors.is_power_of_two() {
-                    tracing::warn!(err = %e, to, "forwarding failed");
+async fn on_plan_query(core: &Mutex<Core>, q: &QueryRequest, n: usize) {
+    let r = match q.payload() {
+        None => {
+            let plan = lock(core).engine().plan().clone();
+            q.reply_json(&serde_json::json!({ "ok": true, "plan": plan_json(&plan) })).await
+        }
+        Some(bytes) => {
+            let parsed = std::str::from_utf8(&bytes)
+                .map_err(|e| format!("the plan is not UTF-8 text: {e}"))
+                .and_then(|text| ChaosPlan::from_toml(text, n).map_err(|e| e.to_string()));
+            match parsed {
+                Ok(plan) => {
+                    let reply = {
+                        let mut g = lock(core);
+                        tracing::info!(t = g.t, faults = plan.faults.len(), seed = plan.seed, "fault plan applied");
+                        let json = plan_json(&plan);
+                        g.engine_mut().set_plan(plan);
+                        g.plan_version += 1;
+                        serde_json::json!({ "ok": true, "plan_version": g.plan_version, "t": g.t, "plan": json })
+                    };
+                    q.reply_json(&reply).await
+                }
+                Err(e) => {
+                    tracing::warn!(err = %e, "refused a fault plan");
+                    q.reply_error(&format!("invalid fault plan: {e}")).await
                 }
             }
         }
-        if let Ok(mut g) = shared.lock() {
-            g.state.t = g.state.t.max(m.tick as f64 * self.period);
-            g.state.topology_index = k;
-            g.state.topology_version = phase.version;
-            if targets.is_empty() {
-                g.state.unrouted += 1;
-            }
-            for &(to, weight) in targets {
-                let c = g.links.entry((m.robot, to)).or_insert_with(|| LinkCounters {
-                    from: m.robot,
-                    to,
-                    ..Default::default()
-                });
-                c.weight = weight;
-                c.forwarded += 1;
-            }
-        }
+    };
+    if let Err(e) = r {
+        tracing::warn!(err = %e, "replying to a chaos/plan query");
     }
+}
+
+fn plan_json(plan: &ChaosPlan) -> serde_json::Value {
+    serde_json::json!({
+        "seed": plan.seed,
+        "faults": plan.faults.iter().map(|f| serde_json::json!({
+            "from_s": f.from_s,
+            "until_s": f.until_s.is_finite().then_some(f.until_s),
+            "scope": f.scope,
+            "effect": f.effect,
+        })).collect::<Vec<_>>(),
+    })
+}
+
+fn lock(core: &Mutex<Core>) -> std::sync::MutexGuard<'_, Core> {
+    core.lock().unwrap_or_else(|p| p.into_inner())
 }

@@ -9,12 +9,15 @@
 //! - [`dynamics`]: the planar 2-link Lagrange arm (M, C, g) and its regressor Y;
 //! - [`control`]: sig^α, the coupled sliding variables ε and ξ, the torque and adaptation laws
 //!   for formation (eqs 7-13) and tender tracking (eqs 29-34), and the non-finite-time variant;
+//! - [`chaos`]: fault plans, the seeded fault engine, the relay's routing and the agent's
+//!   inbox (shared by the processes and the in-process simulator);
 //! - [`scenario`]: the TOML scenario format, its validation, the paper's formations and tracking
 //!   signal, and a generator for large fleets.
 //!
 //! Robots are numbered from 1 in every file, message and error (as in the paper); internally
 //! they are indices from 0.
 
+pub mod chaos;
 pub mod control;
 pub mod dynamics;
 pub mod graph;

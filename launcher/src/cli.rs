@@ -221,6 +221,14 @@ pub struct SimArgs {
     /// Override the trajectory.csv row period (s).
     #[arg(long)]
     pub record_every: Option<f64>,
+    /// Replace the scenario's `[chaos]` with this fault plan (`seed` and `[[fault]]`, the
+    /// format of `fleet chaos apply`): the run goes through the relay's fault engine with the
+    /// lockstep fleet's information pattern.
+    #[arg(long)]
+    pub chaos: Option<PathBuf>,
+    /// Override the seed of the fault plan.
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Skip the PNG/SVG figures (metrics.json, trajectory.csv and report.md are still written).
     #[arg(long)]
     pub no_figures: bool,

@@ -16,6 +16,14 @@ pub fn read_file(path: &Path) -> Result<ScenarioFile> {
         .with_context(|| format!("invalid scenario {}", path.display()))
 }
 
+/// Reads a fault plan file (`seed` and `[[fault]]`; validated with the scenario).
+pub fn read_plan(path: &Path) -> Result<formation_core::chaos::ChaosFile> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading fault plan {}", path.display()))?;
+    toml::from_str(&text)
+        .map_err(|e| formation_core::scenario::ConfigError::Parse(e.to_string()))
+        .with_context(|| format!("invalid fault plan {}", path.display()))
+}
+
 /// Runs a validated scenario in process with a progress bar on stderr.
 pub fn run_with_progress(s: &Scenario, label: &str) -> Recording {
     let bar = ProgressBar::new(s.sim.ticks as u64);
@@ -51,6 +59,12 @@ pub fn run(a: SimArgs) -> Result<()> {
     }
     if let Some(r) = a.record_every {
         file.simulation.record_every_s = r;
+    }
+    if let Some(plan) = &a.chaos {
+        file.chaos = Some(read_plan(plan)?);
+    }
+    if let Some(seed) = a.seed {
+        file.chaos.get_or_insert_with(Default::default).seed = seed;
     }
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
     tracing::info!(scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks, "running in process");

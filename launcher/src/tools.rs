@@ -3,7 +3,7 @@
 use crate::cli::{AwardArgs, GetArgs, RouterArgs, SubArgs, TenderAction, TenderArgs, ToolBus};
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, SessionMode};
-use formation_core::messages::agent_to_agent::{Forwarded, SharedData};
+use formation_core::messages::agent_to_agent::{Bundle, MAX_BUNDLE_ENTRIES, SharedData};
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::tender::{AwardReply, AwardRequest};
@@ -63,17 +63,18 @@ pub fn render(encoding: &str, payload: &[u8]) -> String {
                 v(&m.data.s_bar)
             )
         })
-    } else if encoding.contains(Forwarded::SCHEMA) {
-        Forwarded::decode(payload).ok().map(|m| {
+    } else if encoding.contains(Bundle::SCHEMA) {
+        Bundle::decode(payload, MAX_BUNDLE_ENTRIES).ok().map(|m| {
+            let items: Vec<String> = m.items.iter().map(|it| format!("{}@{}", it.from, it.tick)).collect();
+            let edges: Vec<String> = m.edges.iter().map(|e| format!("{}:{}", e.from, e.weight)).collect();
             format!(
-                "forwarded {}->{} tick={} seq={} weight={} topology_version={} r_bar={}",
-                m.from,
+                "bundle to={} tick={} seq={} topology_version={} in=[{}] items=[{}]",
                 m.to,
                 m.tick,
                 m.seq,
-                m.weight,
                 m.topology_version,
-                v(&m.data.r_bar)
+                edges.join(" "),
+                items.join(" ")
             )
         })
     } else {

@@ -12,7 +12,9 @@
 
 use crate::plant::Plant;
 use crate::record::{Recorder, Recording};
+use formation_core::chaos::{Engine, Inbox, LockstepRelay, Timeline};
 use formation_core::control::{AgentController, Measurement, NeighbourData, Reference};
+use formation_core::messages::agent_to_agent::SharedData;
 use formation_core::scenario::{NeighbourPattern, Scenario};
 use nalgebra::Vector2;
 use std::time::Instant;
@@ -38,8 +40,12 @@ pub fn controllers(s: &Scenario) -> Vec<AgentController> {
     s.robots.iter().map(|r| AgentController::new(r.h, r.gains, s.protocol, r.theta_hat0)).collect()
 }
 
-/// Runs a scenario to its horizon.
+/// Runs a scenario to its horizon. With faults in `[chaos]` the run goes through the same
+/// relay logic as the fleet ([`run_relayed`]).
 pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
+    if !s.chaos.is_transparent() {
+        return run_relayed(s, opts);
+    }
     let start = Instant::now();
     let n = s.len();
     let period = s.sim.control_period;
@@ -92,4 +98,77 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
 #[inline]
 fn reference(b: f64, j: &formation_core::scenario::SignalSample) -> Reference {
     Reference { b, j: j.j, dj: j.dj, ddj: j.ddj }
+}
+
+/// The in-process twin of a lockstep fleet under chaos: every robot's shared data goes
+/// through [`LockstepRelay`] (the `chaos` process's routing, fault engine and seed) and each
+/// controller reads its neighbours from its own [`Inbox`] (the agent process's rules), so a
+/// lockstep fleet run equals this run bit for bit. The information pattern is previous-tick
+/// whatever `simulation.neighbour_data` says. Allocates per tick (the bundles).
+pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
+    let start = Instant::now();
+    let n = s.len();
+    let period = s.sim.control_period;
+    let mut plant = Plant::new(s);
+    let mut ctl = controllers(s);
+    let mut rec = Recorder::new(s, opts.settling_history);
+    let mut relay = LockstepRelay::new(n, period, s.sim.ticks as u64, Timeline::new(s), Engine::new(s.chaos.clone()));
+    let mut inbox: Vec<Inbox> = (0..n).map(|_| Inbox::new(n)).collect();
+    let mut b = vec![0.0; n];
+    let mut tau = vec![Vector2::zeros(); n];
+    let mut bundles = Vec::new();
+    let mut used = Vec::with_capacity(n);
+    let mut deliver = |relay: &mut LockstepRelay, inbox: &mut [Inbox], data: &mut dyn Iterator<Item = SharedData>| {
+        for m in data {
+            relay.offer(m);
+        }
+        bundles.clear();
+        relay.drain(&mut bundles, None);
+        for bd in bundles.drain(..) {
+            let to = bd.to;
+            inbox[to - 1].stash(bd);
+        }
+    };
+    for k in 0..s.sim.ticks {
+        let t = k as f64 * period;
+        let j = s.reference_at(t, &mut b);
+        let share = |i: usize, c: &AgentController, arm: &crate::plant::ArmState| SharedData {
+            robot: i + 1,
+            tick: k as u64,
+            seq: k as u64,
+            data: c.share(&Measurement { q: arm.q, dq: arm.dq }, &reference(b[i], &j)),
+        };
+        if k == 0 {
+            // Tick 0 uses tick-0 data: it goes out before the first step.
+            let mut it = (0..n).map(|i| share(i, &ctl[i], &plant.arms[i]));
+            deliver(&mut relay, &mut inbox, &mut it);
+        }
+        let mut later = Vec::with_capacity(if k == 0 { 0 } else { n });
+        for i in 0..n {
+            let arm = &plant.arms[i];
+            if k != 0 {
+                // s̄ of tick k is shared before the step advances it (as the agent does).
+                later.push(share(i, &ctl[i], arm));
+            }
+            inbox[i].apply_through(k as u64);
+            inbox[i].select(t, period, s.sim.neighbour_timeout, &mut used);
+            let m = Measurement { q: arm.q, dq: arm.dq };
+            let out = ctl[i].step(&m, &reference(b[i], &j), used.iter().map(|(w, d)| (*w, d)), period);
+            tau[i] = plant.applied(&out.tau);
+        }
+        rec.observe(k, &plant.arms, Some(&tau), |i| ctl[i].theta_hat.norm(), &b, &j);
+        for (i, t) in tau.iter().enumerate() {
+            plant.advance_arm(i, t, period);
+        }
+        deliver(&mut relay, &mut inbox, &mut later.into_iter());
+        if let Some(p) = opts.progress
+            && k % opts.progress_every == 0
+        {
+            p(k, s.sim.ticks);
+        }
+    }
+    let t_end = s.sim.ticks as f64 * period;
+    let j = s.reference_at(t_end, &mut b);
+    rec.observe(s.sim.ticks, &plant.arms, None, |i| ctl[i].theta_hat.norm(), &b, &j);
+    rec.finish(plant.steps, start.elapsed().as_secs_f64())
 }

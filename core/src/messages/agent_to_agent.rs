@@ -44,55 +44,127 @@ impl WireMessage for SharedData {
     }
 }
 
-/// `{p}/agent/{i}/inbox`, schema `formation/forwarded/v1`, 100 bytes: header, to u32, from u32,
-/// tick u64, seq u64 (the sender's), relay_seq u64, topology_version u64, weight f64 (a_ij),
-/// then the 6 f64 of [`SharedData`].
+/// Most robots a bundle may name (edges or items): bounds what a malformed length can claim.
+pub const MAX_BUNDLE_ENTRIES: usize = 4096;
+
+/// One robot's shared data inside a [`Bundle`].
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Forwarded {
-    /// Receiver i.
-    pub to: usize,
+pub struct Item {
     /// Sender j.
     pub from: usize,
     /// Sender's tick.
     pub tick: u64,
     /// Sender's sequence number.
     pub seq: u64,
-    /// Relay's own sequence number for the link j -> i.
-    pub relay_seq: u64,
-    /// Version of the topology the relay forwarded under.
-    pub topology_version: u64,
-    /// a_ij under that topology.
-    pub weight: f64,
     /// The shared data.
     pub data: NeighbourData,
 }
 
-impl WireMessage for Forwarded {
-    const KIND: u8 = 4;
-    const SIZE: usize = 100;
-    const SCHEMA: &'static str = "formation/forwarded/v1";
-    fn write(&self, w: &mut Writer<'_>) {
+/// `{p}/agent/{i}/inbox`, schema `formation/bundle/v1`: what the relay delivers to robot i for
+/// one consuming tick. Little-endian: header `[f0, 01, 05, 00]`, to u32, tick u64 (the tick
+/// that consumes it, lockstep; the relay's tick, realtime), seq u64 (per receiver),
+/// topology_version u64, edge count u32, item count u32, then per edge from u32 + a_ij f64
+/// (i's in-neighbours under the graph in force, sorted by from), then per item from u32, tick
+/// u64, seq u64 and the 6 f64 of [`SharedData`]: 40 + 12 e + 68 m bytes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bundle {
+    /// Receiver i.
+    pub to: usize,
+    /// Consuming tick.
+    pub tick: u64,
+    /// Relay's sequence number for receiver i.
+    pub seq: u64,
+    /// Version of the topology of `edges`.
+    pub topology_version: u64,
+    /// i's in-neighbours and weights.
+    pub edges: Vec<InEdge>,
+    /// Data delivered now (may be empty, may hold duplicates or several ticks of one sender).
+    pub items: Vec<Item>,
+}
+
+impl Bundle {
+    /// Schema name (Zenoh encoding schema).
+    pub const SCHEMA: &'static str = "formation/bundle/v1";
+    /// Header kind byte.
+    pub const KIND: u8 = 5;
+    const FIXED: usize = 40;
+    const EDGE: usize = 12;
+    const ITEM: usize = 68;
+
+    /// Encoded size.
+    pub fn size(&self) -> usize {
+        Self::FIXED + Self::EDGE * self.edges.len() + Self::ITEM * self.items.len()
+    }
+
+    /// Encodes into a fresh buffer.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut buf = vec![0u8; self.size()];
+        let mut w = Writer::with_header(&mut buf, Self::KIND);
         w.u32(self.to as u32);
-        w.u32(self.from as u32);
         w.u64(self.tick);
         w.u64(self.seq);
-        w.u64(self.relay_seq);
         w.u64(self.topology_version);
-        w.f64(self.weight);
-        write_data(w, &self.data);
+        w.u32(self.edges.len() as u32);
+        w.u32(self.items.len() as u32);
+        for e in &self.edges {
+            w.u32(e.from as u32);
+            w.f64(e.weight);
+        }
+        for it in &self.items {
+            w.u32(it.from as u32);
+            w.u64(it.tick);
+            w.u64(it.seq);
+            write_data(&mut w, &it.data);
+        }
+        buf
     }
-    fn read(r: &mut Reader<'_>) -> Result<Self, DecodeError> {
+
+    /// Decodes and validates: exact length, robots in 1..=n and not the receiver, edges sorted
+    /// and unique with finite non-zero weights, finite data.
+    pub fn decode(bytes: &[u8], n: usize) -> Result<Self, DecodeError> {
+        let range = |field, reason: String| DecodeError::Range { field, reason };
+        if bytes.len() < Self::FIXED {
+            return Err(DecodeError::Length { got: bytes.len(), expected: Self::FIXED, schema: Self::SCHEMA });
+        }
+        let mut r = Reader::after_header(bytes, Self::KIND)?;
         let to = r.robot("to")?;
-        let from = r.robot("from")?;
-        if to == from {
-            return Err(DecodeError::Range { field: "from", reason: "a robot is not its own neighbour".into() });
+        let (tick, seq, topology_version) = (r.u64(), r.u64(), r.u64());
+        let (ne, ni) = (r.u32() as usize, r.u32() as usize);
+        if ne > MAX_BUNDLE_ENTRIES || ni > MAX_BUNDLE_ENTRIES {
+            return Err(range("count", format!("{ne} edges / {ni} items")));
         }
-        let (tick, seq, relay_seq, topology_version) = (r.u64(), r.u64(), r.u64(), r.u64());
-        let weight = r.f64("weight")?;
-        if weight == 0.0 {
-            return Err(DecodeError::Range { field: "weight", reason: "zero weight".into() });
+        let expected = Self::FIXED + Self::EDGE * ne + Self::ITEM * ni;
+        if bytes.len() != expected {
+            return Err(DecodeError::Length { got: bytes.len(), expected, schema: Self::SCHEMA });
         }
-        Ok(Self { to, from, tick, seq, relay_seq, topology_version, weight, data: read_data(r)? })
+        let other = |field, j: usize| {
+            if j > n || j == to {
+                Err(range(field, format!("robot {j} is not another robot of 1..={n}")))
+            } else {
+                Ok(j)
+            }
+        };
+        if to > n {
+            return Err(range("to", format!("robot {to} is not in 1..={n}")));
+        }
+        let mut edges = Vec::with_capacity(ne);
+        for _ in 0..ne {
+            let from = other("edges.from", r.robot("edges.from")?)?;
+            let weight = r.f64("edges.weight")?;
+            if weight == 0.0 {
+                return Err(range("edges.weight", "zero weight".into()));
+            }
+            if edges.last().is_some_and(|e: &InEdge| e.from >= from) {
+                return Err(range("edges.from", "edges must be sorted by `from` and unique".into()));
+            }
+            edges.push(InEdge { from, weight });
+        }
+        let mut items = Vec::with_capacity(ni);
+        for _ in 0..ni {
+            let from = other("items.from", r.robot("items.from")?)?;
+            items.push(Item { from, tick: r.u64(), seq: r.u64(), data: read_data(&mut r)? });
+        }
+        Ok(Self { to, tick, seq, topology_version, edges, items })
     }
 }
 
@@ -181,17 +253,19 @@ mod tests {
         assert_eq!(TorqueCommand::decode(&t.encode()).unwrap(), t);
         let d = SharedData { robot: 2, tick: 5, seq: 6, data: data() };
         assert_eq!(SharedData::decode(&d.encode()).unwrap(), d);
-        let f = Forwarded {
+        let b = Bundle {
             to: 1,
-            from: 2,
             tick: 5,
             seq: 6,
-            relay_seq: 1,
             topology_version: 2,
-            weight: -1.0,
-            data: data(),
+            edges: vec![InEdge { from: 2, weight: -1.0 }, InEdge { from: 3, weight: 0.5 }],
+            items: vec![
+                Item { from: 2, tick: 4, seq: 4, data: data() },
+                Item { from: 2, tick: 4, seq: 4, data: data() },
+            ],
         };
-        assert_eq!(Forwarded::decode(&f.encode()).unwrap(), f);
+        assert_eq!(b.encode().len(), b.size());
+        assert_eq!(Bundle::decode(&b.encode(), 3).unwrap(), b);
         assert_eq!(s.encode().len(), SensorSample::SIZE);
     }
 
@@ -217,9 +291,37 @@ mod tests {
             )
             .is_err()
         );
-        let f =
-            Forwarded { to: 1, from: 1, tick: 0, seq: 0, relay_seq: 0, topology_version: 0, weight: 1.0, data: data() };
-        assert!(Forwarded::decode(&f.encode()).is_err());
+        let b = Bundle {
+            to: 1,
+            tick: 0,
+            seq: 0,
+            topology_version: 1,
+            edges: vec![InEdge { from: 2, weight: 1.0 }],
+            items: vec![Item { from: 2, tick: 0, seq: 0, data: data() }],
+        };
+        let good = b.encode();
+        assert!(Bundle::decode(&good, 2).is_ok());
+        assert!(Bundle::decode(&good, 1).is_err(), "robot 2 does not exist in a fleet of 1");
+        assert!(Bundle::decode(&good[..good.len() - 1], 2).is_err());
+        let mut lying_count = good.clone();
+        lying_count[36..40].copy_from_slice(&2u32.to_le_bytes());
+        assert!(matches!(Bundle::decode(&lying_count, 2), Err(DecodeError::Length { .. })));
+        let mut huge = good.clone();
+        huge[36..40].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(Bundle::decode(&huge, 2).is_err());
+        let mut self_edge = b.clone();
+        self_edge.edges[0].from = 1;
+        assert!(Bundle::decode(&self_edge.encode(), 2).is_err());
+        let mut zero = b.clone();
+        zero.edges[0].weight = 0.0;
+        assert!(Bundle::decode(&zero.encode(), 2).is_err());
+        let mut nan = b.clone();
+        nan.items[0].data.s_bar[1] = f64::NAN;
+        assert!(matches!(Bundle::decode(&nan.encode(), 2), Err(DecodeError::NonFinite(_))));
+        let mut unsorted = b.clone();
+        unsorted.to = 3;
+        unsorted.edges = vec![InEdge { from: 2, weight: 1.0 }, InEdge { from: 1, weight: 1.0 }];
+        assert!(Bundle::decode(&unsorted.encode(), 3).is_err());
     }
 
     #[test]

@@ -93,7 +93,12 @@ pub struct Writer<'a> {
     at: usize,
 }
 
-impl Writer<'_> {
+impl<'a> Writer<'a> {
+    /// A writer over `buf` that has written the header of `kind`.
+    pub fn with_header(buf: &'a mut [u8], kind: u8) -> Self {
+        buf[..HEADER].copy_from_slice(&[MAGIC, VERSION, kind, 0]);
+        Self { buf, at: HEADER }
+    }
     /// Writes a u32.
     pub fn u32(&mut self, v: u32) {
         self.buf[self.at..self.at + 4].copy_from_slice(&v.to_le_bytes());
@@ -122,7 +127,18 @@ pub struct Reader<'a> {
     at: usize,
 }
 
-impl Reader<'_> {
+impl<'a> Reader<'a> {
+    /// A reader after a checked header of `kind` (the caller checks lengths before reading).
+    pub fn after_header(bytes: &'a [u8], kind: u8) -> Result<Self, DecodeError> {
+        if bytes.len() < HEADER {
+            return Err(DecodeError::Length { got: bytes.len(), expected: HEADER, schema: "header" });
+        }
+        let head = [bytes[0], bytes[1], bytes[2], bytes[3]];
+        if head != [MAGIC, VERSION, kind, 0] {
+            return Err(DecodeError::Header(head, kind));
+        }
+        Ok(Self { buf: bytes, at: HEADER })
+    }
     fn take<const N: usize>(&mut self) -> [u8; N] {
         let mut a = [0u8; N];
         a.copy_from_slice(&self.buf[self.at..self.at + N]);

@@ -6,8 +6,7 @@
 //! | `{p}/agent/{i}/sensor` | put | binary [`crate::messages::sim_to_agent::SensorSample`] | simulator -> agent i |
 //! | `{p}/agent/{i}/torque` | put | binary [`crate::messages::agent_to_sim::TorqueCommand`] | agent i -> simulator |
 //! | `{p}/agent/{i}/shared` | put | binary [`crate::messages::agent_to_agent::SharedData`] | agent i -> relay |
-//! | `{p}/agent/{i}/inbox` | put | binary [`crate::messages::agent_to_agent::Forwarded`] | relay -> agent i |
-//! | `{p}/agent/{i}/topology` | put | JSON [`crate::messages::agent_to_agent::InNeighbours`] | relay -> agent i |
+//! | `{p}/agent/{i}/inbox` | put | binary [`crate::messages::agent_to_agent::Bundle`] | relay -> agent i |
 //! | `{p}/agent/{i}/state` | queryable | JSON [`crate::messages::state::AgentState`] | agent i |
 //! | `{p}/sim/state` | queryable | JSON [`crate::messages::state::SimState`] | simulator |
 //! | `{p}/sim/progress` | put | JSON [`crate::messages::state::SimProgress`] | simulator -> launcher, tender-service |
@@ -15,7 +14,9 @@
 //! | `{p}/tender/schedule` | put | JSON [`crate::messages::tender::TenderState`] | tender-service -> agents |
 //! | `{p}/tender/award` | queryable | JSON [`crate::messages::tender::AwardRequest`] in, [`crate::messages::tender::AwardReply`] out | CLI -> tender-service |
 //! | `{p}/chaos/state` | queryable | JSON [`crate::messages::state::RelayState`] | relay (chaos) |
-//! | `{p}/chaos/topology/{i}` | queryable | JSON [`crate::messages::agent_to_agent::InNeighbours`] | relay, asked by agent i at start |
+//! | `{p}/chaos/plan` | queryable | plan TOML in (none: read), JSON `{ok, plan_version, t, plan}` out or an error reply | CLI -> relay |
+//! | `{p}/chaos/clear` | queryable | JSON `{ok, plan_version, t}` | CLI -> relay |
+//! | `{p}/chaos/topology/{i}` | queryable | JSON list of [`crate::messages::agent_to_agent::InNeighbours`] (every graph of the timeline) | relay |
 //! | `{p}/alive/{role}/{id}` | liveliness | — | every process (`agent/1`.., `simulator/0`, `tender/0`, `chaos/0`) |
 
 /// The default prefix.
@@ -74,10 +75,6 @@ pub fn all_shared(p: &str) -> String {
 pub fn inbox(p: &str, robot: usize) -> String {
     format!("{p}/agent/{robot}/inbox")
 }
-/// `{p}/agent/{i}/topology`.
-pub fn agent_topology(p: &str, robot: usize) -> String {
-    format!("{p}/agent/{robot}/topology")
-}
 /// `{p}/agent/{i}/state`.
 pub fn agent_state(p: &str, robot: usize) -> String {
     format!("{p}/agent/{robot}/state")
@@ -109,6 +106,14 @@ pub fn tender_award(p: &str) -> String {
 /// `{p}/chaos/state`.
 pub fn chaos_state(p: &str) -> String {
     format!("{p}/chaos/state")
+}
+/// `{p}/chaos/plan`.
+pub fn chaos_plan(p: &str) -> String {
+    format!("{p}/chaos/plan")
+}
+/// `{p}/chaos/clear`.
+pub fn chaos_clear(p: &str) -> String {
+    format!("{p}/chaos/clear")
 }
 /// `{p}/chaos/topology/{i}`.
 pub fn chaos_topology(p: &str, robot: usize) -> String {

@@ -34,8 +34,14 @@ pub struct NeighbourView {
     pub last_tick: Option<u64>,
     /// Age of that data in sim time at the agent's current tick (s).
     pub age_s: Option<f64>,
+    /// False when that data is older than the silence timeout: j is left out of the sums.
+    pub used: bool,
     /// Samples accepted from j.
     pub received: u64,
+    /// Duplicates of j's samples dropped.
+    pub duplicates: u64,
+    /// Reordered (older than held) samples of j dropped.
+    pub stale: u64,
 }
 
 /// Message counters of a process.
@@ -49,9 +55,11 @@ pub struct Counters {
     pub stale: u64,
     /// Samples dropped as duplicates (same sequence number again).
     pub duplicates: u64,
-    /// Ticks at which the agent computed with data older than its information pattern asks
-    /// (a neighbour silent past the wait deadline).
+    /// Lockstep ticks computed without the relay's bundle (it missed the wait deadline).
     pub late_neighbour_data: u64,
+    /// Ticks at which at least one in-neighbour was left out of the sums (silent past the
+    /// timeout, or never heard from).
+    pub silent_neighbours: u64,
 }
 
 /// `{p}/agent/{i}/state`.
@@ -140,7 +148,7 @@ pub struct LinkCounters {
     pub to: usize,
     /// a_ij now.
     pub weight: f64,
-    /// Messages forwarded.
+    /// Messages delivered (a duplicated message counts twice).
     pub forwarded: u64,
     /// Messages dropped on this link.
     pub dropped: u64,
@@ -152,10 +160,38 @@ pub struct LinkCounters {
     pub reordered: u64,
 }
 
+/// One directed edge of the topology in force.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TopologyEdge {
+    /// Sender j.
+    pub from: usize,
+    /// Receiver i.
+    pub to: usize,
+    /// a_ij.
+    pub weight: f64,
+}
+
+/// One fault of the plan in force, as `{p}/chaos/state` shows it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ChaosFaultView {
+    /// Index in the plan.
+    pub index: usize,
+    /// Active at the relay's current sim time.
+    pub active: bool,
+    /// Start (sim s).
+    pub from_s: f64,
+    /// End (sim s); None = never.
+    pub until_s: Option<f64>,
+    /// Links hit.
+    pub scope: crate::chaos::Scope,
+    /// What it does.
+    pub effect: crate::chaos::Effect,
+}
+
 /// `{p}/chaos/state`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RelayState {
-    /// Newest sim time seen in forwarded data (s).
+    /// Newest sim time seen in shared data (s).
     pub t: f64,
     /// Timing mode.
     pub mode: Mode,
@@ -163,12 +199,27 @@ pub struct RelayState {
     pub topology_version: u64,
     /// Index into the topology schedule in force.
     pub topology_index: usize,
-    /// Scheduled switches: (sim time s, edge count).
+    /// Scheduled graphs: (sim time s, edge count).
     pub schedule: Vec<(f64, usize)>,
-    /// Per directed link of the current topology.
+    /// The edges in force.
+    pub topology: Vec<TopologyEdge>,
+    /// Seed of the plan in force.
+    pub seed: u64,
+    /// 1 for the scenario's plan, +1 at every `chaos/plan` or `chaos/clear`.
+    pub plan_version: u64,
+    /// The faults of the plan in force.
+    pub faults: Vec<ChaosFaultView>,
+    /// Per directed link that carried a message: forwarded, dropped, delayed, duplicated,
+    /// reordered.
     pub links: Vec<LinkCounters>,
     /// Shared-data messages that did not decode.
     pub dropped_malformed: u64,
-    /// Shared-data messages from a robot that is nobody's in-neighbour now.
+    /// Shared data of a robot and tick already held (lockstep).
+    pub duplicate_offers: u64,
+    /// Shared data too far ahead of the tick being collected, or after the horizon (lockstep).
+    pub out_of_window: u64,
+    /// Ticks routed without every robot's data after the tick deadline (lockstep).
+    pub forced_ticks: u64,
+    /// Shared-data messages from a robot that is nobody's in-neighbour then.
     pub unrouted: u64,
 }

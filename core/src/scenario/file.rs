@@ -34,6 +34,10 @@ pub struct ScenarioFile {
     /// Tender tracking; absent for pure formation scenarios.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking: Option<TrackingFile>,
+    /// Network faults the relay injects (`[chaos]`, see [`crate::chaos::plan`]); absent = a
+    /// transparent relay.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chaos: Option<crate::chaos::ChaosFile>,
 }
 
 impl ScenarioFile {
@@ -85,6 +89,10 @@ pub struct SimulationFile {
     /// δ of the regularised d/dt sig^α (ERRATA 6), rad.
     #[serde(default = "default_sig_delta")]
     pub sig_derivative_delta: f64,
+    /// An agent stops using a neighbour whose newest data is older than this (sim s); until
+    /// then it holds the last value (README "Robust agents").
+    #[serde(default = "default_neighbour_timeout")]
+    pub neighbour_timeout_s: f64,
 }
 
 fn default_integrator() -> String {
@@ -101,6 +109,9 @@ fn default_record() -> f64 {
 }
 fn default_neighbour_data() -> String {
     "same-tick".into()
+}
+fn default_neighbour_timeout() -> f64 {
+    0.5
 }
 fn default_sig_delta() -> f64 {
     crate::control::Gains::DEFAULT_SIG_DELTA
@@ -202,6 +213,10 @@ pub struct TopologySwitchFile {
     /// Accept a graph without a directed spanning tree for this interval (default false).
     #[serde(default)]
     pub allow_no_spanning_tree: bool,
+    /// Accept a graph that is not structurally balanced for this interval (default false): the
+    /// paper's assumption 1 fails, the recorder measures the formation error with Φ = I.
+    #[serde(default)]
+    pub allow_unbalanced: bool,
 }
 
 /// One edge.

@@ -75,6 +75,7 @@ pub fn generate(n: usize, horizon_s: f64) -> ScenarioFile {
             record_every_s: 0.05,
             neighbour_data: "same-tick".into(),
             sig_derivative_delta: Gains::DEFAULT_SIG_DELTA,
+            neighbour_timeout_s: 0.5,
         },
         plant: PlantFile::default(),
         gains: GainsFile {
@@ -94,6 +95,7 @@ pub fn generate(n: usize, horizon_s: f64) -> ScenarioFile {
             h: None,
         },
         tracking: None,
+        chaos: None,
     }
 }
 

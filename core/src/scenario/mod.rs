@@ -80,6 +80,8 @@ pub struct SimSettings {
     pub record_every: usize,
     /// Information pattern.
     pub neighbour_pattern: NeighbourPattern,
+    /// Silence timeout of an agent's neighbour data (sim s).
+    pub neighbour_timeout: f64,
 }
 
 /// One validated robot.
@@ -146,6 +148,8 @@ pub struct Scenario {
     pub torque_limit: Option<Vector2<f64>>,
     /// Time settings.
     pub sim: SimSettings,
+    /// The network faults of `[chaos]` (transparent when absent).
+    pub chaos: crate::chaos::ChaosPlan,
     /// The file as read, echoed into metrics.json so a result carries what produced it.
     pub file: ScenarioFile,
 }

@@ -162,7 +162,16 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
             ));
         }
         let g = edges_to_graph(&format!("{f}.edges"), &sw.edges, n)?;
-        let gauge = structural_balance(&g).map_err(|e| invalid(format!("{f}.edges"), e.to_string()))?;
+        let gauge = match structural_balance(&g) {
+            Ok(gauge) => gauge,
+            Err(_) if sw.allow_unbalanced => crate::graph::Gauge::identity(n),
+            Err(e) => {
+                return Err(invalid(
+                    format!("{f}.edges"),
+                    format!("{e} (set allow_unbalanced = true to switch to it on purpose)"),
+                ));
+            }
+        };
         let spanning = match spanning_tree_root(&g) {
             Ok(_) => true,
             Err(_) if sw.allow_no_spanning_tree => false,
@@ -181,6 +190,11 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         Some(t) => Some(validate_tracking(t, n, sim.horizon)?),
     };
 
+    let chaos = match &file.chaos {
+        None => crate::chaos::ChaosPlan::default(),
+        Some(c) => crate::chaos::ChaosPlan::from_file(c, n, "chaos.")?,
+    };
+
     Ok(Scenario {
         name: file.name.clone(),
         description: file.description.clone(),
@@ -192,6 +206,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         tracking,
         torque_limit,
         sim,
+        chaos,
         file,
     })
 }
@@ -256,6 +271,7 @@ fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
         }
     };
     positive("simulation.sig_derivative_delta", s.sig_derivative_delta)?;
+    let neighbour_timeout = positive("simulation.neighbour_timeout_s", s.neighbour_timeout_s)?;
     Ok(SimSettings {
         horizon,
         control_period: period,
@@ -265,6 +281,7 @@ fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
         integrator,
         record_every: record_every as usize,
         neighbour_pattern,
+        neighbour_timeout,
     })
 }
 

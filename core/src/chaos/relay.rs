@@ -1,0 +1,210 @@
+//! The relay's routing as pure logic, shared by the `chaos` process and the in-process
+//! simulator so that both deliver exactly the same data.
+//!
+//! **Lockstep** ([`LockstepRelay`]): the relay collects every robot's shared data of tick k;
+//! once all n are in, it routes them along the graph in force at the consuming tick
+//! c0(k) = k + 1 (c0(0) = 0: tick 0 uses tick-0 data), asks the [`Engine`] about every link in
+//! the order (sender, receiver), and files each surviving copy for consuming tick
+//! c0(k) + round(delay / T_c). It then closes the bundles that nothing can reach any more
+//! (c = k + 1; after tick 0 also c = 0) and hands one [`Bundle`] per receiver. Every choice is
+//! a function of the data, the plan and its seed, never of arrival order or wall time, so a
+//! lockstep run under chaos replays bit for bit.
+//!
+//! **Realtime**: the process routes each message on arrival with [`route_now`] and delays in
+//! wall time.
+
+use super::engine::{Engine, Verdict};
+use super::timeline::Timeline;
+use crate::messages::agent_to_agent::{Bundle, Item, SharedData};
+use std::collections::BTreeMap;
+
+/// How many ticks ahead of the oldest incomplete tick shared data is accepted.
+pub const WINDOW: u64 = 64;
+
+/// Outcome of [`LockstepRelay::offer`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Offer {
+    /// Held until its tick is complete.
+    Accepted,
+    /// That robot's data of that tick is already held (or was routed).
+    Duplicate,
+    /// Tick outside [next, next + WINDOW] or after the horizon.
+    OutOfWindow,
+}
+
+/// One routed message, for the caller's counters and logs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Routed {
+    /// Sender j.
+    pub from: usize,
+    /// Receiver i.
+    pub to: usize,
+    /// What the engine decided.
+    pub verdict: Verdict,
+}
+
+/// The lockstep relay.
+#[derive(Debug, Clone)]
+pub struct LockstepRelay {
+    n: usize,
+    period: f64,
+    last_tick: u64,
+    timeline: Timeline,
+    engine: Engine,
+    next: u64,
+    pending: BTreeMap<u64, Vec<Option<SharedData>>>,
+    queues: Vec<BTreeMap<u64, Vec<Item>>>,
+    seq: Vec<u64>,
+    unrouted: u64,
+    forced: Vec<(u64, usize)>,
+}
+
+/// The consuming tick of data of tick k without delay.
+pub fn base_tick(k: u64) -> u64 {
+    if k == 0 { 0 } else { k + 1 }
+}
+
+impl LockstepRelay {
+    /// For `n` robots, control period `period`, ticks 0..=`last_tick`.
+    pub fn new(n: usize, period: f64, last_tick: u64, timeline: Timeline, engine: Engine) -> Self {
+        Self {
+            n,
+            period,
+            last_tick,
+            timeline,
+            engine,
+            next: 0,
+            pending: BTreeMap::new(),
+            queues: vec![BTreeMap::new(); n],
+            seq: vec![0; n],
+            unrouted: 0,
+            forced: Vec::new(),
+        }
+    }
+
+    /// The fault engine (plan, counters).
+    pub fn engine(&self) -> &Engine {
+        &self.engine
+    }
+
+    /// The fault engine, to change the plan.
+    pub fn engine_mut(&mut self) -> &mut Engine {
+        &mut self.engine
+    }
+
+    /// The topology timeline.
+    pub fn timeline(&self) -> &Timeline {
+        &self.timeline
+    }
+
+    /// Oldest tick whose data is not complete yet.
+    pub fn next_tick(&self) -> u64 {
+        self.next
+    }
+
+    /// Messages of robots nobody listened to.
+    pub fn unrouted(&self) -> u64 {
+        self.unrouted
+    }
+
+    /// Offers one robot's shared data (robot checked in 1..=n by the caller).
+    pub fn offer(&mut self, m: SharedData) -> Offer {
+        if m.tick < self.next || m.tick > self.next + WINDOW || m.tick > self.last_tick {
+            return if m.tick < self.next { Offer::Duplicate } else { Offer::OutOfWindow };
+        }
+        let slot = &mut self.pending.entry(m.tick).or_insert_with(|| vec![None; self.n])[m.robot - 1];
+        if slot.is_some() {
+            return Offer::Duplicate;
+        }
+        *slot = Some(m);
+        Offer::Accepted
+    }
+
+    /// True when data of a tick after the oldest incomplete one is waiting.
+    pub fn has_later_data(&self) -> bool {
+        self.pending.keys().any(|&k| k > self.next)
+    }
+
+    /// Robots (1-based) whose data of tick `k` is not in.
+    pub fn missing(&self, k: u64) -> Vec<usize> {
+        match self.pending.get(&k) {
+            None => (1..=self.n).collect(),
+            Some(v) => v.iter().enumerate().filter(|(_, m)| m.is_none()).map(|(i, _)| i + 1).collect(),
+        }
+    }
+
+    /// Routes the oldest incomplete tick with the data it has (the process calls this when a
+    /// robot's message of that tick never came), closing its bundles.
+    pub fn force_next(&mut self, out: &mut Vec<Bundle>) {
+        let slot = self.pending.entry(self.next).or_insert_with(|| vec![None; self.n]);
+        let missing: Vec<usize> = slot.iter().enumerate().filter(|(_, m)| m.is_none()).map(|(i, _)| i).collect();
+        self.forced.extend(missing.iter().map(|&i| (self.next, i)));
+        self.drain_inner(out, None, true);
+    }
+
+    /// Routes every complete tick in order and appends the bundles it closes to `out`, and
+    /// each routing decision to `routed` (when given).
+    pub fn drain(&mut self, out: &mut Vec<Bundle>, routed: Option<&mut Vec<Routed>>) {
+        self.drain_inner(out, routed, false);
+    }
+
+    fn drain_inner(&mut self, out: &mut Vec<Bundle>, mut routed: Option<&mut Vec<Routed>>, mut force: bool) {
+        while force || self.pending.get(&self.next).is_some_and(|v| v.iter().all(Option::is_some)) {
+            force = false;
+            let k = self.next;
+            let data = self.pending.remove(&k).unwrap_or_default();
+            let c0 = base_tick(k);
+            let phase_index = self.timeline.index_at(c0 as f64 * self.period);
+            for m in data.into_iter().flatten() {
+                let targets = &self.timeline.phases[phase_index].out[m.robot - 1];
+                if targets.is_empty() {
+                    self.unrouted += 1;
+                }
+                for &(to, weight) in targets {
+                    let v = self.engine.decide(m.robot, to, k as f64 * self.period, weight);
+                    if let Some(r) = routed.as_deref_mut() {
+                        r.push(Routed { from: m.robot, to, verdict: v });
+                    }
+                    let c = c0 + (v.delay_s / self.period).round() as u64;
+                    let item = Item { from: m.robot, tick: m.tick, seq: m.seq, data: m.data };
+                    let q = self.queues[to - 1].entry(c).or_default();
+                    for _ in 0..v.copies {
+                        q.push(item);
+                    }
+                }
+            }
+            if k == 0 {
+                self.close(0, out);
+            }
+            self.close(k + 1, out);
+            self.next += 1;
+        }
+    }
+
+    fn close(&mut self, c: u64, out: &mut Vec<Bundle>) {
+        if c > self.last_tick {
+            return;
+        }
+        let phase = self.timeline.at(c as f64 * self.period);
+        for i in 0..self.n {
+            self.seq[i] += 1;
+            out.push(Bundle {
+                to: i + 1,
+                tick: c,
+                seq: self.seq[i],
+                topology_version: phase.version,
+                edges: phase.inn[i].clone(),
+                items: self.queues[i].remove(&c).unwrap_or_default(),
+            });
+        }
+    }
+}
+
+/// Realtime routing of one message at sim time `t`: the receivers under the graph in force,
+/// each with the engine's verdict.
+pub fn route_now(timeline: &Timeline, engine: &mut Engine, m: &SharedData, t: f64, out: &mut Vec<Routed>) {
+    let phase = timeline.at(t);
+    for &(to, weight) in &phase.out[m.robot - 1] {
+        out.push(Routed { from: m.robot, to, verdict: engine.decide(m.robot, to, t, weight) });
+    }
+}
