@@ -20,7 +20,7 @@ use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, QueryR
 use formation_core::chaos::relay::route_now;
 use formation_core::chaos::{ChaosPlan, Engine, LockstepRelay, Offer, Routed, Timeline};
 use formation_core::messages::agent_to_agent::{Bundle, Item, SharedData};
-use formation_core::messages::state::{ChaosFaultView, Mode, RelayState, TopologyEdge};
+use formation_core::messages::state::{ChaosFaultView, Mode, ProcessingTime, RelayState, TopologyEdge};
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -85,6 +85,8 @@ struct Core {
     publish_errors: u64,
     plan_version: u64,
     waiting_since: Option<(u64, Instant)>,
+    /// Time from a shared-data message's arrival in the callback to its last delivery (µs).
+    processing: hdrhistogram::Histogram<u64>,
 }
 
 impl Core {
@@ -119,6 +121,13 @@ impl Core {
     }
 
     fn on_shared(&mut self, m: SharedData) {
+        let started = Instant::now();
+        self.route(m);
+        let us = started.elapsed().as_micros() as u64;
+        let _ = self.processing.record(us.clamp(1, 10_000_000));
+    }
+
+    fn route(&mut self, m: SharedData) {
         self.t = self.t.max(m.tick as f64 * self.period);
         match &mut self.router {
             Router::Lockstep(r) => {
@@ -229,6 +238,12 @@ impl Core {
                 })
                 .collect(),
             links: self.engine().counters().cloned().collect(),
+            processing_us: ProcessingTime {
+                count: self.processing.len(),
+                p50: self.processing.value_at_quantile(0.5),
+                p99: self.processing.value_at_quantile(0.99),
+                max: self.processing.max(),
+            },
             dropped_malformed: malformed,
             duplicate_offers: self.duplicate_offers,
             out_of_window: self.out_of_window,
@@ -348,6 +363,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         publish_errors: 0,
         plan_version: 1,
         waiting_since: None,
+        processing: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3)?,
     }));
     let line = {
         let (dl, ib, stop) = (delay_line.clone(), inbox.clone(), shutdown.clone());

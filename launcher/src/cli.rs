@@ -38,6 +38,9 @@ pub enum Command {
     Sub(SubArgs),
     /// Talk to the tender-service.
     Tender(TenderArgs),
+    /// The chaos proxy: apply or clear a fault plan at runtime, read its state, check its
+    /// accuracy, sweep delay x loss for the robustness margins.
+    Chaos(ChaosArgs),
     /// Measure the networked fleet: lockstep ticks per second, real-time latency, and the
     /// router's own round trip (see BENCHMARKS.md).
     NetBench(NetBenchArgs),
@@ -83,6 +86,12 @@ pub struct UpArgs {
     /// Override the trajectory.csv row period (s).
     #[arg(long)]
     pub record_every: Option<f64>,
+    /// Replace the scenario's `[chaos]` with this fault plan (`seed` and `[[fault]]`).
+    #[arg(long)]
+    pub chaos: Option<PathBuf>,
+    /// Override the seed of the fault plan (replay a chaos run with it).
+    #[arg(long)]
+    pub seed: Option<u64>,
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
@@ -288,4 +297,99 @@ pub struct BenchArgs {
     /// Repetitions of the paper scenario (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
+}
+
+/// `fleet chaos`.
+#[derive(Debug, Args)]
+pub struct ChaosArgs {
+    /// What to do.
+    #[command(subcommand)]
+    pub action: ChaosAction,
+}
+
+/// `fleet chaos ...`.
+#[derive(Debug, Subcommand)]
+pub enum ChaosAction {
+    /// Replace the running proxy's fault plan with a plan file (`seed` and `[[fault]]`, times
+    /// in sim seconds); an invalid plan is refused with the field and the reason.
+    Apply(ChaosApplyArgs),
+    /// Remove every fault: the proxy becomes transparent.
+    Clear(ToolBus),
+    /// Print the proxy's state: plan, active faults, topology, per-link counters.
+    State(ToolBus),
+    /// Check the proxy itself: start a router and a realtime proxy with a plan, send shared
+    /// data through it and measure delay, loss and the per-message overhead against a direct
+    /// path through the same router.
+    Probe(ChaosProbeArgs),
+    /// Robustness margins: run a delay x loss grid in lockstep semantics and write a table,
+    /// a heat-map of the final formation error and the largest delay / loss that converge.
+    Sweep(ChaosSweepArgs),
+}
+
+/// `fleet chaos apply`.
+#[derive(Debug, Args)]
+pub struct ChaosApplyArgs {
+    /// Plan file (TOML).
+    pub plan: PathBuf,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
+}
+
+/// `fleet chaos probe`.
+#[derive(Debug, Args)]
+pub struct ChaosProbeArgs {
+    /// Plan file for the proxy (default: transparent).
+    #[arg(long)]
+    pub plan: Option<PathBuf>,
+    /// Messages to send through the proxy (and as many on the direct path).
+    #[arg(long, default_value_t = 2000)]
+    pub samples: usize,
+    /// Send rate (messages per second).
+    #[arg(long, default_value_t = 500.0)]
+    pub rate_hz: f64,
+    /// Directory holding the chaos binary (default: next to this `fleet` binary).
+    #[arg(long)]
+    pub bin_dir: Option<PathBuf>,
+    /// Print the result as JSON (for scripts and tests).
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `fleet chaos sweep`.
+#[derive(Debug, Args)]
+pub struct ChaosSweepArgs {
+    /// Scenario (formation; its own `[chaos]` is replaced at every grid point).
+    #[arg(long, default_value = "scenarios/paper/h4-g1-ft.toml")]
+    pub scenario: PathBuf,
+    /// Fixed delays of the grid (ms), on every link.
+    #[arg(long, value_delimiter = ',', default_value = "0,20,50,100,200,300,400,500,600,800")]
+    pub delays_ms: Vec<f64>,
+    /// Jitter as a fraction of each delay (uniform).
+    #[arg(long, default_value_t = 0.25)]
+    pub jitter_fraction: f64,
+    /// Independent loss rates of the grid, on every link.
+    #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.3,0.5,0.7,0.9,0.95,0.99")]
+    pub losses: Vec<f64>,
+    /// Faults end at this sim time (s); default: they last the whole run, so a point
+    /// converges only if the fleet reaches its formation under the faults.
+    #[arg(long)]
+    pub until_s: Option<f64>,
+    /// Horizon (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub horizon: f64,
+    /// A grid point converges when its final formation error is below this (rad). Under
+    /// persistent delay the law reaches a small ball, not the exact formation: 1e-2 rad
+    /// (0.6 degrees) is "in formation" here.
+    #[arg(long, default_value_t = 1e-2)]
+    pub tolerance: f64,
+    /// Seed of every grid point's plan.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output directory (sweep.csv, sweep.md, heatmap.png/svg).
+    #[arg(long, default_value = "out/sweep")]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
 }

@@ -2,6 +2,7 @@
 //! generates large scenarios and measures performance.
 
 mod bench;
+mod chaos;
 pub mod children;
 mod cli;
 mod netbench;
@@ -34,6 +35,7 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::Get(a) => tools::get(a).await,
         Command::Sub(a) => tools::sub(a).await,
         Command::Tender(a) => tools::tender(a).await,
+        Command::Chaos(a) => chaos::run(a).await,
         Command::NetBench(a) => netbench::run(a).await,
     }
 }

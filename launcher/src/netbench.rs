@@ -46,6 +46,8 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             prefix: format!("bench{name}"),
             horizon: Some(a.horizon),
             record_every: None,
+            chaos: None,
+            seed: None,
             no_figures: true,
             startup_timeout_s: 60.0,
             grace_s: 3.0,

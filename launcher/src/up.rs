@@ -41,11 +41,11 @@ pub fn free_port() -> Result<u16> {
     Ok(l.local_addr()?.port())
 }
 
-fn tcp_addr(endpoint: &str) -> Option<SocketAddr> {
+pub(crate) fn tcp_addr(endpoint: &str) -> Option<SocketAddr> {
     endpoint.strip_prefix("tcp/")?.split('#').next()?.parse().ok()
 }
 
-fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
+pub(crate) fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
     let p = dir.join(name);
     if p.is_file() {
         Ok(p)
@@ -71,6 +71,12 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     if let Some(r) = a.record_every {
         file.simulation.record_every_s = r;
+    }
+    if let Some(plan) = &a.chaos {
+        file.chaos = Some(crate::sim::read_plan(plan)?);
+    }
+    if let Some(seed) = a.seed {
+        file.chaos.get_or_insert_with(Default::default).seed = seed;
     }
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
     if !(a.rate.is_finite() && a.rate > 0.0) {
@@ -158,7 +164,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     Ok(UpOutcome { out: a.out.clone(), pids, wall_s })
 }
 
-fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Supervisor) -> Result<()> {
+pub(crate) fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Supervisor) -> Result<()> {
     let deadline = Instant::now() + timeout;
     loop {
         if TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok() {

@@ -188,6 +188,20 @@ pub struct ChaosFaultView {
     pub effect: crate::chaos::Effect,
 }
 
+/// The proxy's own time per message: from the shared data's arrival in the callback to its
+/// last delivery handed to Zenoh (µs).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ProcessingTime {
+    /// Messages measured.
+    pub count: u64,
+    /// Median (µs).
+    pub p50: u64,
+    /// 99th percentile (µs).
+    pub p99: u64,
+    /// Maximum (µs).
+    pub max: u64,
+}
+
 /// `{p}/chaos/state`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RelayState {
@@ -212,6 +226,8 @@ pub struct RelayState {
     /// Per directed link that carried a message: forwarded, dropped, delayed, duplicated,
     /// reordered.
     pub links: Vec<LinkCounters>,
+    /// The proxy's processing time per shared-data message.
+    pub processing_us: ProcessingTime,
     /// Shared-data messages that did not decode.
     pub dropped_malformed: u64,
     /// Shared data of a robot and tick already held (lockstep).
