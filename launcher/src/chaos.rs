@@ -403,7 +403,7 @@ fn sweep_point(base: &ScenarioFile, a: &ChaosSweepArgs, delay_ms: f64, loss: f64
     if loss > 0.0 {
         faults.push(FaultFile { kind: "loss".into(), until_s: a.until_s, rate: Some(loss), ..Default::default() });
     }
-    f.chaos = Some(ChaosFile { seed: a.seed, fault: faults });
+    f.chaos = Some(ChaosFile { seed: a.seed, fault: faults, switch: Vec::new() });
     // Keep the relay path even for the fault-free corner, so every point runs the same code.
     f.simulation.neighbour_data = "previous-tick".into();
     let s = validate(f).with_context(|| format!("grid point delay {delay_ms} ms, loss {loss}"))?;

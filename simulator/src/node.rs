@@ -200,6 +200,26 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         },
         "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
     });
+    // What the network did: the proxy's plan and per-link counters, and every agent's view.
+    let p = bus.prefix().to_string();
+    let json_replies = |replies: Vec<formation_bus::Reply>| -> Vec<serde_json::Value> {
+        replies.into_iter().filter(|r| r.ok).filter_map(|r| serde_json::from_slice(&r.payload).ok()).collect()
+    };
+    match bus.get(&keys::chaos_state(&p), None, Duration::from_secs(2)).await {
+        Ok(r) => metrics["chaos"] = json_replies(r).into_iter().next().unwrap_or_default(),
+        Err(e) => tracing::warn!(err = %e, "reading chaos/state for metrics.json"),
+    }
+    match bus.get(&keys::all_agent_states(&p), None, Duration::from_secs(2)).await {
+        Ok(r) => {
+            let mut agents = json_replies(r);
+            agents.sort_by_key(|a| a["id"].as_u64());
+            metrics["agents"] = agents
+                .iter()
+                .map(|a| serde_json::json!({ "id": a["id"], "topology_version": a["topology_version"], "counters": a["counters"] }))
+                .collect();
+        }
+        Err(e) => tracing::warn!(err = %e, "reading agent states for metrics.json"),
+    }
     tracing::info!(
         formation_error_final = out.rec.formation_error_final,
         misses = out.misses,

@@ -139,6 +139,19 @@ impl Fleet {
         Self { child: Some(child), endpoint, prefix, out, stdout, stderr, status: None }
     }
 
+    /// Runs `fleet up <scenario> --chaos <plan> --horizon 8 --record-every 0.001` to its end
+    /// (it must succeed) and returns its output directory.
+    pub fn run_to_end(name: &str, scenario: &str, plan: &str, extra: &[&str]) -> PathBuf {
+        let plan = root().join(plan);
+        let mut args =
+            vec!["--chaos", plan.to_str().unwrap(), "--horizon", "8", "--record-every", "0.001", "--no-figures"];
+        args.extend_from_slice(extra);
+        let mut f = Self::start(name, scenario, &args);
+        let st = f.wait(Duration::from_secs(120));
+        assert!(st.success(), "fleet up {name} failed: {}", f.stderr());
+        f.out.clone()
+    }
+
     /// Waits for `fleet up` to end, at most `timeout`.
     pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
         if let Some(st) = self.status {

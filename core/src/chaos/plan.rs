@@ -35,6 +35,13 @@ pub struct ChaosFile {
     /// The faults (`[[chaos.fault]]`).
     #[serde(default)]
     pub fault: Vec<FaultFile>,
+    /// Topology switches of the plan (`[[chaos.switch]]`, the format of
+    /// `[[topology.switch]]`): merged into the scenario's timeline, validated the same way
+    /// (structural balance unless `allow_unbalanced`, a spanning tree unless
+    /// `allow_no_spanning_tree`). Only in a scenario file: the simulator measures the
+    /// formation error under the graph in force, so it must know them from the start.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub switch: Vec<crate::scenario::TopologySwitchFile>,
 }
 
 /// One `[[chaos.fault]]` as written (see the module doc for the fields of each kind).
@@ -220,6 +227,14 @@ impl ChaosPlan {
     /// Parses a plan file (`seed` and `[[fault]]` at the top level) for a fleet of `n` robots.
     pub fn from_toml(text: &str, n: usize) -> Result<Self, ConfigError> {
         let file: ChaosFile = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        if !file.switch.is_empty() {
+            return Err(invalid(
+                "switch",
+                "topology switches belong in the scenario's [chaos] or [[topology.switch]] \
+                 (the simulator measures the formation error under them); a runtime plan carries \
+                 network faults only",
+            ));
+        }
         Self::from_file(&file, n, "")
     }
 

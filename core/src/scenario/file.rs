@@ -52,6 +52,9 @@ impl ScenarioFile {
             }
         }
         self.topology.switch.retain(|s| s.at_s < horizon_s);
+        if let Some(c) = &mut self.chaos {
+            c.switch.retain(|s| s.at_s < horizon_s);
+        }
         self
     }
 }

@@ -148,8 +148,14 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
     let gauge = check_assumptions(&graph)?;
     let mut topologies =
         vec![TopologyPhase { from_s: 0.0, graph: graph.clone(), gauge: gauge.clone(), spanning: true }];
-    for (k, sw) in file.topology.switch.iter().enumerate() {
-        let f = format!("topology.switch[{k}]");
+    // One timeline: the scenario's switches and the fault plan's, by time.
+    let mut switches: Vec<(String, &TopologySwitchFile)> =
+        file.topology.switch.iter().enumerate().map(|(k, sw)| (format!("topology.switch[{k}]"), sw)).collect();
+    if let Some(c) = &file.chaos {
+        switches.extend(c.switch.iter().enumerate().map(|(k, sw)| (format!("chaos.switch[{k}]"), sw)));
+    }
+    switches.sort_by(|a, b| a.1.at_s.total_cmp(&b.1.at_s));
+    for (f, sw) in switches {
         let at = finite(&format!("{f}.at_s"), sw.at_s)?;
         let prev = topologies.last().map_or(0.0, |p| p.from_s);
         if at <= prev || at >= sim.horizon {

@@ -1,0 +1,278 @@
+//! Chaos integration tests: multi-process lockstep fleets whose agent-to-agent traffic crosses
+//! the chaos proxy with a fault plan. Each asserts the control objective (the formation error
+//! falls below a bound within a stated time after the last fault clears), that no process died
+//! (`fleet up` exits 0 only then), and what the proxy and the agents counted; each prints its
+//! figures. The base is scenarios/chaos/base.toml (H4 on G1, finite-time, 1 kHz); the plans
+//! are scenarios/chaos/*.toml. Fault-free, the base run reaches 1e-3 rad at 29.5 s.
+
+use fleet_tests::{Fleet, bin_dir, out_dir, read_csv, root, wait_until};
+use std::process::Command;
+use std::time::Duration;
+
+const BASE: &str = "scenarios/chaos/base.toml";
+
+struct Run {
+    metrics: serde_json::Value,
+    /// The final trajectory row (t = T).
+    last: Vec<f64>,
+    /// (t, formation error) per trajectory row.
+    error: Vec<(f64, f64)>,
+}
+
+fn fleet_run(name: &str, plan: &str, horizon: f64, extra: &[&str]) -> Run {
+    let plan_path = root().join(plan);
+    let h = horizon.to_string();
+    let mut args = vec!["--chaos", plan_path.to_str().unwrap(), "--horizon", &h, "--no-figures"];
+    args.extend_from_slice(extra);
+    let mut f = Fleet::start(name, BASE, &args);
+    let st = f.wait(Duration::from_secs(40 + 4 * horizon as u64));
+    assert!(st.success(), "fleet up under {plan} failed (a process died?): {}", f.stderr());
+    let (head, rows) = read_csv(&f.out.join("trajectory.csv"));
+    assert_eq!(head[1], "formation_error");
+    Run { metrics: f.metrics(), last: rows.last().unwrap().clone(), error: rows.iter().map(|r| (r[0], r[1])).collect() }
+}
+
+/// First time from which the error stays below `bound` to the end (None if it never does).
+fn settled_at(error: &[(f64, f64)], bound: f64) -> Option<f64> {
+    let last_bad = error.iter().rposition(|&(_, e)| !(e < bound));
+    match last_bad {
+        None => error.first().map(|p| p.0),
+        Some(k) => error.get(k + 1).map(|p| p.0),
+    }
+}
+
+/// Asserts the objective: below `bound` within `within` s after `cleared` (the end of the last
+/// fault), and stays there to the horizon.
+fn assert_recovers(name: &str, r: &Run, cleared: f64, bound: f64, within: f64) -> f64 {
+    let at = settled_at(&r.error, bound);
+    let fin = r.error.last().unwrap().1;
+    let worst = r.error.iter().filter(|p| p.0 >= cleared).map(|p| p.1).fold(0.0, f64::max);
+    println!(
+        "{name}: formation error below {bound:e} from t = {} s (last fault cleared at {cleared} s, allowed {within} s); \
+         at T: {fin:.3e}; worst after clearing: {worst:.3e}",
+        at.map_or("never".into(), |t| format!("{t:.2}"))
+    );
+    let at = at.unwrap_or_else(|| panic!("{name}: the formation error never stays below {bound:e} (final {fin:e})"));
+    assert!(at - cleared <= within, "{name}: below {bound:e} only {:.2} s after the last fault cleared", at - cleared);
+    at
+}
+
+fn links(r: &Run) -> Vec<serde_json::Value> {
+    r.metrics["chaos"]["links"].as_array().cloned().unwrap_or_default()
+}
+
+fn sum(links: &[serde_json::Value], field: &str) -> u64 {
+    links.iter().map(|l| l[field].as_u64().unwrap()).sum()
+}
+
+fn agent_counter(r: &Run, id: usize, field: &str) -> u64 {
+    r.metrics["agents"].as_array().unwrap().iter().find(|a| a["id"] == id).unwrap()["counters"][field].as_u64().unwrap()
+}
+
+/// |measured - expected| within 4.5 standard errors of a binomial count.
+fn assert_rate(what: &str, count: u64, trials: u64, p: f64) {
+    let sd = (trials as f64 * p * (1.0 - p)).sqrt();
+    let expected = trials as f64 * p;
+    println!("{what}: {count} of {trials} ({:.4}, configured {p})", count as f64 / trials as f64);
+    assert!(
+        (count as f64 - expected).abs() <= 4.5 * sd,
+        "{what}: {count} of {trials}, expected {expected:.0} ± {sd:.0}"
+    );
+}
+
+/// Messages each link carries during [from, until) (one per tick of its sender).
+const G1_LINKS: u64 = 18;
+fn window_messages(from_s: f64, until_s: f64) -> u64 {
+    ((until_s - from_s) * 1000.0).round() as u64 * G1_LINKS
+}
+
+#[test]
+fn delay_20ms_jitter_5ms_on_every_link() {
+    let r = fleet_run("chaos-delay", "scenarios/chaos/delay.toml", 40.0, &[]);
+    assert_recovers("delay 20 ± 5 ms", &r, 20.0, 1e-3, 15.0);
+    let l = links(&r);
+    assert_eq!(sum(&l, "delayed"), window_messages(2.0, 20.0), "every message in the window is delayed");
+    assert_eq!(sum(&l, "dropped"), 0);
+}
+
+#[test]
+fn ten_percent_independent_loss() {
+    let r = fleet_run("chaos-loss", "scenarios/chaos/loss.toml", 40.0, &[]);
+    assert_recovers("10 % loss", &r, 20.0, 1e-3, 15.0);
+    assert_rate("proxy loss", sum(&links(&r), "dropped"), window_messages(2.0, 20.0), 0.1);
+}
+
+#[test]
+fn thirty_percent_gilbert_elliott_loss_on_robot_4() {
+    let r = fleet_run("chaos-burst", "scenarios/chaos/burst.toml", 40.0, &[]);
+    assert_recovers("Gilbert-Elliott 30 % on robot 4", &r, 20.0, 1e-3, 15.0);
+    let l = links(&r);
+    let on4: Vec<_> = l.iter().filter(|x| x["from"] == 4 || x["to"] == 4).cloned().collect();
+    let others: Vec<_> = l.iter().filter(|x| x["from"] != 4 && x["to"] != 4).cloned().collect();
+    assert_eq!(on4.len(), 4, "robot 4 has 2 in- and 2 out-links in G1");
+    assert_eq!(sum(&others, "dropped"), 0, "only robot 4's links lose messages");
+    let trials = 18_000 * 4;
+    let dropped = sum(&on4, "dropped");
+    // Bursty losses are correlated: allow 3x the binomial spread.
+    let rate = dropped as f64 / trials as f64;
+    println!("robot 4's links lost {dropped} of {trials} ({rate:.4}, stationary rate 0.30)");
+    assert!((rate - 0.3).abs() < 0.03, "Gilbert-Elliott loss {rate}");
+}
+
+#[test]
+fn duplication_and_reordering() {
+    let r = fleet_run("chaos-dup", "scenarios/chaos/dup-reorder.toml", 40.0, &[]);
+    assert_recovers("20 % duplication + 20 % reordering", &r, 20.0, 1e-3, 15.0);
+    let l = links(&r);
+    let n = window_messages(2.0, 20.0);
+    assert_rate("proxy duplicated", sum(&l, "duplicated"), n, 0.2);
+    assert_rate("proxy reordered", sum(&l, "reordered"), n, 0.2);
+    let dup: u64 = (1..=8).map(|i| agent_counter(&r, i, "duplicates")).sum();
+    let stale: u64 = (1..=8).map(|i| agent_counter(&r, i, "stale")).sum();
+    println!("agents dropped {dup} duplicates and {stale} stale (reordered) samples, never used");
+    assert!(dup > n / 10 && stale > n / 10, "agents must see and drop the duplicates and reordered samples");
+}
+
+#[test]
+fn robot_4_isolated_for_5s_then_healed() {
+    let r = fleet_run("chaos-isolate", "scenarios/chaos/isolate.toml", 50.0, &[]);
+    assert_recovers("robot 4 isolated 5-10 s", &r, 10.0, 1e-3, 35.0);
+    // Silence rule: robot 4 holds its neighbours' last data for 0.5 s (the timeout), then
+    // leaves them out: 4.5 s of ticks without neighbours, then fresh data after healing.
+    let silent = agent_counter(&r, 4, "silent_neighbours");
+    println!("robot 4 computed {silent} ticks without (some) neighbours: isolation 5 s - timeout 0.5 s = 4500");
+    assert!((4450..=4550).contains(&silent), "silent ticks of robot 4: {silent}");
+    let silent3 = agent_counter(&r, 3, "silent_neighbours");
+    assert!((4450..=4550).contains(&silent3), "robot 3 listens to 4: {silent3}");
+    assert_eq!(agent_counter(&r, 1, "silent_neighbours"), 0, "robot 1 does not listen to robot 4");
+    let dropped: u64 =
+        links(&r).iter().filter(|x| x["from"] == 4 || x["to"] == 4).map(|x| x["dropped"].as_u64().unwrap()).sum();
+    assert_eq!(dropped, 5000 * 4, "every message on robot 4's 4 links for 5 s");
+}
+
+#[test]
+fn spanning_tree_graph_changes_every_5s() {
+    let r = fleet_run("chaos-switches", "scenarios/chaos/spanning-switches.toml", 50.0, &[]);
+    assert_recovers("a new spanning-tree graph every 5 s, 5-20 s", &r, 20.0, 1e-3, 25.0);
+    for i in 1..=8 {
+        let v =
+            r.metrics["agents"].as_array().unwrap().iter().find(|a| a["id"] == i).unwrap()["topology_version"].clone();
+        assert_eq!(v, 5, "robot {i} saw the 4 switches through the relay");
+    }
+    assert_eq!(r.metrics["chaos"]["topology_version"], 5);
+}
+
+#[test]
+fn graph_without_spanning_tree_for_5s_and_back() {
+    let r = fleet_run("chaos-nospan", "scenarios/chaos/no-spanning-tree.toml", 50.0, &[]);
+    assert_recovers("two islands 5-10 s", &r, 10.0, 1e-3, 35.0);
+}
+
+#[test]
+fn switch_from_g1_to_g2_gives_the_mirrored_formation() {
+    let r = fleet_run("chaos-g2", "scenarios/chaos/g1-to-g2.toml", 60.0, &["--record-every", "0.1"]);
+    // The recorder measures the error under the gauge in force: after the switch, Φ of G2.
+    assert_recovers("G1 -> G2 at 1 s (mirrored formation)", &r, 1.0, 1e-3, 58.0);
+    // Under Φ = diag(-1,-1,-1,1,...,1) an error below 1e-3 means r̄_i = -r̄_j for robots
+    // i in {1,2,3}, j in {4..8} (Remark 3): the mirrored formation.
+    assert_eq!(r.metrics["chaos"]["topology_version"], 2);
+    let h = r.metrics["inputs"]["h"].as_array().unwrap();
+    let r_bar = |i: usize| {
+        let q = [r.last[2 + 7 * (i - 1)], r.last[3 + 7 * (i - 1)]];
+        [q[0] - h[i - 1][0].as_f64().unwrap(), q[1] - h[i - 1][1].as_f64().unwrap()]
+    };
+    let c = r_bar(8);
+    for i in 1..=3 {
+        for j in 4..=8 {
+            let (a, b) = (r_bar(i), r_bar(j));
+            let mirror = ((a[0] + b[0]).powi(2) + (a[1] + b[1]).powi(2)).sqrt();
+            assert!(mirror < 2e-3, "robots {i} and {j} are not mirrored: |r_i + r_j| = {mirror:e}");
+        }
+    }
+    println!("mirrored formation: r̄ of robots 4-8 = {c:?}, robots 1-3 at its negative");
+}
+
+/// The seed is the run: two lockstep runs of one plan are bit-identical, another seed gives
+/// another run, and the multi-process run equals its in-process twin (same fault engine,
+/// relay routing and agent inbox) bit for bit.
+#[test]
+fn a_chaos_run_replays_from_its_seed() {
+    let plan = "scenarios/chaos/replay.toml";
+    let a = Fleet::run_to_end("chaos-replay-a", BASE, plan, &[]);
+    let b = Fleet::run_to_end("chaos-replay-b", BASE, plan, &[]);
+    let c = Fleet::run_to_end("chaos-replay-c", BASE, plan, &["--seed", "99"]);
+    let twin = out_dir("chaos-replay-twin");
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.001", "--no-figures", "--out"])
+        .arg(&twin)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ra = read_csv(&a.join("trajectory.csv")).1;
+    let diff = |p: &std::path::Path| {
+        let rb = read_csv(&p.join("trajectory.csv")).1;
+        assert_eq!(ra.len(), rb.len());
+        ra.iter()
+            .zip(&rb)
+            .flat_map(|(x, y)| x.iter().zip(y).filter(|(u, v)| !(u.is_nan() && v.is_nan())).map(|(u, v)| (u - v).abs()))
+            .fold(0.0f64, f64::max)
+    };
+    let (same, other, inproc) = (diff(&b), diff(&c), diff(&twin));
+    println!(
+        "same seed: max |difference| {same:e}; seed 99: {other:e}; in-process twin: {inproc:e} over {} rows",
+        ra.len()
+    );
+    assert_eq!(same, 0.0, "two runs with one seed must be bit-identical");
+    assert_eq!(inproc, 0.0, "the fleet must equal its in-process twin");
+    assert!(other > 1e-9, "another seed must give another run");
+}
+
+/// `fleet chaos apply` / `clear` at runtime: an invalid plan is refused with the field and the
+/// reason, a valid one takes effect (the proxy counts drops), clear makes it transparent.
+#[test]
+fn runtime_plans_are_validated_applied_and_cleared() {
+    let f = Fleet::start("chaos-runtime", BASE, &["--horizon", "12", "--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.5));
+    let dir = out_dir("chaos-runtime-plans");
+    let write = |name: &str, text: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let bad = write("bad.toml", "[[fault]]\nkind = \"loss\"\nrate = 1.5\n");
+    let o = f.cli(&["chaos", "apply", &bad]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("fault[0].rate") && err.contains("probability"), "{err}");
+    let robot = write("robot.toml", "[[fault]]\nkind = \"partition\"\nagents = [9]\n");
+    let o = f.cli(&["chaos", "apply", &robot]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("robot 9"), "robot 9 must be refused");
+    let switch = write("switch.toml", "[[switch]]\nat_s = 5.0\nedges = [{ from = 1, to = 2, weight = 1.0 }]\n");
+    let o = f.cli(&["chaos", "apply", &switch]);
+    assert!(
+        !o.status.success() && String::from_utf8_lossy(&o.stderr).contains("scenario"),
+        "runtime switches are refused"
+    );
+
+    let good = write("good.toml", "seed = 5\n[[fault]]\nkind = \"loss\"\nrate = 0.5\n");
+    let o = f.cli(&["chaos", "apply", &good]);
+    assert!(o.status.success(), "valid plan refused: {}", String::from_utf8_lossy(&o.stderr));
+    let dropped = |f: &Fleet| -> u64 {
+        f.get("chaos/state")
+            .first()
+            .map_or(0, |s| s["links"].as_array().unwrap().iter().map(|l| l["dropped"].as_u64().unwrap()).sum())
+    };
+    wait_until(Duration::from_secs(30), "the proxy to drop messages", || (dropped(&f) > 1000).then_some(()));
+    let st = f.get("chaos/state");
+    assert_eq!(st[0]["faults"][0]["active"], true, "{}", st[0]);
+    assert_eq!(st[0]["seed"], 5);
+    let o = f.cli(&["chaos", "clear"]);
+    assert!(o.status.success());
+    let after = dropped(&f);
+    let t0 = f.sim_time().unwrap();
+    wait_until(Duration::from_secs(30), "sim time to move on", || f.sim_time().filter(|&t| t > t0 + 0.5));
+    assert_eq!(dropped(&f), after, "no drop after clear");
+    assert!(f.get("chaos/state")[0]["faults"].as_array().unwrap().is_empty());
+    let mut f = f;
+    assert!(f.wait(Duration::from_secs(120)).success(), "{}", f.stderr());
+}
