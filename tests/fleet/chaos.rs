@@ -34,7 +34,7 @@ fn fleet_run(name: &str, plan: &str, horizon: f64, extra: &[&str]) -> Run {
 
 /// First time from which the error stays below `bound` to the end (None if it never does).
 fn settled_at(error: &[(f64, f64)], bound: f64) -> Option<f64> {
-    let last_bad = error.iter().rposition(|&(_, e)| !(e < bound));
+    let last_bad = error.iter().rposition(|&(_, e)| e.is_nan() || e >= bound);
     match last_bad {
         None => error.first().map(|p| p.0),
         Some(k) => error.get(k + 1).map(|p| p.0),
@@ -275,4 +275,31 @@ fn runtime_plans_are_validated_applied_and_cleared() {
     assert!(f.get("chaos/state")[0]["faults"].as_array().unwrap().is_empty());
     let mut f = f;
     assert!(f.wait(Duration::from_secs(120)).success(), "{}", f.stderr());
+}
+
+/// The proxy checks itself (as Toxiproxy's tests do): through a realtime proxy with a plan of
+/// 20 ms ± 5 ms delay and 10 % loss, the measured median one-way delay is the configured one
+/// plus the direct path's within 2 ms, and the measured loss rate's 99 % interval holds 0.1.
+#[test]
+fn the_proxy_delays_and_loses_what_its_plan_says() {
+    fleet_tests::ensure_binaries();
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["chaos", "probe", "--plan", "scenarios/chaos/probe.toml", "--samples", "3000", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let f = |a: &str, b: &str| r[a][b].as_f64().unwrap();
+    let (p50, direct) = (f("proxy_ms", "p50"), f("direct_ms", "p50"));
+    let ci = [r["loss_ci99"][0].as_f64().unwrap(), r["loss_ci99"][1].as_f64().unwrap()];
+    println!(
+        "probe: median delay {p50:.3} ms (configured 20 + direct {direct:.3}), loss {:.4} (99 % CI {:.4}..{:.4}, configured 0.1), \
+         proxy processing {}",
+        r["loss_rate"], ci[0], ci[1], r["processing_us"]
+    );
+    assert!((p50 - (20.0 + direct)).abs() < 2.0, "median delay {p50} ms");
+    assert!(f("proxy_ms", "min") >= 15.0 - 0.5, "uniform jitter of 5 ms never delays less than 15 ms");
+    assert!(ci[0] <= 0.1 && 0.1 <= ci[1], "loss {} with 99 % interval {ci:?}", r["loss_rate"]);
+    assert_eq!(r["sent"], 3000);
 }
