@@ -406,6 +406,12 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let c = core.clone();
     tokio::spawn(async move {
         while let Some(q) = clear_queries.recv().await {
+            if q.payload().is_some_and(|b| !b.is_empty()) {
+                if let Err(e) = q.reply_error("chaos/clear takes no payload (use chaos/plan to apply a plan)").await {
+                    tracing::warn!(err = %e, "replying to a chaos/clear query");
+                }
+                continue;
+            }
             let reply = {
                 let mut g = lock(&c);
                 let seed = g.engine().plan().seed;
@@ -451,7 +457,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
 }
 
 async fn on_plan_query(core: &Mutex<Core>, q: &QueryRequest, n: usize) {
-    let r = match q.payload() {
+    let r = match q.payload().filter(|b| !b.is_empty()) {
         None => {
             let plan = lock(core).engine().plan().clone();
             q.reply_json(&serde_json::json!({ "ok": true, "plan": plan_json(&plan) })).await

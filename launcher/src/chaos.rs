@@ -195,14 +195,24 @@ async fn probe_with(
     plan: &ChaosPlan,
 ) -> Result<ProbeReport> {
     let fleet = std::env::current_exe()?;
-    sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.into()])?;
+    let prefix = format!("probe{}", std::process::id());
+    let mut args = if a.proxy_hosts_router {
+        BusArgs {
+            listen: vec![endpoint.into()],
+            session_mode: Some(SessionMode::Router),
+            prefix: prefix.clone(),
+            ..Default::default()
+        }
+        .to_args()
+    } else {
+        sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.into()])?;
+        BusArgs::client(endpoint, &prefix).to_args()
+    };
+    args.extend(["--scenario".into(), scenario.display().to_string(), "--mode".into(), "realtime".into()]);
+    sup.spawn("chaos", chaos_bin, &args)?;
     if let Some(addr) = crate::up::tcp_addr(endpoint) {
         crate::up::wait_port(addr, Duration::from_secs(15), sup)?;
     }
-    let prefix = format!("probe{}", std::process::id());
-    let mut args = BusArgs::client(endpoint, &prefix).to_args();
-    args.extend(["--scenario".into(), scenario.display().to_string(), "--mode".into(), "realtime".into()]);
-    sup.spawn("chaos", chaos_bin, &args)?;
     let bus_args = BusArgs::client(endpoint, &prefix);
     let tx = Bus::open(&bus_args, SessionMode::Client).await?;
     let rx = Bus::open(&bus_args, SessionMode::Client).await?;
@@ -337,8 +347,14 @@ fn sweep(a: ChaosSweepArgs) -> Result<()> {
     {
         bail!("--until-s {u} must be in (0, --horizon {}) so the fleet has time to recover", a.horizon);
     }
-    let base = crate::sim::read_file(&a.scenario)?.with_horizon(a.horizon);
-    validate(base.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
+    let mut base = crate::sim::read_file(&a.scenario)?.with_horizon(a.horizon);
+    if let Some(t) = a.neighbour_timeout_s {
+        base.simulation.neighbour_timeout_s = t;
+    }
+    let timeout = validate(base.clone())
+        .with_context(|| format!("invalid scenario {}", a.scenario.display()))?
+        .sim
+        .neighbour_timeout;
     let mut grid = Vec::new();
     for &d in &a.delays_ms {
         for &l in &a.losses {
@@ -376,7 +392,7 @@ fn sweep(a: ChaosSweepArgs) -> Result<()> {
         ));
     }
     std::fs::write(a.out.join("sweep.csv"), csv)?;
-    let md = sweep_markdown(&a, &points);
+    let md = sweep_markdown(&a, &points, timeout);
     std::fs::write(a.out.join("sweep.md"), &md)?;
     let drew = simulator::output::plots::font_ready() && draw_heatmap(&a, &points, &a.out).is_ok();
     println!("{md}");
@@ -423,12 +439,13 @@ fn sweep_point(base: &ScenarioFile, a: &ChaosSweepArgs, delay_ms: f64, loss: f64
     Ok(SweepPoint { delay_ms, loss, final_error: fe, peak_error_after_clear: peak, converged: fe < a.tolerance })
 }
 
-fn sweep_markdown(a: &ChaosSweepArgs, points: &[SweepPoint]) -> String {
+fn sweep_markdown(a: &ChaosSweepArgs, points: &[SweepPoint], timeout_s: f64) -> String {
     let mut md = format!(
-        "Final formation error (rad) at T = {} s of `{}`, faults on every link {} \
+        "Final formation error (rad) at T = {} s of `{}` (silence timeout {} s), faults on every link {} \
          (delay d ± {:.0} % d uniform, independent loss), seed {}; **bold** = above the tolerance {:.0e}.\n\n",
         a.horizon,
         a.scenario.display(),
+        timeout_s,
         match a.until_s {
             Some(u) => format!("from 0 to {u} s"),
             None => "for the whole run".into(),

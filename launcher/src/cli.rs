@@ -92,6 +92,11 @@ pub struct UpArgs {
     /// Override the seed of the fault plan (replay a chaos run with it).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// The chaos proxy hosts the Zenoh router (`chaos --listen EP --session-mode router`)
+    /// instead of a separate `fleet router` process: agent-to-agent data crosses one router
+    /// instead of two (BENCHMARKS.md "chaos proxy").
+    #[arg(long, conflicts_with = "connect")]
+    pub proxy_hosts_router: bool,
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
@@ -351,6 +356,10 @@ pub struct ChaosProbeArgs {
     /// Directory holding the chaos binary (default: next to this `fleet` binary).
     #[arg(long)]
     pub bin_dir: Option<PathBuf>,
+    /// The proxy hosts the Zenoh router itself (`chaos --listen EP --session-mode router`)
+    /// instead of being a client of `fleet router`: one routed hop less per message.
+    #[arg(long)]
+    pub proxy_hosts_router: bool,
     /// Print the result as JSON (for scripts and tests).
     #[arg(long)]
     pub json: bool,
@@ -386,6 +395,10 @@ pub struct ChaosSweepArgs {
     /// Seed of every grid point's plan.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Override the agents' silence timeout (`simulation.neighbour_timeout_s`, s): data older
+    /// than this is not used, so it caps the delay the fleet can use at all.
+    #[arg(long)]
+    pub neighbour_timeout_s: Option<f64>,
     /// Output directory (sweep.csv, sweep.md, heatmap.png/svg).
     #[arg(long, default_value = "out/sweep")]
     pub out: PathBuf,

@@ -48,6 +48,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             record_every: None,
             chaos: None,
             seed: None,
+            proxy_hosts_router: false,
             no_figures: true,
             startup_timeout_s: 60.0,
             grace_s: 3.0,

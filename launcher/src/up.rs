@@ -116,18 +116,34 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         (None, Some(l)) => l.clone(),
         (None, None) => format!("tcp/127.0.0.1:{}", free_port()?),
     };
-    if a.connect.is_none() {
-        sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.clone()])?;
-        if let Some(addr) = tcp_addr(&endpoint) {
-            wait_port(addr, Duration::from_secs(15), &mut sup)?;
-        }
-    }
-    tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = %a.mode, "starting the fleet");
     let mut common = BusArgs::client(&endpoint, &a.prefix).to_args();
     common.extend(["--scenario".into(), resolved.display().to_string()]);
     let with = |extra: &[String]| -> Vec<String> { common.iter().cloned().chain(extra.iter().cloned()).collect() };
     let mode = vec!["--mode".to_string(), a.mode.clone()];
-    sup.spawn("chaos", &programs["chaos"], &with(&mode))?;
+    if a.proxy_hosts_router {
+        // The chaos proxy is the router: it listens, everybody else connects to it.
+        let mut args = BusArgs {
+            listen: vec![endpoint.clone()],
+            session_mode: Some(formation_bus::SessionMode::Router),
+            prefix: a.prefix.clone(),
+            ..Default::default()
+        }
+        .to_args();
+        args.extend(["--scenario".into(), resolved.display().to_string()]);
+        args.extend(mode.iter().cloned());
+        sup.spawn("chaos", &programs["chaos"], &args)?;
+    } else if a.connect.is_none() {
+        sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.clone()])?;
+    }
+    if a.connect.is_none()
+        && let Some(addr) = tcp_addr(&endpoint)
+    {
+        wait_port(addr, Duration::from_secs(15), &mut sup)?;
+    }
+    tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = %a.mode, "starting the fleet");
+    if !a.proxy_hosts_router {
+        sup.spawn("chaos", &programs["chaos"], &with(&mode))?;
+    }
     sup.spawn("tender", &programs["tender-service"], &with(&[]))?;
     for i in 1..=s.len() {
         let mut extra = mode.clone();

@@ -201,6 +201,8 @@ fn a_chaos_run_replays_from_its_seed() {
     let a = Fleet::run_to_end("chaos-replay-a", BASE, plan, &[]);
     let b = Fleet::run_to_end("chaos-replay-b", BASE, plan, &[]);
     let c = Fleet::run_to_end("chaos-replay-c", BASE, plan, &["--seed", "99"]);
+    // The same run with the proxy hosting the Zenoh router (11 processes).
+    let d = Fleet::run_to_end("chaos-replay-d", BASE, plan, &["--proxy-hosts-router"]);
     let twin = out_dir("chaos-replay-twin");
     let o = Command::new(bin_dir().join("fleet"))
         .current_dir(root())
@@ -218,11 +220,13 @@ fn a_chaos_run_replays_from_its_seed() {
             .flat_map(|(x, y)| x.iter().zip(y).filter(|(u, v)| !(u.is_nan() && v.is_nan())).map(|(u, v)| (u - v).abs()))
             .fold(0.0f64, f64::max)
     };
-    let (same, other, inproc) = (diff(&b), diff(&c), diff(&twin));
+    let (same, other, inproc, hosted) = (diff(&b), diff(&c), diff(&twin), diff(&d));
     println!(
-        "same seed: max |difference| {same:e}; seed 99: {other:e}; in-process twin: {inproc:e} over {} rows",
+        "same seed: max |difference| {same:e}; seed 99: {other:e}; in-process twin: {inproc:e}; proxy hosting the \
+         router: {hosted:e}; over {} rows",
         ra.len()
     );
+    assert_eq!(hosted, 0.0, "the layout of the processes must not change the run");
     assert_eq!(same, 0.0, "two runs with one seed must be bit-identical");
     assert_eq!(inproc, 0.0, "the fleet must equal its in-process twin");
     assert!(other > 1e-9, "another seed must give another run");

@@ -3,7 +3,7 @@
 
 Usage: garbage.py --connect tcp/127.0.0.1:7447 --prefix fleet --robots 8 [--rounds 20]
 
-Puts, on every per-robot key (sensor, torque, shared, inbox, topology) and every fleet key
+Puts, on every per-robot key (sensor, torque, shared, inbox) and every fleet key
 (tender/schedule, sim/progress): an empty payload, one byte, random bytes of each binary
 message's exact size, a valid header with NaN fields, and broken or wrong JSON. Sends queries
 with garbage payloads to every queryable. Prints how many of each were sent; exits 0.
@@ -15,7 +15,8 @@ import struct
 
 import zenoh
 
-SIZES = {"sensor": (64, 1), "torque": (56, 2), "shared": (72, 3), "inbox": (100, 4)}
+# (size, kind); the inbox bundle is 40 + 12 e + 68 m bytes: one edge and one item here.
+SIZES = {"sensor": (64, 1), "torque": (56, 2), "shared": (72, 3), "inbox": (120, 5)}
 
 
 def payloads(kind):
@@ -26,6 +27,10 @@ def payloads(kind):
         out.append(nan[:size].ljust(size, b"\x00"))
         robot0 = struct.pack("<4B", 0xF0, 1, k, 0) + bytes(size - 4)
         out.append(robot0)
+    # Bundles whose counts lie about the length, or claim 2^32 - 1 entries.
+    head = struct.pack("<4B", 0xF0, 1, 5, 0) + struct.pack("<IQQQ", 1, 0, 0, 1)
+    out.append(head + struct.pack("<II", 3, 0) + bytes(12))
+    out.append(head + struct.pack("<II", 0xFFFFFFFF, 0xFFFFFFFF))
     return out
 
 
@@ -43,8 +48,9 @@ def main():
     p = a.prefix
     keys = [f"{p}/tender/schedule", f"{p}/sim/progress"]
     for i in range(1, a.robots + 1):
-        keys += [f"{p}/agent/{i}/{k}" for k in ("sensor", "torque", "shared", "inbox", "topology")]
+        keys += [f"{p}/agent/{i}/{k}" for k in ("sensor", "torque", "shared", "inbox")]
     queryables = [f"{p}/tender/award", f"{p}/tender/state", f"{p}/sim/state", f"{p}/chaos/state"]
+    queryables += [f"{p}/chaos/plan", f"{p}/chaos/clear"]
     queryables += [f"{p}/agent/{i}/state" for i in range(1, a.robots + 1)]
     queryables += [f"{p}/chaos/topology/{i}" for i in range(1, a.robots + 1)]
     sent = 0
@@ -56,7 +62,9 @@ def main():
                     s.put(key, body)
                     sent += 1
         for q in queryables:
-            for body in (b"", b"\xff\xfe", b"{", b'{"robots": [1], "from_s": "soon"}', b'{"robots": [1], "from_s": 1e308}'):
+            bodies = (b"", b"\xff\xfe", b"{", b'{"robots": [1], "from_s": "soon"}', b'{"robots": [1], "from_s": 1e308}',
+                      b'[[fault]]\nkind = "loss"\nrate = 2', b'seed = -1', b'[[fault]]\nkind = "partition"\nagents = [0]')
+            for body in bodies:
                 for _ in s.get(q, payload=body, timeout=2.0):
                     pass
                 queried += 1

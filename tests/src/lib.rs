@@ -228,8 +228,11 @@ impl Drop for Fleet {
             let _ = child.kill();
             let _ = child.wait();
         }
-        // Children of `fleet up` live in their own process groups: kill any left behind.
-        for (pid, _) in processes_with(&format!("--prefix {}", self.prefix)) {
+        // Children of `fleet up` live in their own process groups: kill any left behind (the
+        // router is started with the fleet's endpoint, every other child with its prefix).
+        let mut left = processes_with(&format!("--prefix {}", self.prefix));
+        left.extend(processes_with(&format!("--listen {} ", self.endpoint)));
+        for (pid, _) in left {
             let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
         }
         if std::thread::panicking() {
