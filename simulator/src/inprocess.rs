@@ -83,15 +83,31 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
             plant.advance_arm(i, t, period);
         }
         previous.copy_from_slice(&shared);
-        if let Some(p) = opts.progress
-            && k % opts.progress_every == 0
-        {
-            p(k, s.sim.ticks);
-        }
+        progress(opts, k, s.sim.ticks);
     }
-    let t_end = s.sim.ticks as f64 * period;
-    let j = s.reference_at(t_end, &mut b);
-    rec.observe(s.sim.ticks, &plant.arms, None, |i| ctl[i].theta_hat.norm(), &b, &j);
+    finish(s, &plant, &ctl, rec, &mut b, start)
+}
+
+fn progress(opts: &RunOptions<'_>, k: usize, ticks: usize) {
+    if let Some(p) = opts.progress
+        && k % opts.progress_every == 0
+    {
+        p(k, ticks);
+    }
+}
+
+/// Records the final state at T and closes the recording.
+fn finish(
+    s: &Scenario,
+    plant: &Plant,
+    ctl: &[AgentController],
+    mut rec: Recorder,
+    b: &mut [f64],
+    start: Instant,
+) -> Recording {
+    let t_end = s.sim.ticks as f64 * s.sim.control_period;
+    let j = s.reference_at(t_end, b);
+    rec.observe(s.sim.ticks, &plant.arms, None, |i| ctl[i].theta_hat.norm(), b, &j);
     rec.finish(plant.steps, start.elapsed().as_secs_f64())
 }
 
@@ -161,14 +177,7 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
             plant.advance_arm(i, t, period);
         }
         deliver(&mut relay, &mut inbox, &mut later.into_iter());
-        if let Some(p) = opts.progress
-            && k % opts.progress_every == 0
-        {
-            p(k, s.sim.ticks);
-        }
+        progress(opts, k, s.sim.ticks);
     }
-    let t_end = s.sim.ticks as f64 * period;
-    let j = s.reference_at(t_end, &mut b);
-    rec.observe(s.sim.ticks, &plant.arms, None, |i| ctl[i].theta_hat.norm(), &b, &j);
-    rec.finish(plant.steps, start.elapsed().as_secs_f64())
+    finish(s, &plant, &ctl, rec, &mut b, start)
 }
