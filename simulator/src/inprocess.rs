@@ -90,7 +90,7 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
 
 fn progress(opts: &RunOptions<'_>, k: usize, ticks: usize) {
     if let Some(p) = opts.progress
-        && k % opts.progress_every == 0
+        && k.is_multiple_of(opts.progress_every)
     {
         p(k, ticks);
     }
