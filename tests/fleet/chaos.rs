@@ -28,8 +28,13 @@ fn fleet_run(name: &str, plan: &str, horizon: f64, extra: &[&str]) -> Run {
     let st = f.wait(Duration::from_secs(40 + 4 * horizon as u64));
     assert!(st.success(), "fleet up under {plan} failed (a process died?): {}", f.stderr());
     let (head, rows) = read_csv(&f.out.join("trajectory.csv"));
-    assert_eq!(head[1], "formation_error");
-    Run { metrics: f.metrics(), last: rows.last().unwrap().clone(), error: rows.iter().map(|r| (r[0], r[1])).collect() }
+    let fe = head.len() - 1;
+    assert_eq!(head[fe], "formation_error");
+    Run {
+        metrics: f.metrics(),
+        last: rows.last().unwrap().clone(),
+        error: rows.iter().map(|r| (r[0], r[fe])).collect(),
+    }
 }
 
 /// First time from which the error stays below `bound` to the end (None if it never does).
@@ -178,7 +183,7 @@ fn switch_from_g1_to_g2_gives_the_mirrored_formation() {
     assert_eq!(r.metrics["chaos"]["topology_version"], 2);
     let h = r.metrics["inputs"]["h"].as_array().unwrap();
     let r_bar = |i: usize| {
-        let q = [r.last[2 + 7 * (i - 1)], r.last[3 + 7 * (i - 1)]];
+        let q = [r.last[1 + 7 * (i - 1)], r.last[2 + 7 * (i - 1)]];
         [q[0] - h[i - 1][0].as_f64().unwrap(), q[1] - h[i - 1][1].as_f64().unwrap()]
     };
     let c = r_bar(8);

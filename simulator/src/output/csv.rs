@@ -1,6 +1,7 @@
-//! trajectory.csv: one row per recorded time: t, formation_error (rad, under the graph and
-//! gauge in force), then per robot i: q1_i, q2_i, dq1_i, dq2_i, tau1_i, tau2_i,
-//! theta_hat_norm_i (rad, rad/s, N·m). The final row (t = T) has empty torques.
+//! trajectory.csv: one row per recorded time: t, then per robot i: q1_i, q2_i, dq1_i, dq2_i,
+//! tau1_i, tau2_i, theta_hat_norm_i (rad, rad/s, N·m), then formation_error (rad, under the
+//! graph and gauge in force; last, so the robot columns keep their places). The final row
+//! (t = T) has empty torques.
 
 use crate::Recording;
 use anyhow::{Context, Result};
@@ -11,13 +12,13 @@ use std::path::Path;
 pub fn write_trajectory(path: &Path, rec: &Recording) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = BufWriter::new(f);
-    write!(w, "t,formation_error")?;
+    write!(w, "t")?;
     for i in 1..=rec.n {
         write!(w, ",q1_{i},q2_{i},dq1_{i},dq2_{i},tau1_{i},tau2_{i},theta_hat_norm_{i}")?;
     }
-    writeln!(w)?;
+    writeln!(w, ",formation_error")?;
     for (k, t) in rec.times.iter().enumerate() {
-        write!(w, "{t},{}", rec.formation_error[k])?;
+        write!(w, "{t}")?;
         for i in 0..rec.n {
             let r = rec.at(k, i);
             write!(w, ",{},{},{},{}", r.q[0], r.q[1], r.dq[0], r.dq[1])?;
@@ -28,7 +29,7 @@ pub fn write_trajectory(path: &Path, rec: &Recording) -> Result<()> {
             }
             write!(w, ",{}", r.theta_hat_norm)?;
         }
-        writeln!(w)?;
+        writeln!(w, ",{}", rec.formation_error[k])?;
     }
     w.flush().with_context(|| format!("writing {}", path.display()))
 }
