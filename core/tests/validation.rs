@@ -267,3 +267,67 @@ fn every_paper_scenario_file_validates() {
     }
     assert_eq!(count, 10);
 }
+
+/// Appends TOML to the base scenario (the base ends inside `[[tracking.tenders]]`, so
+/// sections appended here are new top-level tables).
+fn plus(extra: &str) -> Result<Scenario, ConfigError> {
+    Scenario::from_toml(&format!("{BASE}\n{extra}"))
+}
+
+const ODD_CYCLE: &str = "edges = [\n  { from = 1, to = 2, weight = 1.0 },\n  { from = 2, to = 3, weight = 1.0 },\n  { from = 3, to = 1, weight = -1.0 },\n]";
+const NO_TREE: &str = "edges = [\n  { from = 1, to = 2, weight = 1.0 },\n  { from = 3, to = 2, weight = 1.0 },\n]";
+
+#[test]
+fn plan_switches_are_validated_like_the_base_graph_unless_allowed() {
+    // An odd cycle with one negative edge is not structurally balanced.
+    expect_field(
+        plus(&format!("[chaos]\n[[chaos.switch]]\nat_s = 2.0\n{ODD_CYCLE}")),
+        "chaos.switch[0].edges",
+        "allow_unbalanced",
+    );
+    let s = plus(&format!("[chaos]\n[[chaos.switch]]\nat_s = 2.0\nallow_unbalanced = true\n{ODD_CYCLE}")).unwrap();
+    assert_eq!(s.topologies.len(), 2);
+    assert!(s.topologies[1].gauge.is_identity(), "an allowed unbalanced graph is measured with Φ = I");
+    expect_field(
+        plus(&format!("[chaos]\n[[chaos.switch]]\nat_s = 2.0\n{NO_TREE}")),
+        "chaos.switch[0].edges",
+        "allow_no_spanning_tree",
+    );
+    let s = plus(&format!("[chaos]\n[[chaos.switch]]\nat_s = 2.0\nallow_no_spanning_tree = true\n{NO_TREE}")).unwrap();
+    assert!(!s.topologies[1].spanning);
+    expect_field(
+        plus(&format!("[chaos]\n[[chaos.switch]]\nat_s = 12.0\n{NO_TREE}")),
+        "chaos.switch[0].at_s",
+        "horizon",
+    );
+}
+
+#[test]
+fn plan_switches_merge_with_the_scenario_timeline_by_time() {
+    let s = plus(&format!(
+        "[chaos]\nseed = 4\n[[chaos.switch]]\nat_s = 6.0\n{G}\n[[chaos.switch]]\nat_s = 2.0\n{G}",
+        G = "edges = [\n  { from = 1, to = 2, weight = 2.0 },\n  { from = 2, to = 3, weight = 1.0 },\n  { from = 3, to = 1, weight = 1.0 },\n]"
+    ))
+    .unwrap();
+    let times: Vec<f64> = s.topologies.iter().map(|p| p.from_s).collect();
+    assert_eq!(times, vec![0.0, 2.0, 6.0]);
+    assert_eq!(s.chaos.seed, 4);
+    assert!(s.chaos.is_transparent(), "switches alone are not network faults");
+}
+
+#[test]
+fn chaos_faults_are_validated_with_their_scenario_path() {
+    expect_field(plus("[chaos]\n[[chaos.fault]]\nkind = \"loss\"\nrate = -0.1"), "chaos.fault[0].rate", "probability");
+    expect_field(
+        plus("[chaos]\n[[chaos.fault]]\nkind = \"partition\"\nagents = [4]"),
+        "chaos.fault[0].agents",
+        "robot 4",
+    );
+    let s = plus("[chaos]\nseed = 9\n[[chaos.fault]]\nkind = \"delay\"\nfixed_ms = 20\n").unwrap();
+    assert!(!s.chaos.is_transparent());
+    expect_field(
+        with("record_every_s = 0.01", "record_every_s = 0.01\nneighbour_timeout_s = 0"),
+        "simulation.neighbour_timeout_s",
+        "",
+    );
+}

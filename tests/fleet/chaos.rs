@@ -312,3 +312,33 @@ fn the_proxy_delays_and_loses_what_its_plan_says() {
     assert!(ci[0] <= 0.1 && 0.1 <= ci[1], "loss {} with 99 % interval {ci:?}", r["loss_rate"]);
     assert_eq!(r["sent"], 3000);
 }
+
+/// `fleet chaos sweep` end to end on a small grid: the table, the CSV, the heat-map, and the
+/// margins it reports (the fault-free corner converges, a delay past the silence timeout
+/// does not).
+#[test]
+fn the_sweep_writes_its_table_heat_map_and_margins() {
+    fleet_tests::ensure_binaries();
+    let out = out_dir("chaos-sweep");
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["chaos", "sweep", "--delays-ms", "0,800", "--losses", "0,0.5", "--horizon", "35", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    println!("{stdout}");
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 4);
+    let point = |d: &str, l: &str| rows.iter().find(|r| r[0] == d && r[1] == l).unwrap().clone();
+    assert_eq!(point("0", "0")[4], "true", "the fault-free fleet converges");
+    assert_eq!(point("800", "0")[4], "false", "800 ms is past the 0.5 s silence timeout");
+    assert!(stdout.contains("largest delay that converges without loss: 0 ms"), "{stdout}");
+    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
+    assert!(md.contains("| 800 ms |") && md.contains("Margins"));
+    if stdout.contains("heatmap.png") {
+        assert!(std::fs::metadata(out.join("heatmap.png")).unwrap().len() > 1000);
+    }
+}

@@ -208,3 +208,125 @@ pub fn route_now(timeline: &Timeline, engine: &mut Engine, m: &SharedData, t: f6
         out.push(Routed { from: m.robot, to, verdict: engine.decide(m.robot, to, t, weight) });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chaos::plan::{ChaosPlan, Effect, Fault, Jitter, Scope};
+    use crate::chaos::timeline::Phase;
+    use crate::control::NeighbourData;
+    use crate::messages::agent_to_agent::InEdge;
+    use nalgebra::Vector2;
+
+    /// 3 robots: 1 -> 2, 2 -> 3, 3 -> 1, 1 -> 3.
+    fn timeline() -> Timeline {
+        let edges = [(1, 2), (2, 3), (3, 1), (1, 3)];
+        let mut out = vec![Vec::new(); 3];
+        let mut inn = vec![Vec::new(); 3];
+        for &(j, i) in &edges {
+            out[j - 1].push((i, 1.0));
+            inn[i - 1].push(InEdge { from: j, weight: 1.0 });
+        }
+        inn.iter_mut().for_each(|v| v.sort_by_key(|e| e.from));
+        Timeline { phases: vec![Phase { from_s: 0.0, version: 1, out, inn, edges: edges.len() }] }
+    }
+
+    fn data(robot: usize, tick: u64) -> SharedData {
+        SharedData {
+            robot,
+            tick,
+            seq: tick,
+            data: NeighbourData { r_bar: Vector2::new(robot as f64, tick as f64), ..Default::default() },
+        }
+    }
+
+    fn fault(effect: Effect) -> Fault {
+        Fault { from_s: 0.0, until_s: f64::INFINITY, scope: Scope::Fleet, effect }
+    }
+
+    fn relay(faults: Vec<Fault>) -> LockstepRelay {
+        LockstepRelay::new(3, 1e-3, 200, timeline(), Engine::new(ChaosPlan { seed: 3, faults }))
+    }
+
+    fn noisy() -> Vec<Fault> {
+        vec![
+            fault(Effect::Delay { fixed_s: 2e-3, jitter_s: 2e-3, jitter: Jitter::Uniform }),
+            fault(Effect::Loss { rate: 0.3 }),
+            fault(Effect::Duplicate { rate: 0.2 }),
+        ]
+    }
+
+    #[test]
+    fn bundles_do_not_depend_on_arrival_order() {
+        let mut a = relay(noisy());
+        let mut out_a = Vec::new();
+        for k in 0..100 {
+            for r in 1..=3 {
+                a.offer(data(r, k));
+                a.drain(&mut out_a, None);
+            }
+        }
+        // Robots in reverse order, and every tick's data offered one tick early for two robots.
+        let mut b = relay(noisy());
+        let mut out_b = Vec::new();
+        for k in 0..100u64 {
+            for r in [3, 2] {
+                b.offer(data(r, k + 1));
+            }
+            if k == 0 {
+                for r in [3, 2] {
+                    b.offer(data(r, 0));
+                }
+            }
+            b.offer(data(1, k));
+            b.drain(&mut out_b, None);
+        }
+        out_a.retain(|x| x.tick <= 100);
+        out_b.retain(|x| x.tick <= 100);
+        assert_eq!(out_a, out_b);
+        assert_eq!(out_a.len(), 3 * 101, "one bundle per receiver and consuming tick 0..=100");
+        assert!(out_a.iter().any(|b| b.items.is_empty()) && out_a.iter().any(|b| b.items.len() > 2));
+    }
+
+    #[test]
+    fn delays_are_whole_control_periods_after_the_information_pattern() {
+        let mut r = relay(vec![fault(Effect::Delay { fixed_s: 3e-3, jitter_s: 0.0, jitter: Jitter::Uniform })]);
+        let mut out = Vec::new();
+        for k in 0..20 {
+            for robot in 1..=3 {
+                r.offer(data(robot, k));
+            }
+            r.drain(&mut out, None);
+        }
+        // Robot 2 listens to robot 1 only: tick-k data is consumed at k + 1 + 3 (k = 0: at 3).
+        let to2: Vec<(u64, Vec<u64>)> =
+            out.iter().filter(|b| b.to == 2).map(|b| (b.tick, b.items.iter().map(|i| i.tick).collect())).collect();
+        assert_eq!(to2[0], (0, vec![]));
+        assert_eq!(to2[3], (3, vec![0]));
+        assert_eq!(to2[4], (4, vec![]), "tick 0's data is consumed at 0 without delay, so nothing is due at 4");
+        assert_eq!(to2[5], (5, vec![1]));
+        assert_eq!(to2[10], (10, vec![6]));
+        assert_eq!(out.iter().find(|b| b.to == 3 && b.tick == 10).map(|b| b.items.len()), Some(2));
+    }
+
+    #[test]
+    fn duplicates_and_stragglers_are_refused_and_a_stuck_tick_can_be_forced() {
+        let mut r = relay(vec![]);
+        let mut out = Vec::new();
+        assert_eq!(r.offer(data(1, 0)), Offer::Accepted);
+        assert_eq!(r.offer(data(1, 0)), Offer::Duplicate);
+        assert_eq!(r.offer(data(1, WINDOW + 1)), Offer::OutOfWindow);
+        assert_eq!(r.offer(data(1, 201)), Offer::OutOfWindow, "after the horizon");
+        r.offer(data(2, 0));
+        r.offer(data(1, 1));
+        r.drain(&mut out, None);
+        assert!(out.is_empty(), "robot 3's tick-0 data is missing");
+        assert_eq!(r.missing(0), vec![3]);
+        assert!(r.has_later_data());
+        r.force_next(&mut out);
+        assert_eq!(r.next_tick(), 1);
+        assert_eq!(out.len(), 6, "bundles of ticks 0 and 1 for 3 receivers");
+        assert!(out.iter().filter(|b| b.to == 1).all(|b| b.items.is_empty()), "robot 1 listens only to robot 3");
+        assert_eq!(r.offer(data(3, 0)), Offer::Duplicate, "a tick that was routed is closed");
+    }
+}
