@@ -231,6 +231,7 @@ impl Core {
                 .map(|(index, f)| ChaosFaultView {
                     index,
                     active: f.active(self.t),
+                    channel: f.channel,
                     from_s: f.from_s,
                     until_s: f.until_s.is_finite().then_some(f.until_s),
                     scope: f.scope.clone(),
@@ -494,6 +495,7 @@ fn plan_json(plan: &ChaosPlan) -> serde_json::Value {
     serde_json::json!({
         "seed": plan.seed,
         "faults": plan.faults.iter().map(|f| serde_json::json!({
+            "channel": f.channel,
             "from_s": f.from_s,
             "until_s": f.until_s.is_finite().then_some(f.until_s),
             "scope": f.scope,

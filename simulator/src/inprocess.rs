@@ -12,7 +12,7 @@
 
 use crate::plant::Plant;
 use crate::record::{Recorder, Recording};
-use formation_core::chaos::{Engine, Inbox, LockstepRelay, Timeline};
+use formation_core::chaos::{Engine, Inbox, LockstepRelay, PlantLinks, Timeline};
 use formation_core::control::{AgentController, Measurement, NeighbourData, Reference};
 use formation_core::messages::agent_to_agent::SharedData;
 use formation_core::scenario::{NeighbourPattern, Scenario};
@@ -118,8 +118,9 @@ fn reference(b: f64, j: &formation_core::scenario::SignalSample) -> Reference {
 
 /// The in-process twin of a lockstep fleet under chaos: every robot's shared data goes
 /// through [`LockstepRelay`] (the `chaos` process's routing, fault engine and seed) and each
-/// controller reads its neighbours from its own [`Inbox`] (the agent process's rules), so a
-/// lockstep fleet run equals this run bit for bit. The information pattern is previous-tick
+/// controller reads its neighbours from its own [`Inbox`] (the agent process's rules); sensor
+/// and actuator faults go through [`PlantLinks`] as in the `simulator` process. So a lockstep
+/// fleet run equals this run bit for bit. The information pattern is previous-tick
 /// whatever `simulation.neighbour_data` says. Allocates per tick (the bundles).
 pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     let start = Instant::now();
@@ -130,8 +131,10 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     let mut rec = Recorder::new(s, opts.settling_history);
     let mut relay = LockstepRelay::new(n, period, s.sim.ticks as u64, Timeline::new(s), Engine::new(s.chaos.clone()));
     let mut inbox: Vec<Inbox> = (0..n).map(|_| Inbox::new(n)).collect();
+    let mut plant_links = PlantLinks::new(&s.chaos, n, period);
     let mut b = vec![0.0; n];
     let mut tau = vec![Vector2::zeros(); n];
+    let mut meas = vec![Measurement::default(); n];
     let mut bundles = Vec::new();
     let mut used = Vec::with_capacity(n);
     let mut deliver = |relay: &mut LockstepRelay, inbox: &mut [Inbox], data: &mut dyn Iterator<Item = SharedData>| {
@@ -148,29 +151,39 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     for k in 0..s.sim.ticks {
         let t = k as f64 * period;
         let j = s.reference_at(t, &mut b);
-        let share = |i: usize, c: &AgentController, arm: &crate::plant::ArmState| SharedData {
+        // What each agent measures (its sensor link may delay or lose samples).
+        for (i, m) in meas.iter_mut().enumerate() {
+            let truth = Measurement { q: plant.arms[i].q, dq: plant.arms[i].dq };
+            *m = match &mut plant_links {
+                Some(l) => l.sense(k as u64, i, truth),
+                None => truth,
+            };
+        }
+        let share = |i: usize, c: &AgentController| SharedData {
             robot: i + 1,
             tick: k as u64,
             seq: k as u64,
-            data: c.share(&Measurement { q: arm.q, dq: arm.dq }, &reference(b[i], &j)),
+            data: c.share(&meas[i], &reference(b[i], &j)),
         };
         if k == 0 {
             // Tick 0 uses tick-0 data: it goes out before the first step.
-            let mut it = (0..n).map(|i| share(i, &ctl[i], &plant.arms[i]));
+            let mut it = (0..n).map(|i| share(i, &ctl[i]));
             deliver(&mut relay, &mut inbox, &mut it);
         }
         let mut later = Vec::with_capacity(if k == 0 { 0 } else { n });
         for i in 0..n {
-            let arm = &plant.arms[i];
             if k != 0 {
                 // s̄ of tick k is shared before the step advances it (as the agent does).
-                later.push(share(i, &ctl[i], arm));
+                later.push(share(i, &ctl[i]));
             }
             inbox[i].apply_through(k as u64);
             inbox[i].select(t, period, s.sim.neighbour_timeout, &mut used);
-            let m = Measurement { q: arm.q, dq: arm.dq };
-            let out = ctl[i].step(&m, &reference(b[i], &j), used.iter().map(|(w, d)| (*w, d)), period);
-            tau[i] = plant.applied(&out.tau);
+            let out = ctl[i].step(&meas[i], &reference(b[i], &j), used.iter().map(|(w, d)| (*w, d)), period);
+            let computed = match &mut plant_links {
+                Some(l) => l.actuate(k as u64, i, out.tau),
+                None => out.tau,
+            };
+            tau[i] = plant.applied(&computed);
         }
         rec.observe(k, &plant.arms, Some(&tau), |i| ctl[i].theta_hat.norm(), &b, &j);
         for (i, t) in tau.iter().enumerate() {

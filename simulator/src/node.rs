@@ -17,6 +17,8 @@ use crate::plant::Plant;
 use crate::record::Recorder;
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode};
+use formation_core::chaos::PlantLinks;
+use formation_core::control::Measurement;
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
@@ -94,6 +96,12 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         bail!("--lockstep-deadline-ms {}: must be positive", args.lockstep_deadline_ms);
     }
     let mode = args.timing.mode();
+    if mode == Mode::Realtime && s.chaos.has_plant_faults() {
+        bail!(
+            "chaos: sensor and actuator faults (channel = \"sensor\" / \"actuator\") run in lockstep only; \
+             in realtime use agent-link faults"
+        );
+    }
     let n = s.len();
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
@@ -200,6 +208,9 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         },
         "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
     });
+    if !out.plant_links.is_empty() {
+        metrics["plant_links"] = serde_json::to_value(&out.plant_links)?;
+    }
     // What the network did: the proxy's plan and per-link counters, and every agent's view.
     let p = bus.prefix().to_string();
     let json_replies = |replies: Vec<formation_bus::Reply>| -> Vec<serde_json::Value> {
@@ -300,6 +311,8 @@ struct LoopOut {
     latency: Histogram<u64>,
     /// Time to publish one tick's sensor samples (µs).
     publish: Histogram<u64>,
+    /// Counters of the sensor (0 -> i) and actuator (i -> 0) links under chaos.
+    plant_links: Vec<formation_core::messages::state::LinkCounters>,
 }
 
 fn run_loop(
@@ -315,6 +328,7 @@ fn run_loop(
     let period = s.sim.control_period;
     let wall_period = Duration::from_secs_f64(period / timing.rate);
     let mut plant = Plant::new(s);
+    let mut plant_links = PlantLinks::new(&s.chaos, n, period);
     let mut rec = Recorder::new(s, true);
     let mut held = Held {
         tick: vec![None; n],
@@ -357,7 +371,13 @@ fn run_loop(
         }
         for (i, publisher) in sensors.iter().enumerate() {
             let a = &plant.arms[i];
-            let msg = SensorSample { robot: i + 1, tick: k, seq: k, t, q: a.q, dq: a.dq };
+            let truth = Measurement { q: a.q, dq: a.dq };
+            // The sensor link may deliver an older measurement, or repeat the last one.
+            let m = match &mut plant_links {
+                Some(l) => l.sense(k, i, truth),
+                None => truth,
+            };
+            let msg = SensorSample { robot: i + 1, tick: k, seq: k, t, q: m.q, dq: m.dq };
             publisher.put_blocking(msg.encode())?;
         }
         let sent = Instant::now();
@@ -397,8 +417,13 @@ fn run_loop(
             rec.observe(k as usize, &plant.arms, None, |i| held.theta_norm[i], &held.b, &j);
             break;
         }
-        for (a, t) in applied.iter_mut().zip(&held.tau) {
-            *a = plant.applied(t);
+        for (i, (a, t)) in applied.iter_mut().zip(&held.tau).enumerate() {
+            // The actuator link may apply an older torque, or keep the last one.
+            let t = match &mut plant_links {
+                Some(l) => l.actuate(k, i, *t),
+                None => *t,
+            };
+            *a = plant.applied(&t);
         }
         rec.observe(k as usize, &plant.arms, Some(&applied), |i| held.theta_norm[i], &held.b, &j);
         if timing.mode == Mode::Realtime {
@@ -482,5 +507,6 @@ fn run_loop(
         done: true,
         seq: progress_seq,
     })?;
-    Ok(LoopOut { rec, misses, missing, late: book.late, overruns, latency: book.hist, publish })
+    let plant_links = plant_links.map(|l| l.counters().cloned().collect()).unwrap_or_default();
+    Ok(LoopOut { rec, misses, missing, late: book.late, overruns, latency: book.hist, publish, plant_links })
 }

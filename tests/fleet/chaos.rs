@@ -342,3 +342,54 @@ fn the_sweep_writes_its_table_heat_map_and_margins() {
         assert!(std::fs::metadata(out.join("heatmap.png")).unwrap().len() > 1000);
     }
 }
+
+/// Sensor and actuator faults: the agent holds its last measurement, the plant its last
+/// torque; the lockstep fleet equals its in-process twin bit for bit and the simulator counts
+/// what its links did. Realtime refuses them before starting the plant.
+#[test]
+fn sensor_and_actuator_faults_replay_in_the_fleet_and_in_process() {
+    let plan = "scenarios/chaos/plant-links.toml";
+    let a = Fleet::run_to_end("chaos-plant-links", BASE, plan, &[]);
+    let twin = out_dir("chaos-plant-links-twin");
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.001", "--no-figures", "--out"])
+        .arg(&twin)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (ra, rb) = (read_csv(&a.join("trajectory.csv")).1, read_csv(&twin.join("trajectory.csv")).1);
+    assert_eq!(ra.len(), rb.len());
+    let worst = ra
+        .iter()
+        .zip(&rb)
+        .flat_map(|(x, y)| x.iter().zip(y).filter(|(u, v)| !(u.is_nan() && v.is_nan())).map(|(u, v)| (u - v).abs()))
+        .fold(0.0f64, f64::max);
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("metrics.json")).unwrap()).unwrap();
+    let links = m["plant_links"].as_array().unwrap();
+    let get = |from: u64, to: u64, f: &str| {
+        links.iter().find(|l| l["from"] == from && l["to"] == to).map_or(0, |l| l[f].as_u64().unwrap())
+    };
+    println!(
+        "plant links: fleet vs in-process max |difference| {worst:e}; sensor 0->2 delayed {}, sensor 0->1 dropped {}, \
+         actuator 5->0 dropped {}, actuator 1->0 dropped {}",
+        get(0, 2, "delayed"),
+        get(0, 1, "dropped"),
+        get(5, 0, "dropped"),
+        get(1, 0, "dropped")
+    );
+    assert_eq!(worst, 0.0, "the fleet must equal its in-process twin");
+    assert_eq!(
+        get(0, 2, "delayed") + get(0, 2, "dropped"),
+        8001,
+        "robot 2's every sample (ticks 0..=8000) is delayed, unless lost"
+    );
+    assert_rate("sensor 0->1 loss", get(0, 1, "dropped"), 5000, 0.2);
+    assert!(get(5, 0, "dropped") >= 200, "robot 5's actuator cut for 0.2 s");
+
+    let mut f =
+        Fleet::start("chaos-plant-rt", BASE, &["--chaos", root().join(plan).to_str().unwrap(), "--mode", "realtime"]);
+    let st = f.wait(Duration::from_secs(60));
+    assert!(!st.success());
+    assert!(f.stderr().contains("lockstep only"), "{}", f.stderr());
+}

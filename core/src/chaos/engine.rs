@@ -8,7 +8,7 @@
 //! Every active fault of a link draws once per message (partition draws nothing), in plan
 //! order, whatever the other faults decided.
 
-use super::plan::{ChaosPlan, Effect, Fault, Jitter};
+use super::plan::{Channel, ChaosPlan, Effect, Fault, Jitter};
 use crate::messages::state::LinkCounters;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -42,6 +42,7 @@ struct Link {
 #[derive(Debug, Clone)]
 pub struct Engine {
     plan: ChaosPlan,
+    channel: Channel,
     links: BTreeMap<(usize, usize), Link>,
 }
 
@@ -50,9 +51,16 @@ fn stream(from: usize, to: usize) -> u64 {
 }
 
 impl Engine {
-    /// An engine for a plan (the transparent plan passes every message).
+    /// An engine for the agent-to-agent faults of a plan (the transparent plan passes every
+    /// message).
     pub fn new(plan: ChaosPlan) -> Self {
-        Self { plan, links: BTreeMap::new() }
+        Self::for_channel(plan, Channel::Agents)
+    }
+
+    /// An engine for the faults of one channel of a plan (links of the sensor channel are
+    /// (0, i), of the actuator channel (i, 0): their streams never meet the agents' links).
+    pub fn for_channel(plan: ChaosPlan, channel: Channel) -> Self {
+        Self { plan, channel, links: BTreeMap::new() }
     }
 
     /// The plan in force.
@@ -80,7 +88,7 @@ impl Engine {
 
     /// The faults active on j -> i at time t.
     pub fn active<'a>(&'a self, from: usize, to: usize, t: f64) -> impl Iterator<Item = &'a Fault> + 'a {
-        self.plan.faults.iter().filter(move |f| f.active(t) && f.scope.hits(from, to))
+        self.plan.faults.iter().filter(move |f| f.channel == self.channel && f.active(t) && f.scope.hits(from, to))
     }
 
     /// Decides the fate of one message sent on j -> i (1-based) at time t, with the link
@@ -95,7 +103,7 @@ impl Engine {
         let mut v = Verdict::PASS;
         let mut dropped = false;
         for (k, f) in faults.iter().enumerate() {
-            if !(f.active(t) && f.scope.hits(from, to)) {
+            if !(f.channel == self.channel && f.active(t) && f.scope.hits(from, to)) {
                 continue;
             }
             match f.effect {
@@ -163,7 +171,13 @@ mod tests {
     fn engine(seed: u64, effect: Effect) -> Engine {
         Engine::new(ChaosPlan {
             seed,
-            faults: vec![Fault { from_s: 0.0, until_s: f64::INFINITY, scope: Scope::Fleet, effect }],
+            faults: vec![Fault {
+                channel: Channel::Agents,
+                from_s: 0.0,
+                until_s: f64::INFINITY,
+                scope: Scope::Fleet,
+                effect,
+            }],
         })
     }
 
@@ -242,14 +256,22 @@ mod tests {
         let mut e = Engine::new(ChaosPlan {
             seed: 0,
             faults: vec![
-                Fault { from_s: 1.0, until_s: 2.0, scope: Scope::Agents(vec![4]), effect: Effect::Partition },
                 Fault {
+                    channel: Channel::Agents,
+                    from_s: 1.0,
+                    until_s: 2.0,
+                    scope: Scope::Agents(vec![4]),
+                    effect: Effect::Partition,
+                },
+                Fault {
+                    channel: Channel::Agents,
                     from_s: 0.0,
                     until_s: f64::INFINITY,
                     scope: Scope::Links(vec![(1, 2)]),
                     effect: Effect::Duplicate { rate: 1.0 },
                 },
                 Fault {
+                    channel: Channel::Agents,
                     from_s: 0.0,
                     until_s: f64::INFINITY,
                     scope: Scope::Links(vec![(2, 1)]),

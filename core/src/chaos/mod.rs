@@ -8,16 +8,20 @@
 //!   per directed link, from per-link ChaCha8 streams;
 //! - [`timeline`]: the topology timeline (graphs by sim time) as routing tables;
 //! - [`relay`]: lockstep routing (deterministic bundles) and realtime routing;
-//! - [`inbox`]: what an agent keeps: newest data per sender, duplicate/reorder/silence rules.
+//! - [`inbox`]: what an agent keeps: newest data per sender, duplicate/reorder/silence rules;
+//! - [`plant_links`]: sensor and actuator faults (the agent holds its last measurement, the
+//!   plant its last torque).
 
 pub mod engine;
 pub mod inbox;
 pub mod plan;
+pub mod plant_links;
 pub mod relay;
 pub mod timeline;
 
 pub use engine::{Engine, Verdict};
 pub use inbox::Inbox;
-pub use plan::{ChaosFile, ChaosPlan, Effect, Fault, FaultFile, Jitter, Scope};
+pub use plan::{Channel, ChaosFile, ChaosPlan, Effect, Fault, FaultFile, Jitter, Scope};
+pub use plant_links::PlantLinks;
 pub use relay::{LockstepRelay, Offer, Routed};
 pub use timeline::Timeline;

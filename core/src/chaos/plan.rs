@@ -89,6 +89,26 @@ pub struct FaultFile {
     /// Reorder: extra delay of a reordered message (ms, default 5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub gap_ms: Option<f64>,
+    /// Which links: `agents` (agent -> agent through the proxy, default), `sensor` (plant ->
+    /// agent: the agent holds its last measurement) or `actuator` (agent -> plant: the plant
+    /// holds the last torque). Sensor and actuator faults take delay, loss, gilbert-elliott or
+    /// partition, scoped to the whole fleet or to `agents`; they run tick by tick in the
+    /// simulator (lockstep) and the in-process twin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub channel: Option<String>,
+}
+
+/// The links a fault acts on.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Channel {
+    /// Agent-to-agent data through the chaos proxy.
+    #[default]
+    Agents,
+    /// Plant -> agent measurements.
+    Sensor,
+    /// Agent -> plant torques.
+    Actuator,
 }
 
 /// Jitter distribution.
@@ -187,6 +207,9 @@ impl Scope {
 /// One validated fault.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Fault {
+    /// Links of which kind.
+    #[serde(default)]
+    pub channel: Channel,
     /// Start (sim s).
     pub from_s: f64,
     /// End (sim s, exclusive; infinity = never).
@@ -219,6 +242,11 @@ impl ChaosPlan {
         self.faults.is_empty()
     }
 
+    /// True when some fault acts on the sensor or actuator links.
+    pub fn has_plant_faults(&self) -> bool {
+        self.faults.iter().any(|f| f.channel != Channel::Agents)
+    }
+
     /// Sim time at which the last fault ends (0 without faults; infinity if one never ends).
     pub fn last_clear_s(&self) -> f64 {
         self.faults.iter().map(|f| f.until_s).fold(0.0, f64::max)
@@ -235,7 +263,15 @@ impl ChaosPlan {
                  network faults only",
             ));
         }
-        Self::from_file(&file, n, "")
+        let plan = Self::from_file(&file, n, "")?;
+        if let Some(k) = plan.faults.iter().position(|f| f.channel != Channel::Agents) {
+            return Err(invalid(
+                format!("fault[{k}].channel"),
+                "sensor and actuator faults belong in the scenario's [chaos] (the simulator applies them \
+                 from the start); a runtime plan acts on the agent links",
+            ));
+        }
+        Ok(plan)
     }
 
     /// Validates a `[chaos]` section; `prefix` is prepended to field names in errors
@@ -357,7 +393,33 @@ fn validate_fault(f: &FaultFile, n: usize, at: &str) -> Result<Fault, ConfigErro
     if let Some((name, _)) = set.iter().find(|(name, is)| *is && !used.contains(name)) {
         return Err(invalid(field(name), format!("does not apply to kind \"{}\"", f.kind)));
     }
-    Ok(Fault { from_s: f.from_s, until_s, scope, effect })
+    let channel = match f.channel.as_deref() {
+        None | Some("agents") => Channel::Agents,
+        Some("sensor") => Channel::Sensor,
+        Some("actuator") => Channel::Actuator,
+        Some(o) => {
+            return Err(invalid(field("channel"), format!("\"{o}\": expected \"agents\", \"sensor\" or \"actuator\"")));
+        }
+    };
+    if channel != Channel::Agents {
+        if matches!(effect, Effect::Duplicate { .. } | Effect::Reorder { .. }) {
+            return Err(invalid(
+                field("kind"),
+                format!(
+                    "\"{}\" does not apply to the {} channel (delay, loss, gilbert-elliott or partition)",
+                    f.kind,
+                    f.channel.as_deref().unwrap_or("")
+                ),
+            ));
+        }
+        if matches!(scope, Scope::Links(_)) {
+            return Err(invalid(
+                field("links"),
+                "sensor and actuator faults are scoped with `agents` (or the whole fleet)",
+            ));
+        }
+    }
+    Ok(Fault { channel, from_s: f.from_s, until_s, scope, effect })
 }
 
 #[cfg(test)]
@@ -427,7 +489,29 @@ mod tests {
         assert_eq!(field("[[fault]]\nkind = \"delay\"\nfixed_ms = -1"), Some("fault[0].fixed_ms".into()));
         assert_eq!(field("[[fault]]\nkind = \"delay\"\nfixed_ms = nan"), Some("fault[0].fixed_ms".into()));
         assert_eq!(field("[[fault]]\nkind = \"gilbert-elliott\"\np = 0.1\nr = 0"), Some("fault[0].r".into()));
+        assert_eq!(
+            field("[[fault]]\nkind = \"loss\"\nrate = 0.1\nchannel = \"radio\""),
+            Some("fault[0].channel".into())
+        );
+        assert_eq!(
+            field("[[fault]]\nkind = \"duplicate\"\nrate = 0.1\nchannel = \"sensor\""),
+            Some("fault[0].kind".into())
+        );
+        assert_eq!(
+            field("[[fault]]\nkind = \"loss\"\nrate = 0.1\nchannel = \"actuator\"\nlinks = [[1, 2]]"),
+            Some("fault[0].links".into())
+        );
         assert!(matches!(plan("[[fault]]\nkind = \"loss\"\nrat = 0.1"), Err(ConfigError::Parse(_))));
+    }
+
+    #[test]
+    fn runtime_plans_refuse_plant_faults_and_switches() {
+        let e = plan("[[fault]]\nkind = \"loss\"\nrate = 0.1\nchannel = \"sensor\"").unwrap_err();
+        assert_eq!(e.field(), Some("fault[0].channel"));
+        let e = plan("[[switch]]\nat_s = 1.0\nedges = []").unwrap_err();
+        assert_eq!(e.field(), Some("switch"));
+        let file: ChaosFile = toml::from_str("[[fault]]\nkind = \"loss\"\nrate = 0.1\nchannel = \"sensor\"").unwrap();
+        assert!(ChaosPlan::from_file(&file, 8, "chaos.").unwrap().has_plant_faults(), "fine in a scenario");
     }
 
     #[test]

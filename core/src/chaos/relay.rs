@@ -212,7 +212,7 @@ pub fn route_now(timeline: &Timeline, engine: &mut Engine, m: &SharedData, t: f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::chaos::plan::{ChaosPlan, Effect, Fault, Jitter, Scope};
+    use crate::chaos::plan::{Channel, ChaosPlan, Effect, Fault, Jitter, Scope};
     use crate::chaos::timeline::Phase;
     use crate::control::NeighbourData;
     use crate::messages::agent_to_agent::InEdge;
@@ -241,7 +241,7 @@ mod tests {
     }
 
     fn fault(effect: Effect) -> Fault {
-        Fault { from_s: 0.0, until_s: f64::INFINITY, scope: Scope::Fleet, effect }
+        Fault { channel: Channel::Agents, from_s: 0.0, until_s: f64::INFINITY, scope: Scope::Fleet, effect }
     }
 
     fn relay(faults: Vec<Fault>) -> LockstepRelay {

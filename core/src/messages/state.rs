@@ -178,6 +178,8 @@ pub struct ChaosFaultView {
     pub index: usize,
     /// Active at the relay's current sim time.
     pub active: bool,
+    /// Agent links (applied by the proxy) or sensor / actuator links (applied by the simulator).
+    pub channel: crate::chaos::Channel,
     /// Start (sim s).
     pub from_s: f64,
     /// End (sim s); None = never.
