@@ -137,7 +137,7 @@ impl Core {
                     Offer::OutOfWindow => self.out_of_window += 1,
                 }
                 self.bundles.clear();
-                r.drain(&mut self.bundles, None);
+                r.drain(&mut self.bundles);
                 let waiting = r.next_tick();
                 self.waiting_since = match self.waiting_since {
                     Some((k, since)) if k == waiting => Some((k, since)),
@@ -194,7 +194,7 @@ impl Core {
         self.forced_ticks += 1;
         self.bundles.clear();
         r.force_next(&mut self.bundles);
-        r.drain(&mut self.bundles, None);
+        r.drain(&mut self.bundles);
         self.waiting_since = Some((r.next_tick(), Instant::now()));
         let bundles = std::mem::take(&mut self.bundles);
         for b in &bundles {

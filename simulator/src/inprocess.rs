@@ -142,7 +142,7 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
             relay.offer(m);
         }
         bundles.clear();
-        relay.drain(&mut bundles, None);
+        relay.drain(&mut bundles);
         for bd in bundles.drain(..) {
             let to = bd.to;
             inbox[to - 1].stash(bd);

@@ -32,7 +32,7 @@ pub enum Offer {
     OutOfWindow,
 }
 
-/// One routed message, for the caller's counters and logs.
+/// One message routed in realtime ([`route_now`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Routed {
     /// Sender j.
@@ -56,7 +56,6 @@ pub struct LockstepRelay {
     queues: Vec<BTreeMap<u64, Vec<Item>>>,
     seq: Vec<u64>,
     unrouted: u64,
-    forced: Vec<(u64, usize)>,
 }
 
 /// The consuming tick of data of tick k without delay.
@@ -78,7 +77,6 @@ impl LockstepRelay {
             queues: vec![BTreeMap::new(); n],
             seq: vec![0; n],
             unrouted: 0,
-            forced: Vec::new(),
         }
     }
 
@@ -136,19 +134,16 @@ impl LockstepRelay {
     /// Routes the oldest incomplete tick with the data it has (the process calls this when a
     /// robot's message of that tick never came), closing its bundles.
     pub fn force_next(&mut self, out: &mut Vec<Bundle>) {
-        let slot = self.pending.entry(self.next).or_insert_with(|| vec![None; self.n]);
-        let missing: Vec<usize> = slot.iter().enumerate().filter(|(_, m)| m.is_none()).map(|(i, _)| i).collect();
-        self.forced.extend(missing.iter().map(|&i| (self.next, i)));
-        self.drain_inner(out, None, true);
+        self.pending.entry(self.next).or_insert_with(|| vec![None; self.n]);
+        self.drain_inner(out, true);
     }
 
-    /// Routes every complete tick in order and appends the bundles it closes to `out`, and
-    /// each routing decision to `routed` (when given).
-    pub fn drain(&mut self, out: &mut Vec<Bundle>, routed: Option<&mut Vec<Routed>>) {
-        self.drain_inner(out, routed, false);
+    /// Routes every complete tick in order and appends the bundles it closes to `out`.
+    pub fn drain(&mut self, out: &mut Vec<Bundle>) {
+        self.drain_inner(out, false);
     }
 
-    fn drain_inner(&mut self, out: &mut Vec<Bundle>, mut routed: Option<&mut Vec<Routed>>, mut force: bool) {
+    fn drain_inner(&mut self, out: &mut Vec<Bundle>, mut force: bool) {
         while force || self.pending.get(&self.next).is_some_and(|v| v.iter().all(Option::is_some)) {
             force = false;
             let k = self.next;
@@ -162,9 +157,6 @@ impl LockstepRelay {
                 }
                 for &(to, weight) in targets {
                     let v = self.engine.decide(m.robot, to, k as f64 * self.period, weight);
-                    if let Some(r) = routed.as_deref_mut() {
-                        r.push(Routed { from: m.robot, to, verdict: v });
-                    }
                     let c = c0 + (v.delay_s / self.period).round() as u64;
                     let item = Item { from: m.robot, tick: m.tick, seq: m.seq, data: m.data };
                     let q = self.queues[to - 1].entry(c).or_default();
@@ -263,7 +255,7 @@ mod tests {
         for k in 0..100 {
             for r in 1..=3 {
                 a.offer(data(r, k));
-                a.drain(&mut out_a, None);
+                a.drain(&mut out_a);
             }
         }
         // Robots in reverse order, and every tick's data offered one tick early for two robots.
@@ -279,7 +271,7 @@ mod tests {
                 }
             }
             b.offer(data(1, k));
-            b.drain(&mut out_b, None);
+            b.drain(&mut out_b);
         }
         out_a.retain(|x| x.tick <= 100);
         out_b.retain(|x| x.tick <= 100);
@@ -296,7 +288,7 @@ mod tests {
             for robot in 1..=3 {
                 r.offer(data(robot, k));
             }
-            r.drain(&mut out, None);
+            r.drain(&mut out);
         }
         // Robot 2 listens to robot 1 only: tick-k data is consumed at k + 1 + 3 (k = 0: at 3).
         let to2: Vec<(u64, Vec<u64>)> =
@@ -319,7 +311,7 @@ mod tests {
         assert_eq!(r.offer(data(1, 201)), Offer::OutOfWindow, "after the horizon");
         r.offer(data(2, 0));
         r.offer(data(1, 1));
-        r.drain(&mut out, None);
+        r.drain(&mut out);
         assert!(out.is_empty(), "robot 3's tick-0 data is missing");
         assert_eq!(r.missing(0), vec![3]);
         assert!(r.has_later_data());
