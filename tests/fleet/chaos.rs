@@ -6,6 +6,7 @@
 //! are scenarios/chaos/*.toml. Fault-free, the base run reaches 1e-3 rad at 29.5 s.
 
 use fleet_tests::{Fleet, bin_dir, out_dir, read_csv, root, wait_until};
+use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
@@ -197,6 +198,29 @@ fn switch_from_g1_to_g2_gives_the_mirrored_formation() {
     println!("mirrored formation: r̄ of robots 4-8 = {c:?}, robots 1-3 at its negative");
 }
 
+/// The in-process twin of `Fleet::run_to_end` (same plan, horizon and rows); its output dir.
+fn twin_run(name: &str, plan: &str) -> PathBuf {
+    let twin = out_dir(name);
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.001", "--no-figures", "--out"])
+        .arg(&twin)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    twin
+}
+
+/// Largest |difference| over every cell of two runs' trajectory.csv (same shape required).
+fn max_difference(a: &Path, b: &Path) -> f64 {
+    let (ra, rb) = (read_csv(&a.join("trajectory.csv")).1, read_csv(&b.join("trajectory.csv")).1);
+    assert_eq!(ra.len(), rb.len());
+    ra.iter()
+        .zip(&rb)
+        .flat_map(|(x, y)| x.iter().zip(y).filter(|(u, v)| !(u.is_nan() && v.is_nan())).map(|(u, v)| (u - v).abs()))
+        .fold(0.0f64, f64::max)
+}
+
 /// The seed is the run: two lockstep runs of one plan are bit-identical, another seed gives
 /// another run, and the multi-process run equals its in-process twin (same fault engine,
 /// relay routing and agent inbox) bit for bit.
@@ -208,23 +232,9 @@ fn a_chaos_run_replays_from_its_seed() {
     let c = Fleet::run_to_end("chaos-replay-c", BASE, plan, &["--seed", "99"]);
     // The same run with the proxy hosting the Zenoh router (11 processes).
     let d = Fleet::run_to_end("chaos-replay-d", BASE, plan, &["--proxy-hosts-router"]);
-    let twin = out_dir("chaos-replay-twin");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.001", "--no-figures", "--out"])
-        .arg(&twin)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let twin = twin_run("chaos-replay-twin", plan);
     let ra = read_csv(&a.join("trajectory.csv")).1;
-    let diff = |p: &std::path::Path| {
-        let rb = read_csv(&p.join("trajectory.csv")).1;
-        assert_eq!(ra.len(), rb.len());
-        ra.iter()
-            .zip(&rb)
-            .flat_map(|(x, y)| x.iter().zip(y).filter(|(u, v)| !(u.is_nan() && v.is_nan())).map(|(u, v)| (u - v).abs()))
-            .fold(0.0f64, f64::max)
-    };
+    let diff = |p: &Path| max_difference(&a, p);
     let (same, other, inproc, hosted) = (diff(&b), diff(&c), diff(&twin), diff(&d));
     println!(
         "same seed: max |difference| {same:e}; seed 99: {other:e}; in-process twin: {inproc:e}; proxy hosting the \
@@ -350,21 +360,8 @@ fn the_sweep_writes_its_table_heat_map_and_margins() {
 fn sensor_and_actuator_faults_replay_in_the_fleet_and_in_process() {
     let plan = "scenarios/chaos/plant-links.toml";
     let a = Fleet::run_to_end("chaos-plant-links", BASE, plan, &[]);
-    let twin = out_dir("chaos-plant-links-twin");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.001", "--no-figures", "--out"])
-        .arg(&twin)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let (ra, rb) = (read_csv(&a.join("trajectory.csv")).1, read_csv(&twin.join("trajectory.csv")).1);
-    assert_eq!(ra.len(), rb.len());
-    let worst = ra
-        .iter()
-        .zip(&rb)
-        .flat_map(|(x, y)| x.iter().zip(y).filter(|(u, v)| !(u.is_nan() && v.is_nan())).map(|(u, v)| (u - v).abs()))
-        .fold(0.0f64, f64::max);
+    let twin = twin_run("chaos-plant-links-twin", plan);
+    let worst = max_difference(&a, &twin);
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(a.join("metrics.json")).unwrap()).unwrap();
     let links = m["plant_links"].as_array().unwrap();
     let get = |from: u64, to: u64, f: &str| {
