@@ -196,6 +196,10 @@ async fn probe_with(
 ) -> Result<ProbeReport> {
     let fleet = std::env::current_exe()?;
     let prefix = format!("probe{}", std::process::id());
+    let wait_router = |sup: &mut Supervisor| match crate::up::tcp_addr(endpoint) {
+        Some(addr) => crate::up::wait_port(addr, Duration::from_secs(15), sup),
+        None => Ok(()),
+    };
     let mut args = if a.proxy_hosts_router {
         BusArgs {
             listen: vec![endpoint.into()],
@@ -205,14 +209,15 @@ async fn probe_with(
         }
         .to_args()
     } else {
+        // The proxy is a client: the router must accept connections before it starts (a
+        // client session fails when nothing listens).
         sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.into()])?;
+        wait_router(sup)?;
         BusArgs::client(endpoint, &prefix).to_args()
     };
     args.extend(["--scenario".into(), scenario.display().to_string(), "--mode".into(), "realtime".into()]);
     sup.spawn("chaos", chaos_bin, &args)?;
-    if let Some(addr) = crate::up::tcp_addr(endpoint) {
-        crate::up::wait_port(addr, Duration::from_secs(15), sup)?;
-    }
+    wait_router(sup)?;
     let bus_args = BusArgs::client(endpoint, &prefix);
     let tx = Bus::open(&bus_args, SessionMode::Client).await?;
     let rx = Bus::open(&bus_args, SessionMode::Client).await?;
