@@ -5,11 +5,13 @@
 //! - [`Bus`]: a session opened from explicit endpoints with multicast scouting off, and typed
 //!   helpers: binary/JSON publishers, subscribers that hand raw payloads to a callback,
 //!   queryables, queries, liveliness tokens and waits;
+//! - [`runtime`]: the `ZENOH_RUNTIME` the launcher gives each child (Zenoh's thread pools);
 //! - [`cancel_on_signals`] and [`init_tracing`]: one cancellation token per process, logs to
 //!   stderr.
 
 mod args;
 mod bus;
+pub mod runtime;
 mod shutdown;
 
 pub use args::{BusArgs, ModeArgs, ScenarioLoadError, SessionMode, load_scenario};

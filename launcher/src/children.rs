@@ -55,9 +55,17 @@ impl Supervisor {
 
     /// Starts a child in its own process group.
     pub fn spawn(&mut self, name: &str, program: &Path, args: &[String]) -> Result<()> {
+        self.spawn_env(name, program, args, None)
+    }
+
+    /// Starts a child with one more environment variable.
+    pub fn spawn_env(&mut self, name: &str, program: &Path, args: &[String], env: Option<(&str, &str)>) -> Result<()> {
         let mut cmd = Command::new(program);
         cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
         cmd.env("NO_COLOR", "1");
+        if let Some((k, v)) = env {
+            cmd.env(k, v);
+        }
         let mut child = cmd.spawn().with_context(|| format!("starting {name} ({})", program.display()))?;
         let tail = Arc::new(Mutex::new(VecDeque::with_capacity(TAIL)));
         let log = std::fs::File::create(self.log_dir.join(format!("{name}.log")))

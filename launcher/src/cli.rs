@@ -44,6 +44,10 @@ pub enum Command {
     /// Measure the networked fleet: lockstep ticks per second, real-time latency, and the
     /// router's own round trip (see BENCHMARKS.md).
     NetBench(NetBenchArgs),
+    /// Measure this machine's own pauses and what they leave for a real-time loop: spinning
+    /// threads record when they did not run, and a paced 1 kHz loop with no network counts its
+    /// deadline misses, the floor of any real-time fleet run here (BENCHMARKS.md).
+    Hiccup(HiccupArgs),
 }
 
 /// Connection flags of the inspection tools.
@@ -97,6 +101,13 @@ pub struct UpArgs {
     /// instead of two (BENCHMARKS.md "chaos proxy").
     #[arg(long, conflicts_with = "connect")]
     pub proxy_hosts_router: bool,
+    /// Zenoh's thread pools in the agents, the simulator and the tender-service: `compact`
+    /// runs Zenoh's receive, transmit and network tasks on one thread per process (fewer
+    /// wake-ups: lockstep 881 -> 1218 ticks/s on 2 cores, BENCHMARKS.md); `zenoh` keeps
+    /// Zenoh's default pools. The router and the chaos proxy always keep Zenoh's pools. A
+    /// ZENOH_RUNTIME in the environment overrides both.
+    #[arg(long, default_value = "compact", value_parser = ["compact", "zenoh"])]
+    pub zenoh_runtime: String,
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
@@ -213,6 +224,35 @@ pub struct NetBenchArgs {
     /// Output directory for the fleet runs.
     #[arg(long, default_value = "out/net-bench")]
     pub out: PathBuf,
+    /// Zenoh's thread pools in the fleet's agents, simulator and tender-service (as `fleet up`).
+    #[arg(long, default_value = "compact", value_parser = ["compact", "zenoh"])]
+    pub zenoh_runtime: String,
+    /// Seconds of each `fleet hiccup` phase run first (the machine's own floor); 0 skips it.
+    #[arg(long, default_value_t = 10.0)]
+    pub hiccup_s: f64,
+}
+
+/// `fleet hiccup`.
+#[derive(Debug, Args)]
+pub struct HiccupArgs {
+    /// Seconds of each phase (spin, then paced).
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Spinning threads (default: one per CPU).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Shortest gap between two clock readings that counts as a pause (µs).
+    #[arg(long, default_value_t = 50)]
+    pub gap_us: u64,
+    /// Period of the paced loop (µs; 1000 = the paper's 1 kHz).
+    #[arg(long, default_value_t = 1000)]
+    pub period_us: u64,
+    /// Work per tick of the paced loop (µs, spinning).
+    #[arg(long, default_value_t = 100)]
+    pub work_us: u64,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `fleet sim`.

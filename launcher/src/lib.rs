@@ -5,6 +5,7 @@ mod bench;
 mod chaos;
 pub mod children;
 mod cli;
+mod hiccup;
 mod netbench;
 mod reproduce;
 mod sim;
@@ -37,6 +38,7 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::Tender(a) => tools::tender(a).await,
         Command::Chaos(a) => chaos::run(a).await,
         Command::NetBench(a) => netbench::run(a).await,
+        Command::Hiccup(a) => hiccup::run(a),
     }
 }
 

@@ -1,5 +1,7 @@
 //! `fleet net-bench`: the networked fleet's figures, each next to the network's own cost.
 //!
+//! 0. the machine's own floor (`fleet hiccup`): its pauses, and the deadline misses of a paced
+//!    1 kHz loop with no network;
 //! 1. ping-pong: a 64-byte payload (the size of a sensor sample) through our router and back,
 //!    between two client sessions whose echo path is the agents' own (Zenoh callback -> channel
 //!    -> thread -> blocking put);
@@ -25,6 +27,18 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
     if cfg!(debug_assertions) {
         tracing::warn!("debug build: use `cargo run --release -p launcher -- net-bench`");
     }
+    if a.hiccup_s > 0.0 {
+        let h = crate::cli::HiccupArgs {
+            seconds: a.hiccup_s,
+            threads: None,
+            gap_us: 50,
+            period_us: 1000,
+            work_us: 100,
+            json: false,
+        };
+        let r = tokio::task::spawn_blocking(move || crate::hiccup::measure(&h)).await??;
+        print!("the machine alone (fleet hiccup):\n{}", crate::hiccup::render(&r));
+    }
     let rtt = ping_pong(&a).await?;
     println!(
         "ping-pong through the router, 64 B, {} round trips: p50 {} µs, p99 {} µs, max {} µs",
@@ -49,6 +63,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             chaos: None,
             seed: None,
             proxy_hosts_router: false,
+            zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,
             startup_timeout_s: 60.0,
             grace_s: 3.0,

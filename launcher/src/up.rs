@@ -144,11 +144,12 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     if !a.proxy_hosts_router {
         sup.spawn("chaos", &programs["chaos"], &with(&mode))?;
     }
-    sup.spawn("tender", &programs["tender-service"], &with(&[]))?;
+    let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
+    sup.spawn_env("tender", &programs["tender-service"], &with(&[]), zrt)?;
     for i in 1..=s.len() {
         let mut extra = mode.clone();
         extra.extend(["--id".into(), i.to_string()]);
-        sup.spawn(&format!("agent-{i}"), &programs["agent"], &with(&extra))?;
+        sup.spawn_env(&format!("agent-{i}"), &programs["agent"], &with(&extra), zrt)?;
     }
     let mut sim_extra = mode.clone();
     sim_extra.extend([
@@ -164,7 +165,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     if a.no_figures {
         sim_extra.push("--no-figures".into());
     }
-    sup.spawn("simulator", &programs["simulator"], &with(&sim_extra))?;
+    sup.spawn_env("simulator", &programs["simulator"], &with(&sim_extra), zrt)?;
 
     let result = supervise(&a, &s, &endpoint, &mut sup, &bar).await;
     bar.finish_and_clear();

@@ -6,6 +6,7 @@
 
 mod chaos;
 mod lockstep;
+mod machine;
 mod malformed;
 mod python;
 mod realtime;

@@ -1,0 +1,61 @@
+//! The launcher gives each child the Zenoh thread pools of its role, and `fleet hiccup`
+//! measures the machine's own floor for real-time runs.
+
+use fleet_tests::{Fleet, bin_dir, processes_with, root, wait_until};
+use std::process::Command;
+use std::time::Duration;
+
+fn zenoh_runtime_of(pid: i32) -> Option<String> {
+    let raw = std::fs::read(format!("/proc/{pid}/environ")).ok()?;
+    raw.split(|b| *b == 0)
+        .find_map(|kv| kv.strip_prefix(b"ZENOH_RUNTIME=").map(|v| String::from_utf8_lossy(v).into_owned()))
+}
+
+#[test]
+fn agents_simulator_and_tender_run_zenoh_on_one_thread_the_router_and_proxy_keep_its_pools() {
+    let mut f = Fleet::start("zenohruntime", "scenarios/paper/h4-g2-b2.toml", &["--horizon", "3", "--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+    let needle = format!("--prefix {}", f.prefix);
+    let procs = processes_with(&needle);
+    let role = |p: &'static str| {
+        procs.iter().filter(move |(_, c)| c.split_whitespace().next().is_some_and(|b| b.ends_with(p)))
+    };
+    let mut compact = 0;
+    for name in ["/agent", "/simulator", "/tender-service"] {
+        for (pid, cmd) in role(name) {
+            let z = zenoh_runtime_of(*pid).unwrap_or_default();
+            assert!(z.contains("tx: (handover: app)") && z.contains("worker_threads: 1"), "{cmd}: ZENOH_RUNTIME={z:?}");
+            compact += 1;
+        }
+    }
+    assert_eq!(compact, 10, "8 agents, the simulator and the tender-service: {procs:?}");
+    for (pid, cmd) in role("/chaos") {
+        assert_eq!(zenoh_runtime_of(*pid), None, "the chaos proxy keeps Zenoh's pools: {cmd}");
+    }
+    let st = f.wait(Duration::from_secs(60));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+}
+
+#[test]
+fn hiccup_measures_the_machine_and_refuses_a_loop_that_cannot_fit() {
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["hiccup", "--seconds", "0.2", "--threads", "1", "--json"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["spin"]["threads"], 1);
+    let lost = r["spin"]["lost_share"].as_f64().unwrap();
+    assert!((0.0..1.0).contains(&lost), "lost share {lost}");
+    let p = &r["paced"];
+    assert_eq!(p["ticks"], 200);
+    assert!(p["deadline_misses"].as_u64().unwrap() <= 200);
+    let late = p["wake_late_us"].as_array().unwrap();
+    assert!(late.windows(2).all(|w| w[0].as_u64() <= w[1].as_u64()), "percentiles must rise: {late:?}");
+
+    let bad = Command::new(bin_dir().join("fleet")).args(["hiccup", "--work-us", "1500"]).output().unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("--work-us 1500") && err.contains("--period-us"), "{err}");
+}
