@@ -16,7 +16,7 @@
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode};
 use formation_core::chaos::Inbox;
-use formation_core::control::{AgentController, Measurement, NeighbourData, Reference};
+use formation_core::control::{AgentController, ControlOutput, Measurement, NeighbourData, Reference};
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::codec::decode_json;
@@ -245,6 +245,8 @@ struct Loop {
     /// whether their shared data went out.
     pending: std::collections::VecDeque<(SensorSample, Instant, bool)>,
     used: Vec<(f64, NeighbourData)>,
+    /// The last step the law accepted (its torque is held when a step is refused).
+    last_out: ControlOutput,
     torque: Publisher,
     shared: Publisher,
     snapshot: Arc<Mutex<AgentState>>,
@@ -270,6 +272,7 @@ impl Loop {
             counters: Counters::default(),
             torque_seq: 0,
             pending: Default::default(),
+            last_out: ControlOutput::default(),
             used: Vec::with_capacity(n),
             torque,
             shared,
@@ -412,7 +415,21 @@ impl Loop {
         if missing > 0 {
             self.counters.silent_neighbours += 1;
         }
-        let out = self.ctl.step(&meas, &r, self.used.iter().map(|(w, d)| (*w, d)), self.cfg.period);
+        let out = match self.ctl.step(&meas, &r, self.used.iter().map(|(w, d)| (*w, d)), self.cfg.period) {
+            Ok(out) => {
+                self.last_out = out;
+                out
+            }
+            Err(e) => {
+                // Nothing non-finite reaches the arm or stays in θ̂ / s̄: hold the last torque.
+                self.counters.refused_steps += 1;
+                let n = self.counters.refused_steps;
+                if n <= 10 || n.is_power_of_two() {
+                    tracing::warn!(robot = self.cfg.id, tick = k, refused = n, "{e}: holding the previous torque");
+                }
+                self.last_out
+            }
+        };
         let msg = TorqueCommand {
             robot: self.cfg.id,
             tick: k,

@@ -75,7 +75,7 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
         for i in 0..n {
             let m = Measurement { q: plant.arms[i].q, dq: plant.arms[i].dq };
             let nbrs = graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
-            let out = ctl[i].step(&m, &reference(b[i], &j), nbrs, period);
+            let out = ctl[i].step_unchecked(&m, &reference(b[i], &j), nbrs, period);
             tau[i] = plant.applied(&out.tau);
         }
         rec.observe(k, &plant.arms, Some(&tau), |i| ctl[i].theta_hat.norm(), &b, &j);
@@ -134,6 +134,8 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     let mut plant_links = PlantLinks::new(&s.chaos, n, period);
     let mut b = vec![0.0; n];
     let mut tau = vec![Vector2::zeros(); n];
+    // The torque each law computed last (before the plant's limit).
+    let mut raw = vec![Vector2::zeros(); n];
     let mut meas = vec![Measurement::default(); n];
     let mut bundles = Vec::new();
     let mut used = Vec::with_capacity(n);
@@ -178,10 +180,13 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
             }
             inbox[i].apply_through(k as u64);
             inbox[i].select(t, period, s.sim.neighbour_timeout, &mut used);
-            let out = ctl[i].step(&meas[i], &reference(b[i], &j), used.iter().map(|(w, d)| (*w, d)), period);
+            // A refused step (non-finite result) sends the previous torque again, as the agent.
+            if let Ok(out) = ctl[i].step(&meas[i], &reference(b[i], &j), used.iter().map(|(w, d)| (*w, d)), period) {
+                raw[i] = out.tau;
+            }
             let computed = match &mut plant_links {
-                Some(l) => l.actuate(k as u64, i, out.tau),
-                None => out.tau,
+                Some(l) => l.actuate(k as u64, i, raw[i]),
+                None => raw[i],
             };
             tau[i] = plant.applied(&computed);
         }

@@ -25,6 +25,11 @@
 //! in force at that tick and drops the Dirac impulse d b_i/dt · J that the jump would add: the
 //! jump then shows up as one step of ξ, which K1 and the finite-time term absorb. A test pins
 //! that the torque stays finite and bounded through a switch.
+//!
+//! **A step that would leave the finite numbers** (a forged or corrupt input that is finite but
+//! huge, or a plant that has blown up) is refused with [`NonFiniteStep`]: θ̂_i and s̄_i keep their
+//! values and the caller holds the previous torque, so one bad sample can neither reach the arm
+//! as a non-finite torque nor poison the controller's state for the rest of the run.
 
 use super::{Gains, Protocol, sig, sig_derivative};
 use crate::dynamics::{Regressor, Theta, regressor};
@@ -85,6 +90,24 @@ pub struct ControlOutput {
     pub dq_r: Vector2<f64>,
 }
 
+/// [`AgentController::step`] refused a step: the law gave a non-finite value; nothing changed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("the law gave a non-finite {0} for this input: step refused, θ̂ and s̄ kept")]
+pub struct NonFiniteStep(pub &'static str);
+
+/// Names the first non-finite quantity of a refused step (off the hot path).
+#[cold]
+fn non_finite(tau: &Vector2<f64>, theta_hat: &Theta) -> NonFiniteStep {
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !finite(tau.as_slice()) {
+        NonFiniteStep("torque")
+    } else if !finite(theta_hat.as_slice()) {
+        NonFiniteStep("θ̂")
+    } else {
+        NonFiniteStep("s̄")
+    }
+}
+
 /// The controller of one robot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AgentController {
@@ -114,8 +137,33 @@ impl AgentController {
 
     /// Evaluates the law at one tick and advances θ̂_i and s̄_i over the control period
     /// `period` (s). `neighbours` yields (a_ij, data of j) for every in-neighbour j whose data
-    /// the robot holds.
+    /// the robot holds. A step whose τ, θ̂ or s̄ would not be finite is refused and changes
+    /// nothing (the caller holds its previous torque).
     pub fn step<'a>(
+        &mut self,
+        m: &Measurement,
+        r: &Reference,
+        neighbours: impl IntoIterator<Item = (f64, &'a NeighbourData)>,
+        period: f64,
+    ) -> Result<ControlOutput, NonFiniteStep> {
+        let (theta_hat, s_bar) = (self.theta_hat, self.s_bar);
+        let out = self.step_unchecked(m, r, neighbours, period);
+        // x·0 is 0 for every finite x and NaN for ±∞ and NaN: one branch for all nine numbers.
+        let probe = (out.tau * 0.0).sum() + (self.theta_hat * 0.0).sum() + (self.s_bar * 0.0).sum();
+        if probe != 0.0 {
+            let e = non_finite(&out.tau, &self.theta_hat);
+            (self.theta_hat, self.s_bar) = (theta_hat, s_bar);
+            return Err(e);
+        }
+        Ok(out)
+    }
+
+    /// [`Self::step`] without the finiteness check, for the in-process fast loop whose inputs
+    /// come from its own plant (no untrusted input): in that loop the check costs 130 -> 205-290
+    /// ns per robot-tick at 1024 robots (BENCHMARKS.md). The agents and the chaos twin use
+    /// [`Self::step`]; in a run where no step is refused both give the same numbers.
+    #[inline]
+    pub fn step_unchecked<'a>(
         &mut self,
         m: &Measurement,
         r: &Reference,
@@ -187,12 +235,33 @@ mod tests {
     }
 
     #[test]
+    fn a_step_that_overflows_is_refused_and_changes_nothing() {
+        let mut c = controller(Protocol::FiniteTime);
+        let before = c.clone();
+        // Finite but absurd: K1 ξ overflows.
+        let huge = Measurement { q: Vector2::zeros(), dq: Vector2::new(1e308, 0.0) };
+        let err = c.step(&huge, &Reference::default(), std::iter::empty(), 1e-3).unwrap_err();
+        assert_eq!(err, NonFiniteStep("torque"));
+        assert_eq!(c, before, "θ̂ and s̄ must be kept");
+        // A finite torque whose adaptation overflows is refused too, by θ̂.
+        let nb = NeighbourData { r_bar: Vector2::new(1e307, 0.0), dr_bar: Vector2::zeros(), s_bar: Vector2::zeros() };
+        let m = Measurement { q: Vector2::new(0.1, 0.2), dq: Vector2::zeros() };
+        let r = c.clone().step(&m, &Reference::default(), [(1.0, &nb)], 1e-3);
+        assert!(r.is_err(), "{r:?}");
+        assert_eq!(c, before);
+        // The next sane sample steps as if the bad ones never came.
+        let a = c.step(&m, &Reference::default(), std::iter::empty(), 1e-3).unwrap();
+        let b = before.clone().step(&m, &Reference::default(), std::iter::empty(), 1e-3).unwrap();
+        assert_eq!(a, b);
+    }
+
+    #[test]
     fn lone_robot_at_rest_on_its_slot_with_zero_integral_has_gravity_torque_only_when_epsilon_zero() {
         // No neighbours, q = 0 => ε = 0, r̄ = -h; q_r = 0, ξ = 0: τ = g(q) with exact θ̂.
         let c = controller(Protocol::FiniteTime);
         let mut c2 = c.clone();
         let m = Measurement { q: Vector2::zeros(), dq: Vector2::zeros() };
-        let out = c2.step(&m, &Reference::default(), std::iter::empty(), 1e-3);
+        let out = c2.step(&m, &Reference::default(), std::iter::empty(), 1e-3).unwrap();
         assert_relative_eq!(out.epsilon, Vector2::zeros());
         assert_relative_eq!(out.xi, Vector2::zeros());
         assert_relative_eq!(out.tau, gravity(&c.theta_hat, &m.q), epsilon = 1e-12);
@@ -215,7 +284,7 @@ mod tests {
         let a = -2.0; // a competitive in-neighbour
         let theta = c.theta_hat;
         let g = c.gains;
-        let out = c.clone().step(&m, &Reference::default(), [(a, &nb)], 1e-3);
+        let out = c.clone().step(&m, &Reference::default(), [(a, &nb)], 1e-3).unwrap();
         // By hand, with (L x)_i = |a| x_i - a x_j.
         let r_i = m.q - c.h;
         let lr = 2.0 * r_i + 2.0 * nb.r_bar;
@@ -242,7 +311,7 @@ mod tests {
         let mut c = controller(Protocol::FiniteTime);
         let before = c.theta_hat;
         let m = Measurement { q: Vector2::new(0.4, 1.3), dq: Vector2::new(1.0, -2.0) };
-        let out = c.step(&m, &Reference::default(), std::iter::empty(), 0.01);
+        let out = c.step(&m, &Reference::default(), std::iter::empty(), 0.01).unwrap();
         let y = regressor(&m.q, &m.dq, &out.dq_r, &out.q_r);
         let expected = before - 3.0 * 0.01 * (y.transpose() * out.xi);
         assert_relative_eq!(c.theta_hat, expected, epsilon = 1e-12);
@@ -254,7 +323,7 @@ mod tests {
     fn non_finite_time_law_drops_k2_and_uses_linear_epsilon() {
         let mut c = controller(Protocol::NonFiniteTime);
         let m = Measurement { q: Vector2::new(0.4, 1.3), dq: Vector2::new(1.0, -2.0) };
-        let out = c.clone().step(&m, &Reference::default(), std::iter::empty(), 1e-3);
+        let out = c.clone().step(&m, &Reference::default(), std::iter::empty(), 1e-3).unwrap();
         let eps = m.q;
         assert_relative_eq!(out.q_r, -c.gains.beta.component_mul(&eps), epsilon = 1e-12);
         assert_relative_eq!(out.dq_r, -c.gains.beta.component_mul(&m.dq), epsilon = 1e-12);
@@ -262,7 +331,7 @@ mod tests {
         let tau = y * c.theta_hat - c.gains.k1.component_mul(&out.xi);
         assert_relative_eq!(out.tau, tau, epsilon = 1e-9);
         c.protocol = Protocol::FiniteTime;
-        let ft = c.step(&m, &Reference::default(), std::iter::empty(), 1e-3);
+        let ft = c.step(&m, &Reference::default(), std::iter::empty(), 1e-3).unwrap();
         assert!((ft.tau - out.tau).norm() > 1.0);
     }
 
@@ -275,12 +344,12 @@ mod tests {
         let shared = c.share(&m, &r);
         assert_relative_eq!(shared.r_bar, m.q - r.j - c.h);
         assert_relative_eq!(shared.dr_bar, m.dq - r.dj);
-        let out = c.clone().step(&m, &r, std::iter::empty(), 1e-3);
+        let out = c.clone().step(&m, &r, std::iter::empty(), 1e-3).unwrap();
         let eps = m.q - r.j;
         let sg = sig(&eps, c.gains.alpha);
         assert_relative_eq!(out.q_r, r.dj - c.gains.beta.component_mul(&sg), epsilon = 1e-12);
         // Tender switch: b jumps 1 -> 0; the torque stays finite and of the same magnitude.
-        let off = c.clone().step(&m, &Reference { b: 0.0, ..r }, std::iter::empty(), 1e-3);
+        let off = c.clone().step(&m, &Reference { b: 0.0, ..r }, std::iter::empty(), 1e-3).unwrap();
         assert!(off.tau.iter().all(|x| x.is_finite()));
         assert!((off.tau - out.tau).norm() < 1e3);
     }

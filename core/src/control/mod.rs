@@ -5,6 +5,6 @@ mod controller;
 mod law;
 mod sig;
 
-pub use controller::{AgentController, ControlOutput, Measurement, NeighbourData, Reference};
+pub use controller::{AgentController, ControlOutput, Measurement, NeighbourData, NonFiniteStep, Reference};
 pub use law::{Gains, Protocol};
 pub use sig::{sig, sig_derivative, sig_scalar};

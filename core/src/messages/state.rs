@@ -60,6 +60,10 @@ pub struct Counters {
     /// Ticks at which at least one in-neighbour was left out of the sums (silent past the
     /// timeout, or never heard from).
     pub silent_neighbours: u64,
+    /// Ticks whose law step was refused because it gave a non-finite value (the previous
+    /// torque was sent again and θ̂, s̄ kept).
+    #[serde(default)]
+    pub refused_steps: u64,
 }
 
 /// `{p}/agent/{i}/state`.
