@@ -104,20 +104,20 @@ impl ModeArgs {
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioLoadError {
     /// The file could not be read.
-    #[error("reading {path}: {source}")]
+    #[error("reading {path}: {reason}")]
     Read {
         /// The file.
         path: String,
-        /// The I/O error.
-        source: std::io::Error,
+        /// The I/O error (in the message, not a separate cause: `{:#}` would print it twice).
+        reason: std::io::Error,
     },
     /// The file was refused by validation (the error names the field and the reason).
-    #[error("invalid scenario {path}: {source}")]
+    #[error("invalid scenario {path}: {reason}")]
     Invalid {
         /// The file.
         path: String,
-        /// The validation error.
-        source: formation_core::scenario::ConfigError,
+        /// The validation error (in the message, not a separate cause).
+        reason: formation_core::scenario::ConfigError,
     },
 }
 
@@ -125,7 +125,7 @@ pub enum ScenarioLoadError {
 pub fn load_scenario(path: &std::path::Path) -> Result<formation_core::scenario::Scenario, ScenarioLoadError> {
     let shown = path.display().to_string();
     let text =
-        std::fs::read_to_string(path).map_err(|source| ScenarioLoadError::Read { path: shown.clone(), source })?;
+        std::fs::read_to_string(path).map_err(|reason| ScenarioLoadError::Read { path: shown.clone(), reason })?;
     formation_core::scenario::Scenario::from_toml(&text)
-        .map_err(|source| ScenarioLoadError::Invalid { path: shown, source })
+        .map_err(|reason| ScenarioLoadError::Invalid { path: shown, reason })
 }

@@ -248,6 +248,21 @@ fn time_settings_must_fit_together() {
 }
 
 #[test]
+fn runs_too_large_to_record_are_refused_before_anything_is_allocated() {
+    // 3 robots at 1 kHz: 2e8 robot-ticks is ~66 700 s. 1e9 s would ask for 48 TB.
+    expect_field(with("horizon_s = 10.0", "horizon_s = 1e9"), "simulation.horizon_s", "robot-ticks; at most");
+    expect_field(with("horizon_s = 10.0", "horizon_s = 1e300"), "simulation.horizon_s", "robot-ticks; at most");
+    assert!(with("horizon_s = 10.0", "horizon_s = 60000.0").is_ok(), "just under the limit");
+    // Recording every tick of 60 000 s is 1.8e8 robot-rows.
+    let every_tick = BASE.replacen("horizon_s = 10.0", "horizon_s = 60000.0", 1).replacen(
+        "record_every_s = 0.01",
+        "record_every_s = 0.001",
+        1,
+    );
+    expect_field(Scenario::from_toml(&every_tick), "simulation.record_every_s", "recorded robot-rows");
+}
+
+#[test]
 fn physically_impossible_arm_is_refused() {
     expect_field(with("l1 = 1.88", "l1 = -1.88"), "robots[0].l1", "must be positive");
 }

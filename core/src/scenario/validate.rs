@@ -98,6 +98,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         other => return Err(invalid("protocol", format!("\"{other}\" is not \"finite-time\" or \"non-finite-time\""))),
     };
     let sim = validate_sim(&file.simulation)?;
+    check_size(&sim, n)?;
     let torque_limit = match file.plant.torque_limit {
         Some(l) => {
             positive_all("plant.torque_limit", &l)?;
@@ -227,6 +228,39 @@ fn edges_to_graph(field: &str, edges: &[EdgeFile], n: usize) -> Result<Digraph, 
     }
     Digraph::new(n, out)
         .map_err(|e| if field == "topology.edges" { ConfigError::Graph(e) } else { invalid(field, e.to_string()) })
+}
+
+/// Most robot-ticks a run may have: the recorder keeps every robot's q at every tick for the
+/// settling times (16 B each, so 3.2 GB at the limit).
+pub const MAX_ROBOT_TICKS: f64 = 2e8;
+
+/// Most recorded robot-rows (trajectory.csv: rows x robots).
+pub const MAX_RECORDED: f64 = 2e7;
+
+/// Refuses a run too large to record in memory, before anything is allocated.
+fn check_size(sim: &SimSettings, n: usize) -> Result<(), ConfigError> {
+    let robot_ticks = (sim.ticks as f64 + 1.0) * n as f64;
+    if robot_ticks > MAX_ROBOT_TICKS {
+        return Err(invalid(
+            "simulation.horizon_s",
+            format!(
+                "{} s is {:.3e} control periods of {} s for {n} robots = {robot_ticks:.3e} robot-ticks; at most \
+                 {MAX_ROBOT_TICKS:.0e} per run (the run keeps every robot-tick for the settling times)",
+                sim.horizon, sim.ticks as f64, sim.control_period
+            ),
+        ));
+    }
+    let recorded = (sim.ticks / sim.record_every + 1) as f64 * n as f64;
+    if recorded > MAX_RECORDED {
+        return Err(invalid(
+            "simulation.record_every_s",
+            format!(
+                "{} s gives {recorded:.3e} recorded robot-rows; at most {MAX_RECORDED:.0e} (record less often)",
+                sim.record_every as f64 * sim.control_period
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
