@@ -52,14 +52,14 @@ pub struct Args {
     #[command(flatten)]
     pub timing: ModeArgs,
     /// Lockstep: how long to wait for the in-neighbours' data of tick k-1 (ms).
-    #[arg(long, default_value_t = 2000.0)]
+    #[arg(long, default_value_t = 2000.0, value_parser = formation_bus::positive)]
     pub neighbour_wait_ms: f64,
     /// Stop using a neighbour whose newest data is older than this (sim seconds); default:
     /// the scenario's `simulation.neighbour_timeout_s` (0.5 s unless set).
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::positive)]
     pub neighbour_timeout_s: Option<f64>,
     /// How long to wait for the relay and the tender-service at start-up (s).
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub wait_s: f64,
 }
 

@@ -129,3 +129,38 @@ pub fn load_scenario(path: &std::path::Path) -> Result<formation_core::scenario:
     formation_core::scenario::Scenario::from_toml(&text)
         .map_err(|reason| ScenarioLoadError::Invalid { path: shown, reason })
 }
+
+/// Command-line value parser: a positive, finite number (durations, rates, horizons). Refuses
+/// `nan`, `inf`, 0 and negatives with the value in the message, before anything starts.
+pub fn positive(s: &str) -> Result<f64, String> {
+    let x = number(s)?;
+    if x > 0.0 { Ok(x) } else { Err(format!("{s} must be positive")) }
+}
+
+/// Command-line value parser: a finite number ≥ 0 (sim times, grace periods, fractions).
+pub fn non_negative(s: &str) -> Result<f64, String> {
+    let x = number(s)?;
+    if x >= 0.0 { Ok(x) } else { Err(format!("{s} must not be negative")) }
+}
+
+fn number(s: &str) -> Result<f64, String> {
+    let x: f64 = s.trim().parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if x.is_finite() { Ok(x) } else { Err(format!("{s} is not a finite number")) }
+}
+
+#[cfg(test)]
+mod value_tests {
+    use super::*;
+
+    #[test]
+    fn number_flags_refuse_non_finite_and_out_of_range_values() {
+        assert_eq!(positive("2.5"), Ok(2.5));
+        for bad in ["0", "-1", "nan", "inf", "-inf", "x", ""] {
+            assert!(positive(bad).is_err(), "{bad}");
+        }
+        assert_eq!(non_negative("0"), Ok(0.0));
+        for bad in ["-0.1", "NaN", "infinity"] {
+            assert!(non_negative(bad).is_err(), "{bad}");
+        }
+    }
+}

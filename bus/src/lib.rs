@@ -14,7 +14,7 @@ mod bus;
 pub mod runtime;
 mod shutdown;
 
-pub use args::{BusArgs, ModeArgs, ScenarioLoadError, SessionMode, load_scenario};
+pub use args::{BusArgs, ModeArgs, ScenarioLoadError, SessionMode, load_scenario, non_negative, positive};
 pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, Token, WatchedSub};
 pub use shutdown::{cancel_on_signals, init_tracing};
 pub use tokio_util::sync::CancellationToken;

@@ -70,7 +70,7 @@ pub struct UpArgs {
     #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
     pub mode: String,
     /// Real-time rate (realtime mode): 1.0 = wall clock, 5.0 = five times faster.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
     pub rate: f64,
     /// Output directory (outputs of the run, the resolved scenario, logs).
     #[arg(long, default_value = "out/fleet")]
@@ -85,10 +85,10 @@ pub struct UpArgs {
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
     /// Override the scenario's horizon (s).
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::positive)]
     pub horizon: Option<f64>,
     /// Override the trajectory.csv row period (s).
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::positive)]
     pub record_every: Option<f64>,
     /// Replace the scenario's `[chaos]` with this fault plan (`seed` and `[[fault]]`).
     #[arg(long)]
@@ -112,13 +112,13 @@ pub struct UpArgs {
     #[arg(long)]
     pub no_figures: bool,
     /// How long the fleet may take to come alive (s).
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub startup_timeout_s: f64,
     /// Grace period between SIGTERM and SIGKILL when stopping children (s).
-    #[arg(long, default_value_t = 3.0)]
+    #[arg(long, default_value_t = 3.0, value_parser = formation_bus::non_negative)]
     pub grace_s: f64,
     /// Lockstep: wall-clock deadline for one tick's torques (ms).
-    #[arg(long, default_value_t = 2000.0)]
+    #[arg(long, default_value_t = 2000.0, value_parser = formation_bus::positive)]
     pub lockstep_deadline_ms: f64,
     /// Directory holding the agent, simulator, tender-service and chaos binaries (default:
     /// next to this `fleet` binary).
@@ -149,7 +149,7 @@ pub struct GetArgs {
     #[arg(long)]
     pub payload: Option<String>,
     /// Query timeout (s).
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(long, default_value_t = 5.0, value_parser = formation_bus::positive)]
     pub timeout: f64,
     /// Connection.
     #[command(flatten)]
@@ -165,7 +165,7 @@ pub struct SubArgs {
     #[arg(long)]
     pub count: Option<u64>,
     /// Stop after this many seconds.
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::positive)]
     pub duration: Option<f64>,
     /// Connection.
     #[command(flatten)]
@@ -196,13 +196,13 @@ pub struct AwardArgs {
     #[arg(long, value_delimiter = ',', required = true)]
     pub robots: Vec<usize>,
     /// Sim time from which they track (s).
-    #[arg(long = "from")]
+    #[arg(long = "from", value_parser = formation_bus::non_negative)]
     pub from_s: f64,
     /// Sim time until which they track (s); default: the horizon.
-    #[arg(long = "until")]
+    #[arg(long = "until", value_parser = formation_bus::non_negative)]
     pub until_s: Option<f64>,
     /// Tender value b (default 1).
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::non_negative)]
     pub b: Option<f64>,
     /// Connection.
     #[command(flatten)]
@@ -216,7 +216,7 @@ pub struct NetBenchArgs {
     #[arg(long, default_value = "scenarios/paper/h4-g2-b2.toml")]
     pub scenario: PathBuf,
     /// Horizon of the lockstep and real-time runs (s).
-    #[arg(long, default_value_t = 50.0)]
+    #[arg(long, default_value_t = 50.0, value_parser = formation_bus::positive)]
     pub horizon: f64,
     /// Round trips of the ping-pong.
     #[arg(long, default_value_t = 20000)]
@@ -228,7 +228,7 @@ pub struct NetBenchArgs {
     #[arg(long, default_value = "compact", value_parser = ["compact", "zenoh"])]
     pub zenoh_runtime: String,
     /// Seconds of each `fleet hiccup` phase run first (the machine's own floor); 0 skips it.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = formation_bus::non_negative)]
     pub hiccup_s: f64,
 }
 
@@ -236,7 +236,7 @@ pub struct NetBenchArgs {
 #[derive(Debug, Args)]
 pub struct HiccupArgs {
     /// Seconds of each phase (spin, then paced).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = formation_bus::positive)]
     pub seconds: f64,
     /// Spinning threads (default: one per CPU).
     #[arg(long)]
@@ -270,10 +270,10 @@ pub struct SimArgs {
     #[arg(long, value_parser = ["same-tick", "previous-tick"])]
     pub neighbour_data: Option<String>,
     /// Override the horizon (s).
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::positive)]
     pub horizon: Option<f64>,
     /// Override the trajectory.csv row period (s).
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::positive)]
     pub record_every: Option<f64>,
     /// Replace the scenario's `[chaos]` with this fault plan (`seed` and `[[fault]]`, the
     /// format of `fleet chaos apply`): the run goes through the relay's fault engine with the
@@ -312,7 +312,7 @@ pub struct GenerateArgs {
     #[arg(long)]
     pub robots: usize,
     /// Horizon (s).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = formation_bus::positive)]
     pub horizon: f64,
     /// Output file; standard output if absent.
     #[arg(long)]
@@ -337,7 +337,7 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "8,64,512,1024,4096")]
     pub robots: Vec<usize>,
     /// Simulated seconds per generated fleet.
-    #[arg(long, default_value_t = 2.0)]
+    #[arg(long, default_value_t = 2.0, value_parser = formation_bus::positive)]
     pub sim_seconds: f64,
     /// Repetitions of the paper scenario (the median is reported).
     #[arg(long, default_value_t = 5)]
@@ -391,7 +391,7 @@ pub struct ChaosProbeArgs {
     #[arg(long, default_value_t = 2000)]
     pub samples: usize,
     /// Send rate (messages per second).
-    #[arg(long, default_value_t = 500.0)]
+    #[arg(long, default_value_t = 500.0, value_parser = formation_bus::positive)]
     pub rate_hz: f64,
     /// Directory holding the chaos binary (default: next to this `fleet` binary).
     #[arg(long)]
@@ -415,29 +415,29 @@ pub struct ChaosSweepArgs {
     #[arg(long, value_delimiter = ',', default_value = "0,20,50,100,200,300,400,500,600,800")]
     pub delays_ms: Vec<f64>,
     /// Jitter as a fraction of each delay (uniform).
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, value_parser = formation_bus::non_negative)]
     pub jitter_fraction: f64,
     /// Independent loss rates of the grid, on every link.
     #[arg(long, value_delimiter = ',', default_value = "0,0.1,0.3,0.5,0.7,0.9,0.95,0.99")]
     pub losses: Vec<f64>,
     /// Faults end at this sim time (s); default: they last the whole run, so a point
     /// converges only if the fleet reaches its formation under the faults.
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::non_negative)]
     pub until_s: Option<f64>,
     /// Horizon (s).
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub horizon: f64,
     /// A grid point converges when its final formation error is below this (rad). Under
     /// persistent delay the law reaches a small ball, not the exact formation: 1e-2 rad
     /// (0.6 degrees) is "in formation" here.
-    #[arg(long, default_value_t = 1e-2)]
+    #[arg(long, default_value_t = 1e-2, value_parser = formation_bus::positive)]
     pub tolerance: f64,
     /// Seed of every grid point's plan.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Override the agents' silence timeout (`simulation.neighbour_timeout_s`, s): data older
     /// than this is not used, so it caps the delay the fleet can use at all.
-    #[arg(long)]
+    #[arg(long, value_parser = formation_bus::positive)]
     pub neighbour_timeout_s: Option<f64>,
     /// Output directory (sweep.csv, sweep.md, heatmap.png/svg).
     #[arg(long, default_value = "out/sweep")]

@@ -51,17 +51,17 @@ pub struct Args {
     #[command(flatten)]
     pub timing: ModeArgs,
     /// Real-time rate: 1.0 is wall-clock speed, 5.0 five times faster (realtime mode).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
     pub rate: f64,
     /// Lockstep: wall-clock deadline for the torques of one tick (ms).
-    #[arg(long, default_value_t = 2000.0)]
+    #[arg(long, default_value_t = 2000.0, value_parser = formation_bus::positive)]
     pub lockstep_deadline_ms: f64,
     /// Realtime: a sensor sample published later than this fraction of its period counts as
     /// an overrun (the plant loop fell behind the wall clock).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = formation_bus::positive)]
     pub deadline_fraction: f64,
     /// How long to wait for every agent, the relay and the tender-service to be alive (s).
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub wait_fleet_s: f64,
     /// Output directory for trajectory.csv, metrics.json, figures and report.md.
     #[arg(long)]

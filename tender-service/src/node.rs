@@ -28,7 +28,7 @@ pub struct Args {
     #[arg(long)]
     pub scenario: PathBuf,
     /// An award must start at least this long after the current sim time (s).
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, value_parser = formation_bus::non_negative)]
     pub min_lead_s: f64,
 }
 

@@ -43,6 +43,32 @@ fn an_invalid_scenario_starts_nothing_and_names_the_field() {
 }
 
 #[test]
+fn non_finite_or_non_positive_number_flags_are_refused_before_anything_starts() {
+    fleet_tests::ensure_binaries();
+    let dir = fleet_tests::out_dir("badflags");
+    let out = dir.join("out").display().to_string();
+    for (bin, mut args, flag) in [
+        ("fleet", vec!["up", "--startup-timeout-s", "nan"], "--startup-timeout-s"),
+        ("fleet", vec!["up", "--rate", "0"], "--rate"),
+        ("fleet", vec!["up", "--lockstep-deadline-ms", "inf"], "--lockstep-deadline-ms"),
+        ("fleet", vec!["sim", "--horizon", "nan"], "--horizon"),
+        ("simulator", vec!["--scenario", "s.toml", "--wait-fleet-s", "NaN"], "--wait-fleet-s"),
+        ("agent", vec!["--id", "1", "--scenario", "s.toml", "--neighbour-timeout-s", "0"], "--neighbour-timeout-s"),
+        ("tender-service", vec!["--scenario", "s.toml", "--min-lead-s=-inf"], "--min-lead-s"),
+    ] {
+        if bin == "fleet" {
+            args.extend(["--out", &out]);
+        }
+        let o = Command::new(bin_dir().join(bin)).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{bin} {args:?}: clap refuses the value: {err}");
+        assert!(err.contains(flag) && err.contains("invalid value"), "{bin} {args:?}: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    assert!(!dir.join("out/logs").exists(), "nothing may start");
+}
+
+#[test]
 fn ctrl_c_stops_the_whole_fleet_and_exits_non_zero() {
     let mut f = Fleet::start("ctrlc", "scenarios/paper/h4-g2-b2.toml", &["--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
