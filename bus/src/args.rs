@@ -1,6 +1,7 @@
 //! Flags shared by every fleet process.
 
 use clap::{Args, ValueEnum};
+pub use formation_core::messages::state::Mode;
 use std::path::PathBuf;
 
 /// How a process joins the Zenoh network.
@@ -88,15 +89,14 @@ impl BusArgs {
 pub struct ModeArgs {
     /// Timing mode: lockstep (the simulator waits for every torque) or realtime (paced by the
     /// wall clock); see README "Timing model".
-    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
-    pub mode: String,
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
 }
 
 impl ModeArgs {
-    /// The parsed mode.
-    pub fn mode(&self) -> formation_core::messages::state::Mode {
-        use formation_core::messages::state::Mode;
-        if self.mode == "realtime" { Mode::Realtime } else { Mode::Lockstep }
+    /// The mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
     }
 }
 

@@ -5,17 +5,21 @@
 //! - [`Bus`]: a session opened from explicit endpoints with multicast scouting off, and typed
 //!   helpers: binary/JSON publishers, subscribers that hand raw payloads to a callback,
 //!   queryables, queries, liveliness tokens and waits;
+//! - [`Tasks`], [`serve`], [`serve_json`], [`Throttle`]: the plumbing every process shares
+//!   (tracked tasks awaited on shutdown, queryable servers, throttled warnings);
 //! - [`runtime`]: the `ZENOH_RUNTIME` the launcher gives each child (Zenoh's thread pools);
 //! - [`cancel_on_signals`] and [`init_tracing`]: one cancellation token per process, logs to
 //!   stderr.
 
 mod args;
 mod bus;
+mod process;
 pub mod runtime;
 mod shutdown;
 
-pub use args::{BusArgs, ModeArgs, ScenarioLoadError, SessionMode, load_scenario, non_negative, positive};
+pub use args::{BusArgs, Mode, ModeArgs, ScenarioLoadError, SessionMode, load_scenario, non_negative, positive};
 pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, Token, WatchedSub};
+pub use process::{Tasks, Throttle, serve, serve_json};
 pub use shutdown::{cancel_on_signals, init_tracing};
 pub use tokio_util::sync::CancellationToken;
 pub use tokio_util::task::TaskTracker;

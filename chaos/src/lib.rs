@@ -1,4 +1,4 @@
 //! `chaos`: the chaos proxy every agent-to-agent message crosses. The routing, the fault
-//! engine and the plans are in `formation_core::chaos` (no I/O); [`relay`] is the process.
+//! engine and the plans are in `formation_core::faults` and `formation_core::network` (no I/O); [`relay`] is the process.
 
 pub mod relay;

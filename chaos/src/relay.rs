@@ -16,12 +16,16 @@
 //! faults, the topology and per-link counters.
 
 use anyhow::Result;
-use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, QueryRequest, SessionMode};
-use formation_core::chaos::relay::route_now;
-use formation_core::chaos::{ChaosPlan, Engine, LockstepRelay, Offer, Routed, Timeline};
+use formation_bus::{
+    Bus, BusArgs, BusError, CancellationToken, ModeArgs, Publisher, QueryRequest, SessionMode, Tasks, Throttle, serve,
+    serve_json,
+};
+use formation_core::faults::{ChaosPlan, Engine};
 use formation_core::messages::agent_to_agent::{Bundle, Item, SharedData};
 use formation_core::messages::state::{ChaosFaultView, Mode, ProcessingTime, RelayState, TopologyEdge};
 use formation_core::messages::{DecodeError, WireMessage, keys};
+use formation_core::network::relay::route_now;
+use formation_core::network::{LockstepRelay, Offer, Routed, Timeline};
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 use std::path::PathBuf;
@@ -82,7 +86,7 @@ struct Core {
     duplicate_offers: u64,
     out_of_window: u64,
     forced_ticks: u64,
-    publish_errors: u64,
+    publish_errors: Throttle,
     plan_version: u64,
     waiting_since: Option<(u64, Instant)>,
     /// Time from a shared-data message's arrival in the callback to its last delivery (µs).
@@ -112,11 +116,10 @@ impl Core {
     }
 
     fn publish(&mut self, b: &Bundle) {
-        if let Err(e) = self.inbox[b.to - 1].put_blocking(b.encode()) {
-            self.publish_errors += 1;
-            if self.publish_errors < 10 || self.publish_errors.is_power_of_two() {
-                tracing::warn!(err = %e, to = b.to, "delivering a bundle failed");
-            }
+        if let Err(e) = self.inbox[b.to - 1].put_blocking(b.encode())
+            && let Some(errors) = self.publish_errors.hit()
+        {
+            tracing::warn!(err = %e, to = b.to, errors, "delivering a bundle failed");
         }
     }
 
@@ -288,7 +291,7 @@ impl DelayLine {
 
     /// Serves due bundles until `stop` is cancelled.
     fn serve(&self, inbox: &[Publisher], stop: &CancellationToken) {
-        let mut errors = 0u64;
+        let errors = Throttle::new();
         while !stop.is_cancelled() {
             let Ok(mut h) = self.heap.lock() else { return };
             let now = Instant::now();
@@ -299,11 +302,9 @@ impl DelayLine {
                     let b = self.slots.lock().ok().and_then(|mut s| s.remove(&id));
                     if let Some(b) = b
                         && let Err(e) = inbox[b.to - 1].put_blocking(b.encode())
+                        && let Some(errors) = errors.hit()
                     {
-                        errors += 1;
-                        if errors < 10 || errors.is_power_of_two() {
-                            tracing::warn!(err = %e, "delivering a delayed bundle failed");
-                        }
+                        tracing::warn!(err = %e, errors, "delivering a delayed bundle failed");
                     }
                 }
                 Some(Reverse((due, _, _))) => {
@@ -361,7 +362,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         duplicate_offers: 0,
         out_of_window: 0,
         forced_ticks: 0,
-        publish_errors: 0,
+        publish_errors: Throttle::new(),
         plan_version: 1,
         waiting_since: None,
         processing: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3)?,
@@ -371,47 +372,36 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         std::thread::Builder::new().name("delay-line".into()).spawn(move || dl.serve(&ib, &stop))?
     };
 
-    let malformed = Arc::new(AtomicU64::new(0));
+    let malformed = Arc::new(Throttle::new());
     let (pfx, bad, c) = (p.clone(), malformed.clone(), core.clone());
     // Routing runs inside the Zenoh callback: no thread hop on the agents' critical path.
     let _sub = bus
         .subscribe(&keys::all_shared(&p), move |sample| match decode_shared(&pfx, &sample.key, &sample.payload, n) {
             Ok(m) => lock(&c).on_shared(m),
             Err(e) => {
-                let k = bad.fetch_add(1, Ordering::Relaxed);
-                if k < 10 || k.is_power_of_two() {
-                    tracing::warn!(key = %sample.key, err = %e, dropped = k + 1, "dropped malformed shared data");
+                if let Some(k) = bad.hit() {
+                    tracing::warn!(key = %sample.key, err = %e, dropped = k, "dropped malformed shared data");
                 }
             }
         })
         .await?;
 
-    let (_state_q, mut state_queries) = bus.queryable(&keys::chaos_state(&p)).await?;
+    let tasks = Tasks::new(shutdown.child_token());
     let (c, bad) = (core.clone(), malformed.clone());
-    tokio::spawn(async move {
-        while let Some(q) = state_queries.recv().await {
-            let st = lock(&c).state(mode, bad.load(Ordering::Relaxed));
-            if let Err(e) = q.reply_json(&st).await {
-                tracing::warn!(err = %e, "replying to a chaos/state query");
-            }
-        }
-    });
-    let (_plan_q, mut plan_queries) = bus.queryable(&keys::chaos_plan(&p)).await?;
+    let _state_q =
+        serve_json(&bus, &keys::chaos_state(&p), &tasks, move || Some(lock(&c).state(mode, bad.count()))).await?;
     let c = core.clone();
-    tokio::spawn(async move {
-        while let Some(q) = plan_queries.recv().await {
-            on_plan_query(&c, &q, n).await;
-        }
-    });
-    let (_clear_q, mut clear_queries) = bus.queryable(&keys::chaos_clear(&p)).await?;
+    let _plan_q = serve(&bus, &keys::chaos_plan(&p), &tasks, move |q| {
+        let c = c.clone();
+        async move { on_plan_query(&c, &q, n).await }
+    })
+    .await?;
     let c = core.clone();
-    tokio::spawn(async move {
-        while let Some(q) = clear_queries.recv().await {
+    let _clear_q = serve(&bus, &keys::chaos_clear(&p), &tasks, move |q| {
+        let c = c.clone();
+        async move {
             if q.payload().is_some_and(|b| !b.is_empty()) {
-                if let Err(e) = q.reply_error("chaos/clear takes no payload (use chaos/plan to apply a plan)").await {
-                    tracing::warn!(err = %e, "replying to a chaos/clear query");
-                }
-                continue;
+                return q.reply_error("chaos/clear takes no payload (use chaos/plan to apply a plan)").await;
             }
             let reply = {
                 let mut g = lock(&c);
@@ -421,23 +411,15 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                 tracing::info!(t = g.t, "fault plan cleared: the relay is transparent");
                 serde_json::json!({ "ok": true, "plan_version": g.plan_version, "t": g.t })
             };
-            if let Err(e) = q.reply_json(&reply).await {
-                tracing::warn!(err = %e, "replying to a chaos/clear query");
-            }
+            q.reply_json(&reply).await
         }
-    });
+    })
+    .await?;
     let mut topo_queryables = Vec::with_capacity(n);
     for i in 1..=n {
-        let (handle, mut queries) = bus.queryable(&keys::chaos_topology(&p, i)).await?;
-        topo_queryables.push(handle);
-        let tl = timeline.clone();
-        tokio::spawn(async move {
-            while let Some(q) = queries.recv().await {
-                if let Err(e) = q.reply_json(&tl.tables(i)).await {
-                    tracing::warn!(err = %e, robot = i, "replying to a topology query");
-                }
-            }
-        });
+        let tables = timeline.tables(i);
+        topo_queryables
+            .push(serve_json(&bus, &keys::chaos_topology(&p, i), &tasks, move || Some(tables.clone())).await?);
     }
     let _token = bus.token(&keys::alive(&p, keys::role::CHAOS, 0)).await?;
     tracing::info!(robots = n, graphs = timeline.phases.len(), faults, seed, mode = mode.as_str(), "chaos proxy ready");
@@ -453,12 +435,13 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     drop(_sub);
     delay_line.wake.notify_all();
     let _ = line.join();
+    tasks.shutdown(Duration::from_secs(2)).await;
     bus.close().await;
     Ok(())
 }
 
-async fn on_plan_query(core: &Mutex<Core>, q: &QueryRequest, n: usize) {
-    let r = match q.payload().filter(|b| !b.is_empty()) {
+async fn on_plan_query(core: &Mutex<Core>, q: &QueryRequest, n: usize) -> Result<(), BusError> {
+    match q.payload().filter(|b| !b.is_empty()) {
         None => {
             let plan = lock(core).engine().plan().clone();
             q.reply_json(&serde_json::json!({ "ok": true, "plan": plan_json(&plan) })).await
@@ -485,9 +468,6 @@ async fn on_plan_query(core: &Mutex<Core>, q: &QueryRequest, n: usize) {
                 }
             }
         }
-    };
-    if let Err(e) = r {
-        tracing::warn!(err = %e, "replying to a chaos/plan query");
     }
 }
 

@@ -9,20 +9,32 @@
 //! - [`dynamics`]: the planar 2-link Lagrange arm (M, C, g) and its regressor Y;
 //! - [`control`]: sig^α, the coupled sliding variables ε and ξ, the torque and adaptation laws
 //!   for formation (eqs 7-13) and tender tracking (eqs 29-34), and the non-finite-time variant;
-//! - [`chaos`]: fault plans, the seeded fault engine, the relay's routing and the agent's
-//!   inbox (shared by the processes and the in-process simulator);
+//! - [`plant`]: every arm with its true parameters, integrated (RK4, Dormand-Prince) under
+//!   held torques;
+//! - [`faults`]: fault plans, the seeded fault engine, sensor and actuator link faults;
+//! - [`network`]: the relay's routing and topology timeline, and the agent's inbox;
+//! - [`protocol`]: one robot's tick and the plant's tick as state machines that every runner
+//!   (processes, in-process run, chaos twin) drives;
+//! - [`ids`]: robot numbers and the control clock; [`error`]: the configuration error;
 //! - [`scenario`]: the TOML scenario format, its validation, the paper's formations and tracking
 //!   signal, and a generator for large fleets.
 //!
 //! Robots are numbered from 1 in every file, message and error (as in the paper); internally
 //! they are indices from 0.
 
-pub mod chaos;
 pub mod control;
 pub mod dynamics;
+pub mod error;
+pub mod faults;
 pub mod graph;
+pub mod ids;
 pub mod messages;
+pub mod network;
+pub mod plant;
+pub mod protocol;
 pub mod scenario;
+
+pub use ids::{RobotId, SimClock};
 
 /// Index of a robot inside the library (0-based). Files and messages use `index + 1`.
 pub type AgentIndex = usize;

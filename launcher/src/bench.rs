@@ -4,7 +4,7 @@
 use crate::cli::BenchArgs;
 use anyhow::{Context, Result, bail};
 use formation_core::scenario::{generate, validate};
-use simulator::RunOptions;
+use formation_sim::RunOptions;
 
 /// `fleet bench`.
 pub fn run(a: BenchArgs) -> Result<()> {
@@ -19,7 +19,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
     let s = crate::load_scenario(&a.scenario)?;
     let mut walls = Vec::with_capacity(a.repeat);
     for _ in 0..a.repeat {
-        let rec = simulator::run(&s, &RunOptions::default());
+        let rec = formation_sim::run(&s, &RunOptions::default());
         walls.push(rec.wall_time_s);
     }
     walls.sort_by(f64::total_cmp);
@@ -41,7 +41,7 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let file = generate(n, a.sim_seconds);
         let s = validate(file).context("generated scenario")?;
         let opts = RunOptions { settling_history: false, ..Default::default() };
-        let rec = simulator::run(&s, &opts);
+        let rec = formation_sim::run(&s, &opts);
         let ratio = s.sim.horizon / rec.wall_time_s;
         println!(
             "| {n} | {} | {:.3} | {ratio:.2} | {:.0} |",

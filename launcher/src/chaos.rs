@@ -4,13 +4,14 @@ use crate::children::Supervisor;
 use crate::cli::{ChaosAction, ChaosApplyArgs, ChaosArgs, ChaosProbeArgs, ChaosSweepArgs, ToolBus};
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, SessionMode};
-use formation_core::chaos::{ChaosFile, ChaosPlan, FaultFile, Timeline};
+use formation_core::faults::{ChaosFile, ChaosPlan, FaultFile};
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::{WireMessage, keys};
+use formation_core::network::Timeline;
 use formation_core::scenario::{ScenarioFile, generate, validate};
+use formation_sim::RunOptions;
 use indicatif::ProgressBar;
 use plotters::prelude::*;
-use simulator::RunOptions;
 use std::path::Path;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -277,8 +278,8 @@ async fn probe_with(
         .faults
         .iter()
         .map(|f| match f.effect {
-            formation_core::chaos::Effect::Delay { fixed_s, jitter_s, .. } => fixed_s + 4.0 * jitter_s,
-            formation_core::chaos::Effect::Reorder { gap_s, .. } => gap_s,
+            formation_core::faults::Effect::Delay { fixed_s, jitter_s, .. } => fixed_s + 4.0 * jitter_s,
+            formation_core::faults::Effect::Reorder { gap_s, .. } => gap_s,
             _ => 0.0,
         })
         .sum::<f64>();
@@ -399,7 +400,7 @@ fn sweep(a: ChaosSweepArgs) -> Result<()> {
     std::fs::write(a.out.join("sweep.csv"), csv)?;
     let md = sweep_markdown(&a, &points, timeout);
     std::fs::write(a.out.join("sweep.md"), &md)?;
-    let drew = simulator::output::plots::font_ready() && draw_heatmap(&a, &points, &a.out).is_ok();
+    let drew = formation_sim::output::plots::font_ready() && draw_heatmap(&a, &points, &a.out).is_ok();
     println!("{md}");
     println!(
         "-> {}/sweep.csv, sweep.md{}",
@@ -429,9 +430,9 @@ fn sweep_point(base: &ScenarioFile, a: &ChaosSweepArgs, delay_ms: f64, loss: f64
     f.simulation.neighbour_data = "previous-tick".into();
     let s = validate(f).with_context(|| format!("grid point delay {delay_ms} ms, loss {loss}"))?;
     let rec = if s.chaos.is_transparent() {
-        simulator::inprocess::run_relayed(&s, &RunOptions { settling_history: false, ..Default::default() })
+        formation_sim::inprocess::run_relayed(&s, &RunOptions { settling_history: false, ..Default::default() })
     } else {
-        simulator::run(&s, &RunOptions { settling_history: false, ..Default::default() })
+        formation_sim::run(&s, &RunOptions { settling_history: false, ..Default::default() })
     };
     let peak = rec
         .times
@@ -500,7 +501,7 @@ fn sweep_markdown(a: &ChaosSweepArgs, points: &[SweepPoint], timeout_s: f64) -> 
 
 fn draw_heatmap(a: &ChaosSweepArgs, points: &[SweepPoint], dir: &Path) -> Result<()> {
     struct Heat<'a>(&'a ChaosSweepArgs, &'a [SweepPoint]);
-    impl simulator::output::plots::Figure for Heat<'_> {
+    impl formation_sim::output::plots::Figure for Heat<'_> {
         fn draw<DB: DrawingBackend>(
             &self,
             root: &DrawingArea<DB, plotters::coord::Shift>,
@@ -568,5 +569,5 @@ fn draw_heatmap(a: &ChaosSweepArgs, points: &[SweepPoint], dir: &Path) -> Result
             Ok(())
         }
     }
-    simulator::output::plots::save(&Heat(a, points), dir, "heatmap", (900, 650))
+    formation_sim::output::plots::save(&Heat(a, points), dir, "heatmap", (900, 650))
 }

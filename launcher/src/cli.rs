@@ -1,6 +1,8 @@
 //! Command-line flags of `fleet`.
 
 use clap::{Args, Parser, Subcommand};
+use formation_bus::Mode;
+use formation_core::scenario::ScenarioFile;
 use std::path::PathBuf;
 
 /// Formation fleet: finite-time formation control of 2-link Lagrange arms on signed digraphs.
@@ -61,14 +63,53 @@ pub struct ToolBus {
     pub prefix: String,
 }
 
+/// Changes to a scenario for one run, shared by `fleet up` and `fleet sim` (applied to the
+/// file before validation, so an override is validated like the field it replaces).
+#[derive(Debug, Clone, Default, Args)]
+pub struct RunOverrides {
+    /// Override the scenario's horizon (s).
+    #[arg(long, value_parser = formation_bus::positive)]
+    pub horizon: Option<f64>,
+    /// Override the trajectory.csv row period (s).
+    #[arg(long, value_parser = formation_bus::positive)]
+    pub record_every: Option<f64>,
+    /// Replace the scenario's `[chaos]` with this fault plan (`seed`, `[[fault]]`, `[[switch]]`:
+    /// the format of `fleet chaos apply`). In process the run then goes through the relay's
+    /// fault engine with the lockstep fleet's information pattern.
+    #[arg(long)]
+    pub chaos: Option<PathBuf>,
+    /// Override the seed of the fault plan (replay a chaos run with it).
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+impl RunOverrides {
+    /// Applies the overrides to a scenario file (reading the plan file, if any).
+    pub fn apply(&self, mut file: ScenarioFile) -> anyhow::Result<ScenarioFile> {
+        if let Some(h) = self.horizon {
+            file = file.with_horizon(h);
+        }
+        if let Some(r) = self.record_every {
+            file.simulation.record_every_s = r;
+        }
+        if let Some(plan) = &self.chaos {
+            file.chaos = Some(crate::sim::read_plan(plan)?);
+        }
+        if let Some(seed) = self.seed {
+            file.chaos.get_or_insert_with(Default::default).seed = seed;
+        }
+        Ok(file)
+    }
+}
+
 /// `fleet up`.
 #[derive(Debug, Args)]
 pub struct UpArgs {
     /// Scenario file; default: the paper's H4 / G2 / tender B2 experiment.
     pub scenario: Option<PathBuf>,
     /// Timing mode: lockstep (the simulator waits for every torque) or realtime (paced).
-    #[arg(long, default_value = "lockstep", value_parser = ["lockstep", "realtime"])]
-    pub mode: String,
+    #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
+    pub mode: Mode,
     /// Real-time rate (realtime mode): 1.0 = wall clock, 5.0 = five times faster.
     #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
     pub rate: f64,
@@ -84,18 +125,9 @@ pub struct UpArgs {
     /// Key prefix, so several fleets can share one router.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
-    /// Override the scenario's horizon (s).
-    #[arg(long, value_parser = formation_bus::positive)]
-    pub horizon: Option<f64>,
-    /// Override the trajectory.csv row period (s).
-    #[arg(long, value_parser = formation_bus::positive)]
-    pub record_every: Option<f64>,
-    /// Replace the scenario's `[chaos]` with this fault plan (`seed` and `[[fault]]`).
-    #[arg(long)]
-    pub chaos: Option<PathBuf>,
-    /// Override the seed of the fault plan (replay a chaos run with it).
-    #[arg(long)]
-    pub seed: Option<u64>,
+    /// Changes to the scenario for this run.
+    #[command(flatten)]
+    pub overrides: RunOverrides,
     /// The chaos proxy hosts the Zenoh router (`chaos --listen EP --session-mode router`)
     /// instead of a separate `fleet router` process: agent-to-agent data crosses one router
     /// instead of two (BENCHMARKS.md "chaos proxy").
@@ -269,20 +301,9 @@ pub struct SimArgs {
     /// Override the information pattern: same-tick or previous-tick (the lockstep fleet's).
     #[arg(long, value_parser = ["same-tick", "previous-tick"])]
     pub neighbour_data: Option<String>,
-    /// Override the horizon (s).
-    #[arg(long, value_parser = formation_bus::positive)]
-    pub horizon: Option<f64>,
-    /// Override the trajectory.csv row period (s).
-    #[arg(long, value_parser = formation_bus::positive)]
-    pub record_every: Option<f64>,
-    /// Replace the scenario's `[chaos]` with this fault plan (`seed` and `[[fault]]`, the
-    /// format of `fleet chaos apply`): the run goes through the relay's fault engine with the
-    /// lockstep fleet's information pattern.
-    #[arg(long)]
-    pub chaos: Option<PathBuf>,
-    /// Override the seed of the fault plan.
-    #[arg(long)]
-    pub seed: Option<u64>,
+    /// Changes to the scenario for this run.
+    #[command(flatten)]
+    pub overrides: RunOverrides,
     /// Skip the PNG/SVG figures (metrics.json, trajectory.csv and report.md are still written).
     #[arg(long)]
     pub no_figures: bool,

@@ -48,20 +48,17 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
         rtt.max()
     );
     let mut results = Vec::new();
-    for (mode, name) in [("lockstep", "lockstep"), ("realtime", "realtime")] {
+    for (mode, name) in [(formation_bus::Mode::Lockstep, "lockstep"), (formation_bus::Mode::Realtime, "realtime")] {
         let out = a.out.join(name);
         let up = UpArgs {
             scenario: Some(a.scenario.clone()),
-            mode: mode.into(),
+            mode,
             rate: 1.0,
             out: out.clone(),
             listen: None,
             connect: None,
             prefix: format!("bench{name}"),
-            horizon: Some(a.horizon),
-            record_every: None,
-            chaos: None,
-            seed: None,
+            overrides: crate::cli::RunOverrides { horizon: Some(a.horizon), ..Default::default() },
             proxy_hosts_router: false,
             zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,

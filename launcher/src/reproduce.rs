@@ -4,8 +4,8 @@
 use crate::cli::ReproduceArgs;
 use anyhow::{Context, Result};
 use formation_core::scenario::Scenario;
-use simulator::Recording;
-use simulator::output::{self as report, plots};
+use formation_sim::Recording;
+use formation_sim::output::{self as report, plots};
 use std::fmt::Write;
 
 /// The paper scenarios, in report order.

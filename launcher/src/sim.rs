@@ -3,9 +3,9 @@
 use crate::cli::{CheckArgs, GenerateArgs, SimArgs};
 use anyhow::{Context, Result, bail};
 use formation_core::scenario::{Scenario, ScenarioFile, generate as generate_file, validate};
+use formation_sim::output as report;
+use formation_sim::{Recording, RunOptions};
 use indicatif::{ProgressBar, ProgressStyle};
-use simulator::output as report;
-use simulator::{Recording, RunOptions};
 use std::path::Path;
 
 /// Reads a scenario file without validating it (so CLI overrides can be applied first).
@@ -17,7 +17,7 @@ pub fn read_file(path: &Path) -> Result<ScenarioFile> {
 }
 
 /// Reads a fault plan file (`seed` and `[[fault]]`; validated with the scenario).
-pub fn read_plan(path: &Path) -> Result<formation_core::chaos::ChaosFile> {
+pub fn read_plan(path: &Path) -> Result<formation_core::faults::ChaosFile> {
     let text = std::fs::read_to_string(path).with_context(|| format!("reading fault plan {}", path.display()))?;
     toml::from_str(&text)
         .map_err(|e| formation_core::scenario::ConfigError::Parse(e.to_string()))
@@ -40,7 +40,7 @@ pub fn run_with_progress(s: &Scenario, label: &str) -> Recording {
         bar.set_message(format!("t = {:.1} / {horizon} s", k as f64 * period));
     };
     let opts = RunOptions { settling_history: true, progress: Some(&update), progress_every: 500 };
-    let rec = simulator::run(s, &opts);
+    let rec = formation_sim::run(s, &opts);
     bar.finish_and_clear();
     rec
 }
@@ -54,18 +54,7 @@ pub fn run(a: SimArgs) -> Result<()> {
     if let Some(p) = &a.neighbour_data {
         file.simulation.neighbour_data = p.clone();
     }
-    if let Some(h) = a.horizon {
-        file = file.with_horizon(h);
-    }
-    if let Some(r) = a.record_every {
-        file.simulation.record_every_s = r;
-    }
-    if let Some(plan) = &a.chaos {
-        file.chaos = Some(read_plan(plan)?);
-    }
-    if let Some(seed) = a.seed {
-        file.chaos.get_or_insert_with(Default::default).seed = seed;
-    }
+    file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
     tracing::info!(scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks, "running in process");
     let rec = run_with_progress(&s, &s.name);

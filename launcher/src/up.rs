@@ -65,19 +65,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             "no scenario given and {DEFAULT_SCENARIO} not found: run from the repository root or pass a scenario file"
         );
     }
-    let mut file = crate::sim::read_file(&path)?;
-    if let Some(h) = a.horizon {
-        file = file.with_horizon(h);
-    }
-    if let Some(r) = a.record_every {
-        file.simulation.record_every_s = r;
-    }
-    if let Some(plan) = &a.chaos {
-        file.chaos = Some(crate::sim::read_plan(plan)?);
-    }
-    if let Some(seed) = a.seed {
-        file.chaos.get_or_insert_with(Default::default).seed = seed;
-    }
+    let file = a.overrides.apply(crate::sim::read_file(&path)?)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
     if !(a.rate.is_finite() && a.rate > 0.0) {
         bail!("--rate {}: must be a positive number", a.rate);
@@ -119,7 +107,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let mut common = BusArgs::client(&endpoint, &a.prefix).to_args();
     common.extend(["--scenario".into(), resolved.display().to_string()]);
     let with = |extra: &[String]| -> Vec<String> { common.iter().cloned().chain(extra.iter().cloned()).collect() };
-    let mode = vec!["--mode".to_string(), a.mode.clone()];
+    let mode = vec!["--mode".to_string(), a.mode.as_str().to_string()];
     if a.proxy_hosts_router {
         // The chaos proxy is the router: it listens, everybody else connects to it.
         let mut args = BusArgs {
@@ -140,7 +128,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     {
         wait_port(addr, Duration::from_secs(15), &mut sup)?;
     }
-    tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = %a.mode, "starting the fleet");
+    tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
     if !a.proxy_hosts_router {
         sup.spawn("chaos", &programs["chaos"], &with(&mode))?;
     }

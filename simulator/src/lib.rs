@@ -1,19 +1,475 @@
-//! The simulator: the plant with the true parameters of every arm, and the in-process fleet.
+//! The plant as a fleet process: publishes each robot's measured state, takes each robot's
+//! torque, owns simulation time, and writes the run's outputs when the horizon is reached.
 //!
-//! - [`plant`]: every arm's state and its integration under held torques (sampled data);
-//! - [`integrate`]: fixed-step RK4 and adaptive Dormand-Prince 5(4) for one arm;
-//! - [`inprocess`]: plant + one [`formation_core::control::AgentController`] per robot in one
-//!   process, with the information pattern of the scenario;
-//! - [`record`]: what a run records and the metrics of `metrics.json`;
-//! - [`output`]: trajectory.csv, metrics.json, PNG/SVG figures and report.md of a run.
+//! Timing (README "Timing model"):
+//! - **lockstep**: tick k is published, then the simulator waits until it holds every agent's
+//!   torque for tick k, or a wall-clock deadline passes (then the previous torque is held and a
+//!   miss is counted); it runs as fast as the fleet can.
+//! - **realtime**: tick k is published at wall time k·T_c / rate; the simulator integrates at
+//!   `deadline_fraction` of the period with the newest torque it holds for each robot (a torque
+//!   for tick k that is not there yet counts as a miss and the previous one is held).
+//!
+//! The plant's tick itself is [`formation_core::protocol::PlantTick`] (the same code as the
+//! in-process runs); this process only publishes its sensor samples, hands it the torques that
+//! arrive, and keeps time. The hot loop runs on its own OS thread with blocking channel waits,
+//! which have microsecond resolution (Tokio timers have a millisecond granularity, too coarse
+//! for a 1 kHz plant).
 
-pub mod inprocess;
-pub mod integrate;
-pub mod node;
-pub mod output;
-pub mod plant;
-pub mod record;
+use anyhow::{Context, Result, bail};
+use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
+use formation_core::ids::SimClock;
+use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::sim_to_agent::SensorSample;
+use formation_core::messages::state::{Mode, SimProgress, SimState};
+use formation_core::messages::{DecodeError, WireMessage, keys};
+use formation_core::protocol::{Offered, PlantTick};
+use formation_core::scenario::Scenario;
+use formation_sim::output;
+use formation_sim::record::Recorder;
+use hdrhistogram::Histogram;
+use std::path::PathBuf;
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
 
-pub use inprocess::{RunOptions, run};
-pub use plant::{ArmState, Plant};
-pub use record::{Metrics, Recording};
+/// Flags of the `simulator` process.
+#[derive(Debug, clap::Parser)]
+#[command(
+    name = "simulator",
+    version,
+    about = "The plant of the formation fleet: integrates every arm with its true parameters, \
+             publishes each robot's measured state and applies the torques the agents send."
+)]
+pub struct Args {
+    /// Zenoh connection.
+    #[command(flatten)]
+    pub bus: BusArgs,
+    /// Scenario file (the plant uses the robots' true parameters, initial state and timing).
+    #[arg(long)]
+    pub scenario: PathBuf,
+    /// Timing mode.
+    #[command(flatten)]
+    pub timing: ModeArgs,
+    /// Real-time rate: 1.0 is wall-clock speed, 5.0 five times faster (realtime mode).
+    #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
+    pub rate: f64,
+    /// Lockstep: wall-clock deadline for the torques of one tick (ms).
+    #[arg(long, default_value_t = 2000.0, value_parser = formation_bus::positive)]
+    pub lockstep_deadline_ms: f64,
+    /// Realtime: a sensor sample published later than this fraction of its period counts as
+    /// an overrun (the plant loop fell behind the wall clock).
+    #[arg(long, default_value_t = 0.5, value_parser = formation_bus::positive)]
+    pub deadline_fraction: f64,
+    /// How long to wait for every agent, the relay and the tender-service to be alive (s).
+    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
+    pub wait_fleet_s: f64,
+    /// Output directory for trajectory.csv, metrics.json, figures and report.md.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Skip the figures.
+    #[arg(long)]
+    pub no_figures: bool,
+}
+
+/// Checks a torque sample: it decodes and the robot in it is the robot of its key.
+pub fn decode_torque(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<TorqueCommand, DecodeError> {
+    let cmd = TorqueCommand::decode(payload)?;
+    if keys::robot_of(prefix, key) != Some(cmd.robot) || cmd.robot > n {
+        return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", cmd.robot) });
+    }
+    if !cmd.b.is_finite() || cmd.b < 0.0 {
+        return Err(DecodeError::Range { field: "b", reason: format!("{}", cmd.b) });
+    }
+    Ok(cmd)
+}
+
+/// Runs the plant process until the horizon (then writes the outputs) or a shutdown.
+pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
+    let s = formation_bus::load_scenario(&args.scenario)?;
+    if !(args.rate.is_finite() && args.rate > 0.0) {
+        bail!("--rate {}: must be a positive number", args.rate);
+    }
+    if !(args.deadline_fraction > 0.0 && args.deadline_fraction <= 1.0) {
+        bail!("--deadline-fraction {}: must lie in (0, 1]", args.deadline_fraction);
+    }
+    if !(args.lockstep_deadline_ms.is_finite() && args.lockstep_deadline_ms > 0.0) {
+        bail!("--lockstep-deadline-ms {}: must be positive", args.lockstep_deadline_ms);
+    }
+    let mode = args.timing.mode();
+    if mode == Mode::Realtime && s.chaos.has_plant_faults() {
+        bail!(
+            "chaos: sensor and actuator faults (channel = \"sensor\" / \"actuator\") run in lockstep only; \
+             in realtime use agent-link faults"
+        );
+    }
+    let n = s.len();
+    let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
+    bus.set_express(false);
+    let p = bus.prefix().to_string();
+    let mut sensors = Vec::with_capacity(n);
+    for i in 1..=n {
+        sensors.push(bus.publisher(&keys::sensor(&p, i), Some(SensorSample::SCHEMA)).await?);
+    }
+    let progress = bus.publisher(&keys::sim_progress(&p), None).await?;
+
+    let dropped = Arc::new(Throttle::new());
+    let (tx, rx) = std::sync::mpsc::channel::<(TorqueCommand, Instant)>();
+    let (pfx, drop_count) = (p.clone(), dropped.clone());
+    let _torques = bus
+        .subscribe(&keys::all_torques(&p), move |sample| match decode_torque(&pfx, &sample.key, &sample.payload, n) {
+            Ok(cmd) => {
+                let _ = tx.send((cmd, Instant::now()));
+            }
+            Err(e) => {
+                if let Some(c) = drop_count.hit() {
+                    tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed torque");
+                }
+            }
+        })
+        .await?;
+
+    let state = Arc::new(Mutex::new(SimState {
+        scenario: s.name.clone(),
+        t: 0.0,
+        tick: 0,
+        ticks: s.sim.ticks as u64,
+        mode,
+        rate: (mode == Mode::Realtime).then_some(args.rate),
+        robots: n,
+        deadline_misses: 0,
+        missing_torques: 0,
+        dropped_torques: 0,
+        done: false,
+    }));
+    let tasks = Tasks::new(shutdown.child_token());
+    let (st, dr) = (state.clone(), dropped.clone());
+    let _state_q = formation_bus::serve_json(&bus, &keys::sim_state(&p), &tasks, move || {
+        let mut snapshot = st.lock().map(|g| g.clone()).ok()?;
+        snapshot.dropped_torques = dr.count();
+        Some(snapshot)
+    })
+    .await?;
+    let _token = bus.token(&keys::alive(&p, keys::role::SIMULATOR, 0)).await?;
+    let mut need: Vec<String> = (1..=n).map(|i| keys::alive(&p, keys::role::AGENT, i)).collect();
+    need.push(keys::alive(&p, keys::role::CHAOS, 0));
+    need.push(keys::alive(&p, keys::role::TENDER, 0));
+    tracing::info!(robots = n, mode = mode.as_str(), "waiting for the fleet");
+    bus.wait_alive(&need, Duration::from_secs_f64(args.wait_fleet_s), &shutdown)
+        .await
+        .context("waiting for the fleet")?;
+    tracing::info!(ticks = s.sim.ticks, horizon_s = s.sim.horizon, "fleet alive: running");
+
+    let timing = Timing {
+        mode,
+        rate: args.rate,
+        lockstep_deadline: Duration::from_secs_f64(args.lockstep_deadline_ms * 1e-3),
+        deadline_fraction: args.deadline_fraction,
+    };
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let (s2, st2, sd) = (s.clone(), state.clone(), shutdown.clone());
+    std::thread::Builder::new()
+        .name("plant".into())
+        .spawn(move || {
+            let r = run_loop(&s2, &timing, &sensors, &progress, &rx, &st2, &sd);
+            let _ = done_tx.send(r);
+        })
+        .context("starting the plant thread")?;
+    let out = done_rx.await.context("the plant thread ended without a result")??;
+
+    let mut metrics = serde_json::to_value(out.rec.metrics(&s))?;
+    metrics["fleet"] = serde_json::json!({
+        "mode": mode.as_str(),
+        "rate": (mode == Mode::Realtime).then_some(args.rate),
+        "deadline_misses": out.misses,
+        "missing_torques": out.missing,
+        "late_torques": out.late,
+        "dropped_torques": dropped.count(),
+        "sensor_to_torque_latency_us": {
+            "samples": out.latency.len(),
+            "p50": out.latency.value_at_quantile(0.5),
+            "p99": out.latency.value_at_quantile(0.99),
+            "max": out.latency.max(),
+        },
+        "overruns": out.overruns,
+        "sensor_publish_us": {
+            "p50": out.publish.value_at_quantile(0.5),
+            "p99": out.publish.value_at_quantile(0.99),
+            "max": out.publish.max(),
+        },
+        "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
+    });
+    if !out.plant_links.is_empty() {
+        metrics["plant_links"] = serde_json::to_value(&out.plant_links)?;
+    }
+    // What the network did: the proxy's plan and per-link counters, and every agent's view.
+    let p = bus.prefix().to_string();
+    let json_replies = |replies: Vec<formation_bus::Reply>| -> Vec<serde_json::Value> {
+        replies.into_iter().filter(|r| r.ok).filter_map(|r| serde_json::from_slice(&r.payload).ok()).collect()
+    };
+    match bus.get(&keys::chaos_state(&p), None, Duration::from_secs(2)).await {
+        Ok(r) => metrics["chaos"] = json_replies(r).into_iter().next().unwrap_or_default(),
+        Err(e) => tracing::warn!(err = %e, "reading chaos/state for metrics.json"),
+    }
+    match bus.get(&keys::all_agent_states(&p), None, Duration::from_secs(2)).await {
+        Ok(r) => {
+            let mut agents = json_replies(r);
+            agents.sort_by_key(|a| a["id"].as_u64());
+            metrics["agents"] = agents
+                .iter()
+                .map(|a| serde_json::json!({ "id": a["id"], "topology_version": a["topology_version"], "counters": a["counters"] }))
+                .collect();
+        }
+        Err(e) => tracing::warn!(err = %e, "reading agent states for metrics.json"),
+    }
+    tracing::info!(
+        formation_error_final = out.rec.formation_error_final,
+        misses = out.misses,
+        p50_us = out.latency.value_at_quantile(0.5),
+        p99_us = out.latency.value_at_quantile(0.99),
+        wall_s = out.rec.wall_time_s,
+        "horizon reached"
+    );
+    if let Some(dir) = &args.out {
+        output::write_run(dir, &s, &out.rec, &metrics, !args.no_figures)?;
+        tracing::info!(out = %dir.display(), "outputs written");
+    }
+    tasks.shutdown(Duration::from_secs(2)).await;
+    bus.close().await;
+    Ok(())
+}
+
+/// Sensor send times kept to measure sensor-to-torque latency.
+const RING: u64 = 64;
+
+/// Sensor send times (to measure sensor-to-torque latency) and the latency figures.
+struct LatencyBook {
+    sent: [(u64, Instant); RING as usize],
+    hist: Histogram<u64>,
+    /// Torques older than the one held when they arrived.
+    late: u64,
+}
+
+impl LatencyBook {
+    /// Offers a received torque to the plant (answering a tick before `before`) and records
+    /// its latency; true when the plant now holds it.
+    fn offer(&mut self, plant: &mut PlantTick, cmd: &TorqueCommand, at: Instant, before: u64) -> bool {
+        let held = match plant.offer(cmd, before) {
+            Offered::Future => return false,
+            Offered::Late => {
+                self.late += 1;
+                false
+            }
+            Offered::Held => true,
+        };
+        let (tick, sent) = self.sent[(cmd.tick % RING) as usize];
+        if tick == cmd.tick {
+            self.hist.saturating_record(at.saturating_duration_since(sent).as_micros().max(1) as u64);
+        }
+        held
+    }
+}
+
+struct Timing {
+    mode: Mode,
+    rate: f64,
+    lockstep_deadline: Duration,
+    deadline_fraction: f64,
+}
+
+struct LoopOut {
+    rec: formation_sim::Recording,
+    misses: u64,
+    missing: u64,
+    late: u64,
+    /// Realtime ticks whose sensor data went out after their own deadline (the plant loop was
+    /// behind the wall clock).
+    overruns: u64,
+    latency: Histogram<u64>,
+    /// Time to publish one tick's sensor samples (µs).
+    publish: Histogram<u64>,
+    /// Counters of the sensor (0 -> i) and actuator (i -> 0) links under chaos.
+    plant_links: Vec<formation_core::messages::state::LinkCounters>,
+}
+
+/// Drives the plant's tick ([`PlantTick`]): publish the sensor samples, collect torques until
+/// the tick's deadline (lockstep: every torque or the wall-clock deadline; realtime: the end
+/// of the wall period, applying each torque from its arrival), record, advance.
+fn run_loop(
+    s: &Scenario,
+    timing: &Timing,
+    sensors: &[Publisher],
+    progress: &Publisher,
+    rx: &Receiver<(TorqueCommand, Instant)>,
+    state: &Mutex<SimState>,
+    shutdown: &CancellationToken,
+) -> Result<LoopOut> {
+    let n = s.len();
+    let clock = SimClock::new(s.sim.control_period);
+    let wall_period = Duration::from_secs_f64(clock.period / timing.rate);
+    let mut plant = PlantTick::new(s);
+    let mut rec = Recorder::new(s, true);
+    let mut fresh = vec![false; n];
+    let mut done_frac = vec![0.0f64; n];
+    let mut b_sched = vec![0.0; n];
+    let mut book = LatencyBook {
+        sent: [(u64::MAX, Instant::now()); RING as usize],
+        hist: Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("latency histogram")?,
+        late: 0,
+    };
+    let (mut misses, mut missing, mut overruns) = (0u64, 0u64, 0u64);
+    let missed_log = Throttle::new();
+    let mut publish = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("publish histogram")?;
+    let mut progress_seq = 0u64;
+    let mut last_progress = Instant::now();
+    let start = Instant::now();
+    let ticks = s.sim.ticks as u64;
+    for k in 0..=ticks {
+        if shutdown.is_cancelled() {
+            bail!("stopped at tick {k} of {ticks} (shutdown)");
+        }
+        let t = clock.time(k);
+        if timing.mode == Mode::Realtime {
+            let at = start + wall_period.mul_f64(k as f64);
+            let now = Instant::now();
+            if at > now {
+                std::thread::sleep(at - now);
+            }
+        }
+        let publish_start = Instant::now();
+        if timing.mode == Mode::Realtime
+            && publish_start > start + wall_period.mul_f64(k as f64 + timing.deadline_fraction)
+        {
+            overruns += 1;
+        }
+        for (publisher, m) in sensors.iter().zip(plant.sense(k)) {
+            publisher.put_blocking(m.encode())?;
+        }
+        let sent = Instant::now();
+        book.sent[(k % RING) as usize] = (k, sent);
+        publish.saturating_record((sent - publish_start).as_micros().max(1) as u64);
+        if timing.mode == Mode::Lockstep {
+            let deadline = sent + timing.lockstep_deadline;
+            fresh.iter_mut().for_each(|f| *f = false);
+            let mut got = 0;
+            while got < n {
+                let now = Instant::now();
+                if now >= deadline {
+                    break;
+                }
+                match rx.recv_timeout(deadline - now) {
+                    Ok((cmd, at)) => {
+                        let i = cmd.robot - 1;
+                        if cmd.tick == k && !fresh[i] {
+                            fresh[i] = true;
+                            got += 1;
+                        }
+                        book.offer(&mut plant, &cmd, at, k + 1);
+                    }
+                    Err(RecvTimeoutError::Timeout) => break,
+                    Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
+                }
+            }
+            if got < n {
+                misses += 1;
+                missing += (n - got) as u64;
+                let who: Vec<usize> = (0..n).filter(|&i| !fresh[i]).map(|i| i + 1).collect();
+                tracing::warn!(tick = k, missing = ?who, misses, "torques missing at the deadline: holding the previous ones");
+            }
+        }
+        let j = s.reference_at(t, &mut b_sched);
+        if k == ticks {
+            rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+            break;
+        }
+        plant.actuate(k);
+        rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
+        if timing.mode == Mode::Realtime {
+            // Real time: like a real robot, the plant applies each torque from the moment it
+            // arrives: arm i is integrated with its previous torque up to the arrival (as a
+            // fraction of the wall period) and with the new one after it. A robot with no
+            // torque for tick k by the end of the period holds its previous one (a miss).
+            let tick_start = start + wall_period.mul_f64(k as f64);
+            let tick_end = start + wall_period.mul_f64(k as f64 + 1.0);
+            done_frac.iter_mut().for_each(|f| *f = 0.0);
+            fresh.iter_mut().for_each(|f| *f = false);
+            loop {
+                let now = Instant::now();
+                if now >= tick_end {
+                    break;
+                }
+                match rx.recv_timeout(tick_end - now) {
+                    Ok((cmd, at)) => {
+                        let i = cmd.robot - 1;
+                        if cmd.tick == k {
+                            fresh[i] = true;
+                        }
+                        if book.offer(&mut plant, &cmd, at, k + 1) {
+                            let f = (at.saturating_duration_since(tick_start).as_secs_f64()
+                                / wall_period.as_secs_f64())
+                            .clamp(0.0, 1.0);
+                            plant.advance_span(i, f - done_frac[i]);
+                            done_frac[i] = f;
+                            plant.reapply(i);
+                        }
+                    }
+                    Err(RecvTimeoutError::Timeout) => break,
+                    Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
+                }
+            }
+            for (i, f) in done_frac.iter().enumerate() {
+                plant.advance_span(i, 1.0 - f);
+            }
+            let missed = fresh.iter().filter(|f| !**f).count();
+            if missed > 0 {
+                misses += 1;
+                missing += missed as u64;
+                if missed_log.hit().is_some() {
+                    tracing::warn!(
+                        tick = k,
+                        missed,
+                        misses,
+                        "torques of tick k did not arrive within the period: held"
+                    );
+                }
+            }
+        } else {
+            plant.advance();
+        }
+        if let Ok(mut st) = state.lock() {
+            st.t = t;
+            st.tick = k;
+            st.deadline_misses = misses;
+            st.missing_torques = missing;
+        }
+        if last_progress.elapsed() >= Duration::from_millis(100) {
+            last_progress = Instant::now();
+            progress_seq += 1;
+            let msg = SimProgress { tick: k, t_s: t, horizon_s: s.sim.horizon, done: false, seq: progress_seq };
+            progress.put_json_blocking(&msg)?;
+        }
+    }
+    let rec = rec.finish(plant.steps(), start.elapsed().as_secs_f64());
+    if let Ok(mut st) = state.lock() {
+        st.t = s.sim.horizon;
+        st.tick = ticks;
+        st.done = true;
+    }
+    progress_seq += 1;
+    progress.put_json_blocking(&SimProgress {
+        tick: ticks,
+        t_s: s.sim.horizon,
+        horizon_s: s.sim.horizon,
+        done: true,
+        seq: progress_seq,
+    })?;
+    Ok(LoopOut {
+        rec,
+        misses,
+        missing,
+        late: book.late,
+        overruns,
+        latency: book.hist,
+        publish,
+        plant_links: plant.link_counters(),
+    })
+}

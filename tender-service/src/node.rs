@@ -5,7 +5,7 @@
 
 use crate::book::TenderBook;
 use anyhow::{Result, bail};
-use formation_bus::{Bus, BusArgs, CancellationToken, SessionMode};
+use formation_bus::{Bus, BusArgs, CancellationToken, QueryRequest, SessionMode, Tasks, Throttle, serve};
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::keys;
 use formation_core::messages::state::SimProgress;
@@ -50,33 +50,29 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let schedule = bus.publisher(&keys::tender_schedule(&p), None).await?;
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<Input>();
     let t2 = tx.clone();
-    let dropped = std::sync::atomic::AtomicU64::new(0);
+    let dropped = Throttle::new();
     let _progress = bus
         .subscribe(&keys::sim_progress(&p), move |sample| match decode_json::<SimProgress>(&sample.payload) {
             Ok(m) => {
                 let _ = t2.send(Input::Time(m.t_s));
             }
             Err(e) => {
-                let c = dropped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                if c < 10 || c.is_power_of_two() {
-                    tracing::warn!(key = %sample.key, err = %e, dropped = c + 1, "dropped malformed progress message");
+                if let Some(c) = dropped.hit() {
+                    tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed progress message");
                 }
             }
         })
         .await?;
-    let (_aq, mut awards) = bus.queryable(&keys::tender_award(&p)).await?;
-    let (_sq, mut states) = bus.queryable(&keys::tender_state(&p)).await?;
-    let (ta, ts) = (tx.clone(), tx);
-    tokio::spawn(async move {
-        while let Some(q) = awards.recv().await {
-            let _ = ta.send(Input::Award(q));
+    // Both queryables hand their queries to the one loop below that owns the book.
+    let tasks = Tasks::new(shutdown.child_token());
+    let forward = |tx: tokio::sync::mpsc::UnboundedSender<Input>, wrap: fn(QueryRequest) -> Input| {
+        move |q| {
+            let _ = tx.send(wrap(q));
+            std::future::ready(Ok(()))
         }
-    });
-    tokio::spawn(async move {
-        while let Some(q) = states.recv().await {
-            let _ = ts.send(Input::State(q));
-        }
-    });
+    };
+    let _aq = serve(&bus, &keys::tender_award(&p), &tasks, forward(tx.clone(), Input::Award)).await?;
+    let _sq = serve(&bus, &keys::tender_state(&p), &tasks, forward(tx, Input::State)).await?;
     let _token = bus.token(&keys::alive(&p, keys::role::TENDER, 0)).await?;
     tracing::info!(tracking = s.tracking.is_some(), "tender-service ready");
     loop {
@@ -122,6 +118,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             }
         }
     }
+    tasks.shutdown(std::time::Duration::from_secs(2)).await;
     bus.close().await;
     Ok(())
 }

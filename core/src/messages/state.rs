@@ -5,12 +5,19 @@ use serde::{Deserialize, Serialize};
 
 /// Timing mode of the fleet.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Mode {
     /// The simulator advances tick k once it holds every torque of tick k (or a deadline).
     Lockstep,
     /// The simulator paces ticks to the wall clock.
     Realtime,
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
 }
 
 impl Mode {
@@ -143,26 +150,7 @@ pub struct SimProgress {
     pub seq: u64,
 }
 
-/// Per-link counters of the relay.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct LinkCounters {
-    /// Sender j.
-    pub from: usize,
-    /// Receiver i.
-    pub to: usize,
-    /// a_ij now.
-    pub weight: f64,
-    /// Messages delivered (a duplicated message counts twice).
-    pub forwarded: u64,
-    /// Messages dropped on this link.
-    pub dropped: u64,
-    /// Messages delayed.
-    pub delayed: u64,
-    /// Messages duplicated.
-    pub duplicated: u64,
-    /// Messages reordered.
-    pub reordered: u64,
-}
+pub use crate::faults::engine::LinkCounters;
 
 /// One directed edge of the topology in force.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -183,15 +171,15 @@ pub struct ChaosFaultView {
     /// Active at the relay's current sim time.
     pub active: bool,
     /// Agent links (applied by the proxy) or sensor / actuator links (applied by the simulator).
-    pub channel: crate::chaos::Channel,
+    pub channel: crate::faults::Channel,
     /// Start (sim s).
     pub from_s: f64,
     /// End (sim s); None = never.
     pub until_s: Option<f64>,
     /// Links hit.
-    pub scope: crate::chaos::Scope,
+    pub scope: crate::faults::Scope,
     /// What it does.
-    pub effect: crate::chaos::Effect,
+    pub effect: crate::faults::Effect,
 }
 
 /// The proxy's own time per message: from the shared data's arrival in the callback to its

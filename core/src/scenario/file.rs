@@ -34,10 +34,10 @@ pub struct ScenarioFile {
     /// Tender tracking; absent for pure formation scenarios.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tracking: Option<TrackingFile>,
-    /// Network faults the relay injects (`[chaos]`, see [`crate::chaos::plan`]); absent = a
+    /// Network faults the relay injects (`[chaos]`, see [`crate::faults::plan`]); absent = a
     /// transparent relay.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub chaos: Option<crate::chaos::ChaosFile>,
+    pub chaos: Option<crate::faults::ChaosFile>,
 }
 
 impl ScenarioFile {

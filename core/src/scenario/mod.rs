@@ -149,7 +149,7 @@ pub struct Scenario {
     /// Time settings.
     pub sim: SimSettings,
     /// The network faults of `[chaos]` (transparent when absent).
-    pub chaos: crate::chaos::ChaosPlan,
+    pub chaos: crate::faults::ChaosPlan,
     /// The file as read, echoed into metrics.json so a result carries what produced it.
     pub file: ScenarioFile,
 }

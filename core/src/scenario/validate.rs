@@ -9,38 +9,9 @@ use super::{
 use super::{formation, signal::DampedSine};
 use crate::control::{Gains, Protocol};
 use crate::dynamics::{ArmParams, Theta, mass_is_positive_definite};
-use crate::graph::{Digraph, Edge, GraphError, check_assumptions, spanning_tree_root, structural_balance};
+pub use crate::error::ConfigError;
+use crate::graph::{Digraph, Edge, check_assumptions, spanning_tree_root, structural_balance};
 use nalgebra::{SVector, Vector2};
-
-/// Why a scenario was refused.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ConfigError {
-    /// The TOML did not parse or had an unknown field or a wrong type (toml's message).
-    #[error("scenario file: {0}")]
-    Parse(String),
-    /// A field has a bad value.
-    #[error("{field}: {reason}")]
-    Invalid {
-        /// Dotted path of the field, e.g. `gains.robot[2].k1`.
-        field: String,
-        /// What is wrong with it.
-        reason: String,
-    },
-    /// The topology breaks an assumption of the paper.
-    #[error("topology.edges: {0}")]
-    Graph(#[from] GraphError),
-}
-
-impl ConfigError {
-    /// The field named by this error, if any.
-    pub fn field(&self) -> Option<&str> {
-        match self {
-            Self::Invalid { field, .. } => Some(field),
-            Self::Graph(_) => Some("topology.edges"),
-            Self::Parse(_) => None,
-        }
-    }
-}
 
 fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid { field: field.into(), reason: reason.into() }
@@ -198,8 +169,8 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
     };
 
     let chaos = match &file.chaos {
-        None => crate::chaos::ChaosPlan::default(),
-        Some(c) => crate::chaos::ChaosPlan::from_file(c, n, "chaos.")?,
+        None => crate::faults::ChaosPlan::default(),
+        Some(c) => crate::faults::ChaosPlan::from_file(c, n, "chaos.")?,
     };
 
     Ok(Scenario {

@@ -22,7 +22,7 @@
 //! dropped). A field that does not belong to the kind is refused, so a typo never silently
 //! turns a fault off.
 
-use crate::scenario::ConfigError;
+use crate::error::ConfigError;
 use serde::{Deserialize, Serialize};
 
 /// `[chaos]` as written.

@@ -5,8 +5,8 @@
 #![allow(clippy::unwrap_used)] // test helpers: a failure should panic with the cause
 
 use formation_core::scenario::{Scenario, ScenarioFile, validate};
+use formation_sim::{Recording, RunOptions, run};
 use nalgebra::Vector2;
-use simulator::{Recording, RunOptions, run};
 use std::path::PathBuf;
 
 fn path(name: &str) -> PathBuf {

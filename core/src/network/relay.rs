@@ -13,8 +13,8 @@
 //! **Realtime**: the process routes each message on arrival with [`route_now`] and delays in
 //! wall time.
 
-use super::engine::{Engine, Verdict};
 use super::timeline::Timeline;
+use crate::faults::engine::{Engine, Verdict};
 use crate::messages::agent_to_agent::{Bundle, Item, SharedData};
 use std::collections::BTreeMap;
 
@@ -204,10 +204,10 @@ pub fn route_now(timeline: &Timeline, engine: &mut Engine, m: &SharedData, t: f6
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::chaos::plan::{Channel, ChaosPlan, Effect, Fault, Jitter, Scope};
-    use crate::chaos::timeline::Phase;
     use crate::control::NeighbourData;
+    use crate::faults::plan::{Channel, ChaosPlan, Effect, Fault, Jitter, Scope};
     use crate::messages::agent_to_agent::InEdge;
+    use crate::network::timeline::Phase;
     use nalgebra::Vector2;
 
     /// 3 robots: 1 -> 2, 2 -> 3, 3 -> 1, 1 -> 3.

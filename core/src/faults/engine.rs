@@ -9,9 +9,9 @@
 //! order, whatever the other faults decided.
 
 use super::plan::{Channel, ChaosPlan, Effect, Fault, Jitter};
-use crate::messages::state::LinkCounters;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
 /// What to do with one message.
@@ -163,10 +163,31 @@ fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// Per-link counters of the relay (also served in `chaos/state`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LinkCounters {
+    /// Sender j.
+    pub from: usize,
+    /// Receiver i.
+    pub to: usize,
+    /// a_ij now.
+    pub weight: f64,
+    /// Messages delivered (a duplicated message counts twice).
+    pub forwarded: u64,
+    /// Messages dropped on this link.
+    pub dropped: u64,
+    /// Messages delayed.
+    pub delayed: u64,
+    /// Messages duplicated.
+    pub duplicated: u64,
+    /// Messages reordered.
+    pub reordered: u64,
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::chaos::plan::{Fault, Scope};
+    use crate::faults::plan::{Fault, Scope};
 
     fn engine(seed: u64, effect: Effect) -> Engine {
         Engine::new(ChaosPlan {

@@ -107,7 +107,7 @@ impl PlantLinks {
     }
 
     /// Counters of the sensor links (from 0) and actuator links (to 0).
-    pub fn counters(&self) -> impl Iterator<Item = &crate::messages::state::LinkCounters> {
+    pub fn counters(&self) -> impl Iterator<Item = &super::engine::LinkCounters> {
         self.sensor.counters().chain(self.actuator.counters())
     }
 }
@@ -115,7 +115,7 @@ impl PlantLinks {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::chaos::plan::ChaosPlan;
+    use crate::faults::plan::ChaosPlan;
 
     /// A plan as a scenario's `[chaos]` section (where plant faults belong).
     fn scenario_plan(text: &str) -> ChaosPlan {

@@ -1,8 +1,10 @@
 //! The plant: every arm with its true θ_i, integrated under held torques (sampled data).
+//! [`crate::protocol::PlantTick`] wraps it with the sensor/actuator links and the held torques.
 
-use crate::integrate::{dopri5, rk4_step};
-use formation_core::dynamics::{Theta, forward_dynamics};
-use formation_core::scenario::{Integrator, Scenario};
+pub mod integrate;
+use crate::dynamics::{Theta, forward_dynamics};
+use crate::scenario::{Integrator, Scenario};
+pub use integrate::{AdaptiveStats, dopri5, rk4_step};
 use nalgebra::{Vector2, Vector4};
 
 /// One arm's measured state.

@@ -41,8 +41,8 @@ fn control_and_plant_loop_allocates_nothing() {
             marks.lock().unwrap().push(n);
         }
     };
-    let opts = simulator::RunOptions { settling_history: true, progress: Some(&progress), progress_every: 1000 };
-    let rec = simulator::run(&s, &opts);
+    let opts = formation_sim::RunOptions { settling_history: true, progress: Some(&progress), progress_every: 1000 };
+    let rec = formation_sim::run(&s, &opts);
     let m = marks.lock().unwrap().clone();
     assert_eq!(m.len(), 2);
     assert_eq!(m[1] - m[0], 0, "allocations in 17 000 ticks of the loop");

@@ -11,7 +11,7 @@
 //! - tracking, per tender phase, over the last 20 % of the phase (ERRATA 13): the formation
 //!   error of r̄, the velocity error max_i ‖q̇_i − b_i J̇‖ and the literal max_i ‖r_i − b_i J‖.
 
-use crate::plant::ArmState;
+use formation_core::plant::ArmState;
 use formation_core::scenario::{Scenario, SignalSample};
 use nalgebra::Vector2;
 use serde::Serialize;

@@ -1,0 +1,512 @@
+//! One robot's tick, written once: [`AgentStep`] (the law with its reference, the order of
+//! sharing and the refused-step hold) and [`AgentMachine`] (the agent's whole event-driven
+//! protocol around it: sensor samples, the relay's bundles, the tender schedule, the lockstep
+//! information pattern). The `agent` process and the in-process twin of the fleet drive an
+//! [`AgentMachine`]; the fast in-process run drives [`AgentStep`] with its neighbours' data
+//! straight from the graph. Time is an argument ([`Instant`] for the lockstep wait), never
+//! read inside, so the same code runs in a process, in a simulator loop and in tests.
+//!
+//! Per sensor sample of tick k (t_k = k·T_c), in this order:
+//! 1. tick 0 only: share (r̄, dr̄, s̄)(t_0) before waiting (tick 0 consumes tick-0 data);
+//! 2. lockstep: wait until the relay's bundle of consuming tick k is in (or the wait deadline
+//!    passed: counted in `late_neighbour_data`), then apply every bundle up to tick k;
+//!    realtime: bundles were applied on arrival;
+//! 3. take each in-neighbour's newest data unless it is older than the silence timeout;
+//! 4. run the law once: a step that leaves the finite numbers is refused and the previous
+//!    torque is sent again; emit τ_i for tick k;
+//! 5. ticks after 0: share (r̄, dr̄, s̄)(t_k), computed *before* the step advanced s̄, right
+//!    after the torque (off the plant's critical path).
+//!
+//! At the final tick (T) the machine reports b and ‖θ̂‖ with τ = 0 and does not adapt, so the
+//! recorded final state matches the in-process run.
+
+use crate::control::{AgentController, ControlOutput, Measurement, NeighbourData, NonFiniteStep, Reference};
+use crate::error::ConfigError;
+use crate::ids::{RobotId, SimClock};
+use crate::messages::agent_to_agent::{Bundle, SharedData};
+use crate::messages::agent_to_sim::TorqueCommand;
+use crate::messages::sim_to_agent::SensorSample;
+use crate::messages::state::{AgentState, Counters, Mode, NeighbourView};
+use crate::messages::tender::TenderState;
+use crate::network::Inbox;
+use crate::scenario::{Scenario, Tracking, validate_tracking};
+use nalgebra::Vector2;
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// Robot i's law, its reference and its torque: the part of a tick every runner shares.
+#[derive(Debug, Clone)]
+pub struct AgentStep {
+    id: RobotId,
+    n: usize,
+    clock: SimClock,
+    horizon: f64,
+    checked: bool,
+    ctl: AgentController,
+    tracking: Option<Tracking>,
+    tender_version: Option<u64>,
+    last_out: ControlOutput,
+    torque_seq: u64,
+}
+
+/// What [`AgentStep::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stepped {
+    /// The output in force: this step's, or the previous one's when the step was refused.
+    pub out: ControlOutput,
+    /// Why the step was refused (θ̂ and s̄ kept, previous torque held), if it was.
+    pub refused: Option<NonFiniteStep>,
+}
+
+/// What [`AgentStep::set_schedule`] did with a tender schedule.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Schedule {
+    /// Installed (newer than the one in use).
+    Installed(u64),
+    /// Not newer than the version in use: ignored.
+    Old,
+    /// Its tracking does not validate: ignored.
+    Invalid(ConfigError),
+}
+
+impl AgentStep {
+    /// Robot `id` of scenario `s` at t = 0, with no tracking until a schedule is installed.
+    /// `checked`: refuse non-finite steps (every runner with inputs from a network); the fast
+    /// in-process loop, whose inputs come from its own plant, passes false (the check costs
+    /// ~60 % there, BENCHMARKS.md).
+    pub fn new(s: &Scenario, id: RobotId, checked: bool) -> Self {
+        let r = &s.robots[id.index()];
+        Self {
+            id,
+            n: s.len(),
+            clock: SimClock::new(s.sim.control_period),
+            horizon: s.sim.horizon,
+            checked,
+            ctl: AgentController::new(r.h, r.gains, s.protocol, r.theta_hat0),
+            tracking: None,
+            tender_version: None,
+            last_out: ControlOutput::default(),
+            torque_seq: 0,
+        }
+    }
+
+    /// This robot.
+    pub fn id(&self) -> RobotId {
+        self.id
+    }
+
+    /// The controller (θ̂_i, s̄_i, gains).
+    pub fn controller(&self) -> &AgentController {
+        &self.ctl
+    }
+
+    /// The control clock.
+    pub fn clock(&self) -> SimClock {
+        self.clock
+    }
+
+    /// Installs a tracking directly (in-process runners: the scenario's own).
+    pub fn set_tracking(&mut self, tracking: Option<Tracking>) {
+        self.tracking = tracking;
+    }
+
+    /// Installs a tender schedule if it is newer than the one in use and its tracking validates
+    /// for this fleet and horizon.
+    pub fn set_schedule(&mut self, st: &TenderState) -> Schedule {
+        if self.tender_version.is_some_and(|v| st.version <= v) {
+            return Schedule::Old;
+        }
+        let tracking = match &st.tracking {
+            None => None,
+            Some(tf) => match validate_tracking(tf, self.n, self.horizon) {
+                Ok(t) => Some(t),
+                Err(e) => return Schedule::Invalid(e),
+            },
+        };
+        self.tracking = tracking;
+        self.tender_version = Some(st.version);
+        Schedule::Installed(st.version)
+    }
+
+    /// b_i(t), J(t), J̇(t), J̈(t) under the schedule in use (zeros without tracking).
+    pub fn reference(&self, t: f64) -> Reference {
+        match &self.tracking {
+            None => Reference::default(),
+            Some(tr) => {
+                let j = tr.signal.sample(t);
+                Reference { b: tr.tenders.b(self.id.index(), t), j: j.j, dj: j.dj, ddj: j.ddj }
+            }
+        }
+    }
+
+    /// What this robot shares at tick k: (r̄, dr̄, s̄)(t_k), with s̄ as it is now (call it before
+    /// [`Self::step`] advances s̄).
+    #[inline]
+    pub fn share(&self, k: u64, m: &Measurement, r: &Reference) -> SharedData {
+        SharedData { robot: self.id.get(), tick: k, seq: k, data: self.ctl.share(m, r) }
+    }
+
+    /// Runs the law once over one control period. `neighbours` yields (a_ij, data of j) for
+    /// every in-neighbour used. A refused step (checked runners only) changes nothing and
+    /// keeps the previous output in force.
+    #[inline]
+    pub fn step<'a>(
+        &mut self,
+        m: &Measurement,
+        r: &Reference,
+        neighbours: impl IntoIterator<Item = (f64, &'a NeighbourData)>,
+    ) -> Stepped {
+        let period = self.clock.period;
+        if !self.checked {
+            let out = self.ctl.step_unchecked(m, r, neighbours, period);
+            return Stepped { out, refused: None };
+        }
+        match self.ctl.step(m, r, neighbours, period) {
+            Ok(out) => {
+                self.last_out = out;
+                Stepped { out, refused: None }
+            }
+            Err(e) => Stepped { out: self.last_out, refused: Some(e) },
+        }
+    }
+
+    /// The torque message of tick k for the output in force.
+    pub fn torque(&mut self, k: u64, tau: Vector2<f64>, r: &Reference) -> TorqueCommand {
+        self.torque_seq += 1;
+        TorqueCommand {
+            robot: self.id.get(),
+            tick: k,
+            seq: self.torque_seq,
+            tau,
+            theta_hat_norm: self.ctl.theta_hat.norm(),
+            b: r.b,
+        }
+    }
+}
+
+/// One message an [`AgentMachine`] wants sent, or something it wants logged.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Output {
+    /// Publish on `{p}/agent/{i}/shared`.
+    Shared(SharedData),
+    /// Publish on `{p}/agent/{i}/torque`.
+    Torque(TorqueCommand),
+    /// Lockstep: the bundle of this tick was not in at the wait deadline; the tick ran with
+    /// the data held.
+    LateBundle {
+        /// The tick.
+        tick: u64,
+    },
+    /// The law's step was refused; the previous torque was sent again.
+    Refused {
+        /// The tick.
+        tick: u64,
+        /// Why.
+        why: NonFiniteStep,
+        /// Steps refused so far.
+        count: u64,
+    },
+}
+
+/// The last tick's values, for the state queryable.
+#[derive(Debug, Clone, Copy)]
+struct Last {
+    t: f64,
+    tick: u64,
+    m: Measurement,
+    out: ControlOutput,
+    b: f64,
+}
+
+/// Settings of an [`AgentMachine`].
+#[derive(Debug, Clone, Copy)]
+pub struct MachineConfig {
+    /// Lockstep or realtime.
+    pub mode: Mode,
+    /// Lockstep: how long a sensor sample waits for its tick's bundle.
+    pub wait: Duration,
+    /// Drop a neighbour whose newest data is older than this (sim s).
+    pub timeout_s: f64,
+}
+
+/// The agent's whole protocol as a state machine: events in ([`Self::on_sensor`],
+/// [`Self::on_bundle`], [`Self::on_schedule`]), messages out ([`Self::poll`]).
+#[derive(Debug, Clone)]
+pub struct AgentMachine {
+    step: AgentStep,
+    cfg: MachineConfig,
+    ticks: u64,
+    inbox: Inbox,
+    last_tick: Option<u64>,
+    /// Sensor samples not yet answered, with their arrival time (lockstep may wait) and
+    /// whether their shared data went out.
+    pending: VecDeque<(SensorSample, Instant, bool)>,
+    used: Vec<(f64, NeighbourData)>,
+    counters: Counters,
+    last: Last,
+}
+
+impl AgentMachine {
+    /// Robot `id` of `s` at t = 0 (refusing non-finite steps).
+    pub fn new(s: &Scenario, id: RobotId, cfg: MachineConfig) -> Self {
+        let n = s.len();
+        let r = &s.robots[id.index()];
+        Self {
+            step: AgentStep::new(s, id, true),
+            cfg,
+            ticks: s.sim.ticks as u64,
+            inbox: Inbox::new(n),
+            last_tick: None,
+            pending: VecDeque::new(),
+            used: Vec::with_capacity(n),
+            counters: Counters::default(),
+            last: Last {
+                t: 0.0,
+                tick: 0,
+                m: Measurement { q: r.q0, dq: r.dq0 },
+                out: ControlOutput::default(),
+                b: 0.0,
+            },
+        }
+    }
+
+    /// The law's part.
+    pub fn step(&self) -> &AgentStep {
+        &self.step
+    }
+
+    /// Installs the scenario's own tracking (in-process twin; the process gets it from the
+    /// tender-service).
+    pub fn set_tracking(&mut self, tracking: Option<Tracking>) {
+        self.step.set_tracking(tracking);
+    }
+
+    /// Counters kept by the machine (the process adds its decode failures).
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// A sensor sample arrived at `now`. Older than one held (or past the horizon): stale.
+    pub fn on_sensor(&mut self, m: SensorSample, now: Instant) {
+        let newest = self.pending.back().map(|(p, _, _)| p.tick).or(self.last_tick);
+        if newest.is_some_and(|k| m.tick <= k) || m.tick > self.ticks {
+            self.counters.stale += 1;
+            return;
+        }
+        self.pending.push_back((m, now, false));
+    }
+
+    /// A bundle of the relay arrived: lockstep stashes it until its tick, realtime applies it.
+    pub fn on_bundle(&mut self, b: Bundle) {
+        match self.cfg.mode {
+            Mode::Lockstep => {
+                if !self.inbox.stash(b) {
+                    self.counters.stale += 1;
+                }
+            }
+            Mode::Realtime => self.inbox.apply(&b),
+        }
+    }
+
+    /// A tender schedule arrived (an invalid one is counted as malformed).
+    pub fn on_schedule(&mut self, st: &TenderState) -> Schedule {
+        let r = self.step.set_schedule(st);
+        if matches!(r, Schedule::Invalid(_)) {
+            self.counters.dropped_malformed += 1;
+        }
+        r
+    }
+
+    /// Answers every pending sensor sample whose information pattern is satisfied (lockstep:
+    /// its tick's bundle held, or `cfg.wait` passed since it arrived; realtime: at once),
+    /// handing each message to `emit` in the order it must be sent.
+    pub fn poll(&mut self, now: Instant, emit: &mut impl FnMut(Output)) {
+        let lockstep = self.cfg.mode == Mode::Lockstep;
+        while let Some(&(m, arrived, shared_sent)) = self.pending.front() {
+            let k = m.tick;
+            let t = self.step.clock.time(k);
+            let meas = Measurement { q: m.q, dq: m.dq };
+            if !shared_sent && k == 0 {
+                emit(Output::Shared(self.step.share(k, &meas, &self.step.reference(t))));
+                if let Some(front) = self.pending.front_mut() {
+                    front.2 = true;
+                }
+            }
+            if lockstep && k < self.ticks && !self.inbox.has(k) {
+                if now < arrived + self.cfg.wait {
+                    return;
+                }
+                self.counters.late_neighbour_data += 1;
+                emit(Output::LateBundle { tick: k });
+            }
+            self.pending.pop_front();
+            self.last_tick = Some(k);
+            let r = self.step.reference(t);
+            // s̄ of tick k is the integral up to t_k: share it before the step advances it.
+            let own = self.step.share(k, &meas, &r);
+            if lockstep {
+                self.inbox.apply_through(k);
+            }
+            if k == self.ticks {
+                emit(Output::Torque(self.step.torque(k, Vector2::zeros(), &r)));
+            } else {
+                self.tick(k, t, &meas, &r, emit);
+            }
+            if !shared_sent && k != 0 {
+                emit(Output::Shared(own));
+            }
+        }
+    }
+
+    fn tick(&mut self, k: u64, t: f64, meas: &Measurement, r: &Reference, emit: &mut impl FnMut(Output)) {
+        let missing = self.inbox.select(t, self.step.clock.period, self.cfg.timeout_s, &mut self.used);
+        if missing > 0 {
+            self.counters.silent_neighbours += 1;
+        }
+        let st = self.step.step(meas, r, self.used.iter().map(|(w, d)| (*w, d)));
+        if let Some(why) = st.refused {
+            self.counters.refused_steps += 1;
+            emit(Output::Refused { tick: k, why, count: self.counters.refused_steps });
+        }
+        emit(Output::Torque(self.step.torque(k, st.out.tau, r)));
+        self.last = Last { t, tick: k, m: *meas, out: st.out, b: r.b };
+    }
+
+    /// The agent's state as `{p}/agent/{i}/state` serves it (built on demand, off the tick).
+    pub fn state(&self) -> AgentState {
+        let l = &self.last;
+        let ctl = self.step.controller();
+        let tot = self.inbox.totals();
+        let mut counters = self.counters.clone();
+        counters.received = tot.received;
+        counters.duplicates = tot.duplicates;
+        counters.stale += tot.stale;
+        let neighbors = self
+            .inbox
+            .edges()
+            .iter()
+            .map(|e| {
+                let h = self.inbox.newest(e.from);
+                let age = h.map(|h| l.t - self.step.clock.time(h.tick));
+                let c = self.inbox.sender(e.from);
+                NeighbourView {
+                    id: e.from,
+                    weight: e.weight,
+                    last_tick: h.map(|h| h.tick),
+                    age_s: age,
+                    used: age.is_some_and(|a| a <= self.cfg.timeout_s + 1e-12),
+                    received: c.received,
+                    duplicates: c.duplicates,
+                    stale: c.stale,
+                }
+            })
+            .collect();
+        AgentState {
+            id: self.step.id.get(),
+            t: l.t,
+            tick: l.tick,
+            mode: self.cfg.mode,
+            q: l.m.q.into(),
+            dq: l.m.dq.into(),
+            s: ctl.s_bar.into(),
+            epsilon: l.out.epsilon.into(),
+            xi: l.out.xi.into(),
+            theta_hat: ctl.theta_hat.as_slice().try_into().expect("θ̂ has 5 entries"),
+            tau: l.out.tau.into(),
+            b: l.b,
+            topology_version: self.inbox.topology_version(),
+            neighbors,
+            counters,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::messages::agent_to_agent::{InEdge, Item};
+
+    fn scenario() -> Scenario {
+        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper/h1-g1-ft.toml"))
+            .expect("paper scenario");
+        Scenario::from_toml(&text).expect("valid")
+    }
+
+    fn machine(s: &Scenario, mode: Mode) -> AgentMachine {
+        AgentMachine::new(
+            s,
+            RobotId::from_index(0),
+            MachineConfig { mode, wait: Duration::from_secs(2), timeout_s: 0.5 },
+        )
+    }
+
+    fn sample(k: u64) -> SensorSample {
+        SensorSample { robot: 1, tick: k, seq: k, t: 0.0, q: Vector2::new(0.3, -0.2), dq: Vector2::zeros() }
+    }
+
+    fn collect(m: &mut AgentMachine, now: Instant) -> Vec<Output> {
+        let mut v = Vec::new();
+        m.poll(now, &mut |o| v.push(o));
+        v
+    }
+
+    #[test]
+    fn lockstep_tick_zero_shares_first_then_waits_for_its_bundle() {
+        let s = scenario();
+        let mut m = machine(&s, Mode::Lockstep);
+        let now = Instant::now();
+        m.on_sensor(sample(0), now);
+        let out = collect(&mut m, now);
+        assert!(matches!(out.as_slice(), [Output::Shared(d)] if d.tick == 0), "{out:?}");
+        assert!(collect(&mut m, now).is_empty(), "waits for the bundle, shares once");
+        let edges = vec![InEdge { from: 2, weight: 1.0 }];
+        let item = Item { from: 2, tick: 0, seq: 0, data: NeighbourData::default() };
+        m.on_bundle(Bundle { to: 1, tick: 0, seq: 1, topology_version: 1, edges, items: vec![item] });
+        let out = collect(&mut m, now);
+        assert!(matches!(out.as_slice(), [Output::Torque(c)] if c.tick == 0), "{out:?}");
+        // Tick 1 without its bundle: released at the deadline, counted, then shared after.
+        m.on_sensor(sample(1), now);
+        assert!(collect(&mut m, now).is_empty());
+        let out = collect(&mut m, now + Duration::from_secs(3));
+        assert!(
+            matches!(out.as_slice(), [Output::LateBundle { tick: 1 }, Output::Torque(_), Output::Shared(d)] if d.tick == 1),
+            "{out:?}"
+        );
+        assert_eq!(m.counters().late_neighbour_data, 1);
+        // Older or repeated samples are stale.
+        m.on_sensor(sample(1), now);
+        assert_eq!(m.counters().stale, 1);
+    }
+
+    #[test]
+    fn a_refused_step_resends_the_previous_torque() {
+        let s = scenario();
+        let mut m = machine(&s, Mode::Realtime);
+        let now = Instant::now();
+        m.on_sensor(sample(0), now);
+        let first = collect(&mut m, now);
+        let Some(Output::Torque(t0)) = first.iter().find(|o| matches!(o, Output::Torque(_))).cloned() else {
+            panic!("{first:?}")
+        };
+        let mut bad = sample(1);
+        bad.dq = Vector2::new(1e308, 0.0);
+        m.on_sensor(bad, now);
+        let out = collect(&mut m, now);
+        assert!(matches!(out[0], Output::Refused { tick: 1, count: 1, .. }), "{out:?}");
+        let Output::Torque(t1) = &out[1] else { panic!("{out:?}") };
+        assert_eq!(t1.tau, t0.tau, "the previous torque is held");
+        assert_eq!(m.state().counters.refused_steps, 1);
+    }
+
+    #[test]
+    fn the_final_tick_reports_without_adapting() {
+        let s = scenario();
+        let mut m = machine(&s, Mode::Realtime);
+        let theta = m.step().controller().theta_hat;
+        let k = s.sim.ticks as u64;
+        m.on_sensor(sample(k), Instant::now());
+        let out = collect(&mut m, Instant::now());
+        assert!(matches!(&out[0], Output::Torque(c) if c.tick == k && c.tau == Vector2::zeros()), "{out:?}");
+        assert_eq!(m.step().controller().theta_hat, theta);
+    }
+}

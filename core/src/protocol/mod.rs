@@ -1,0 +1,21 @@
+//! The fleet's protocol as state machines with no I/O and no clock of their own (the style of
+//! quinn-proto: events and the time in, messages out). Every runner drives these types and
+//! only moves bytes and keeps time, so "the fleet equals the in-process run" holds by
+//! construction (and is still tested):
+//!
+//! | runner | drives |
+//! |---|---|
+//! | `agent` process | one [`AgentMachine`] (Zenoh callbacks feed it, its outputs are published) |
+//! | `simulator` process | one [`PlantTick`] (sensor samples published, torques offered) |
+//! | in-process twin (`fleet sim` with chaos) | one [`PlantTick`], n [`AgentMachine`]s and the relay |
+//! | in-process run (`fleet sim`) | one [`PlantTick`], n [`AgentStep`]s fed from the graph |
+//!
+//! One tick's data path: sensor ([`PlantTick::sense`]) -> agent step ([`AgentMachine::poll`]:
+//! torque, shared data) -> torque ([`PlantTick::offer`] / [`PlantTick::command`]) -> plant tick
+//! ([`PlantTick::actuate`], [`PlantTick::advance`]).
+
+pub mod agent;
+pub mod plant;
+
+pub use agent::{AgentMachine, AgentStep, MachineConfig, Output, Schedule, Stepped};
+pub use plant::{Offered, PlantTick};

@@ -1,0 +1,177 @@
+//! The in-process fleet: one [`PlantTick`] and one controller per robot in one loop,
+//! sampled-data as on a real robot. Both runs here are drivers of the protocol types of
+//! [`formation_core::protocol`] — the same code the `agent` and `simulator` processes run —
+//! and add only the loop.
+//!
+//! [`run`] (no faults), at tick k (t_k = k·T_c):
+//! 1. every robot senses its own (q, q̇)(t_k) and reads b_i(t_k), J(t_k), J̇, J̈;
+//! 2. every robot computes the data it shares, (r̄, dr̄, s̄)(t_k);
+//! 3. every [`AgentStep`] runs once with its in-neighbours' data of tick k (`same-tick`) or of
+//!    tick k-1 (`previous-tick`, the lockstep fleet's pattern; tick 0 uses tick 0), read from
+//!    the graph in force;
+//! 4. the plant holds each torque (after its torque limit) over [t_k, t_{k+1}) and integrates
+//!    every arm with its true θ_i (RK4 sub-steps or Dormand-Prince).
+//!
+//! That loop allocates nothing: every buffer is sized before the first tick.
+//!
+//! [`run_relayed`] is the in-process twin of a lockstep fleet: [`AgentMachine`]s, the chaos
+//! proxy's [`LockstepRelay`] and the plant links, wired as the processes are.
+
+use crate::record::{Recorder, Recording};
+use formation_core::control::{Measurement, NeighbourData, Reference};
+use formation_core::faults::Engine;
+use formation_core::ids::{RobotId, SimClock};
+use formation_core::messages::state::Mode;
+use formation_core::network::{LockstepRelay, Timeline};
+use formation_core::protocol::{AgentMachine, AgentStep, MachineConfig, Output, PlantTick};
+use formation_core::scenario::{NeighbourPattern, Scenario, SignalSample};
+use std::time::{Duration, Instant};
+
+/// Options of an in-process run.
+pub struct RunOptions<'a> {
+    /// Keep q at every tick for the settling times (off for huge benchmark fleets).
+    pub settling_history: bool,
+    /// Called every `progress_every` ticks with (tick, total ticks).
+    pub progress: Option<&'a dyn Fn(usize, usize)>,
+    /// Ticks between progress calls.
+    pub progress_every: usize,
+}
+
+impl Default for RunOptions<'_> {
+    fn default() -> Self {
+        Self { settling_history: true, progress: None, progress_every: 1000 }
+    }
+}
+
+/// Runs a scenario to its horizon. With faults in `[chaos]` the run goes through the same
+/// relay logic as the fleet ([`run_relayed`]).
+pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
+    if !s.chaos.is_transparent() {
+        return run_relayed(s, opts);
+    }
+    let start = Instant::now();
+    let n = s.len();
+    let clock = SimClock::new(s.sim.control_period);
+    let mut plant = PlantTick::new(s);
+    let mut steps: Vec<AgentStep> = RobotId::all(n).map(|id| AgentStep::new(s, id, false)).collect();
+    let mut rec = Recorder::new(s, opts.settling_history);
+    let mut b = vec![0.0; n];
+    let mut shared = vec![NeighbourData::default(); n];
+    let mut previous = vec![NeighbourData::default(); n];
+    let mut meas = vec![Measurement::default(); n];
+    for k in 0..s.sim.ticks {
+        let t = clock.time(k as u64);
+        // One J(t) for the fleet (every robot's schedule is the scenario's).
+        let j = s.reference_at(t, &mut b);
+        for (i, m) in plant.sense(k as u64).iter().enumerate() {
+            meas[i] = Measurement { q: m.q, dq: m.dq };
+            shared[i] = steps[i].share(k as u64, &meas[i], &reference(b[i], &j)).data;
+        }
+        if k == 0 {
+            previous.copy_from_slice(&shared);
+        }
+        let view = match s.sim.neighbour_pattern {
+            NeighbourPattern::SameTick => &shared,
+            NeighbourPattern::PreviousTick => &previous,
+        };
+        // Weights of the graph in force at the consuming tick t_k (ERRATA 2: j -> i).
+        let graph = &s.topology_at(t).graph;
+        for (i, step) in steps.iter_mut().enumerate() {
+            let nbrs = graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
+            let st = step.step(&meas[i], &reference(b[i], &j), nbrs);
+            plant.command(i, st.out.tau);
+        }
+        plant.actuate(k as u64);
+        rec.observe(k, plant.arms(), Some(plant.applied()), |i| steps[i].controller().theta_hat.norm(), &b, &j);
+        plant.advance();
+        previous.copy_from_slice(&shared);
+        progress(opts, k, s.sim.ticks);
+    }
+    let t_end = clock.time(s.sim.ticks as u64);
+    let j = s.reference_at(t_end, &mut b);
+    rec.observe(s.sim.ticks, plant.arms(), None, |i| steps[i].controller().theta_hat.norm(), &b, &j);
+    rec.finish(plant.steps(), start.elapsed().as_secs_f64())
+}
+
+fn progress(opts: &RunOptions<'_>, k: usize, ticks: usize) {
+    if let Some(p) = opts.progress
+        && k.is_multiple_of(opts.progress_every)
+    {
+        p(k, ticks);
+    }
+}
+
+#[inline]
+fn reference(b: f64, j: &SignalSample) -> Reference {
+    Reference { b, j: j.j, dj: j.dj, ddj: j.ddj }
+}
+
+/// The in-process twin of a lockstep fleet under chaos: the processes' state machines wired
+/// in one loop. Each robot is an [`AgentMachine`] (the `agent` process's protocol: inbox,
+/// duplicate/reorder/silence rules, refused steps); its shared data goes through
+/// [`LockstepRelay`] (the `chaos` process's routing, fault engine and seed); the plant is a
+/// [`PlantTick`] fed with the machines' torque messages, as in the `simulator` process. So a
+/// lockstep fleet run equals this run bit for bit. The information pattern is previous-tick
+/// whatever `simulation.neighbour_data` says. Allocates per tick (the messages).
+pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
+    let start = Instant::now();
+    let n = s.len();
+    let clock = SimClock::new(s.sim.control_period);
+    let ticks = s.sim.ticks as u64;
+    let mut plant = PlantTick::new(s);
+    let mut rec = Recorder::new(s, opts.settling_history);
+    let mut relay = LockstepRelay::new(n, clock.period, ticks, Timeline::new(s), Engine::new(s.chaos.clone()));
+    // The wall clock never matters here: every bundle is in before its tick is polled, so
+    // one instant serves as "now" for the whole run and no wait can expire.
+    let now = Instant::now();
+    let cfg =
+        MachineConfig { mode: Mode::Lockstep, wait: Duration::from_secs(3600), timeout_s: s.sim.neighbour_timeout };
+    let mut agents: Vec<AgentMachine> = RobotId::all(n)
+        .map(|id| {
+            let mut m = AgentMachine::new(s, id, cfg);
+            m.set_tracking(s.tracking.clone());
+            m
+        })
+        .collect();
+    let mut bundles = Vec::new();
+    let mut b = vec![0.0; n];
+    for k in 0..=ticks {
+        let samples = plant.sense(k);
+        for (a, m) in agents.iter_mut().zip(samples) {
+            a.on_sensor(*m, now);
+        }
+        // Poll every agent; at tick 0 each shares first and waits for the bundle of tick 0,
+        // so the relay routes and every agent is polled once more.
+        for round in 0..2 {
+            for a in agents.iter_mut() {
+                a.poll(now, &mut |o| match o {
+                    Output::Shared(d) => {
+                        relay.offer(d);
+                    }
+                    Output::Torque(c) => {
+                        plant.offer(&c, k + 1);
+                    }
+                    Output::LateBundle { .. } | Output::Refused { .. } => {}
+                });
+            }
+            relay.drain(&mut bundles);
+            for bd in bundles.drain(..) {
+                let to = bd.to;
+                agents[to - 1].on_bundle(bd);
+            }
+            if k != 0 || round == 1 {
+                break;
+            }
+        }
+        let j = s.reference_at(clock.time(k), &mut b);
+        if k == ticks {
+            rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+            break;
+        }
+        plant.actuate(k);
+        rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
+        plant.advance();
+        progress(opts, k as usize, s.sim.ticks);
+    }
+    rec.finish(plant.steps(), start.elapsed().as_secs_f64())
+}
