@@ -19,8 +19,13 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// Default of `--neighbour-wait-ms`.
+pub const NEIGHBOUR_WAIT_MS: f64 = 2000.0;
+/// Default of `--wait-s`.
+pub const WAIT_S: f64 = 60.0;
+
 /// Flags of the `agent` process.
-#[derive(Debug, clap::Parser)]
+#[derive(Debug, Clone, PartialEq, clap::Parser)]
 #[command(
     name = "agent",
     version,
@@ -41,15 +46,44 @@ pub struct Args {
     #[command(flatten)]
     pub timing: ModeArgs,
     /// Lockstep: how long to wait for the in-neighbours' data of tick k-1 (ms).
-    #[arg(long, default_value_t = 2000.0, value_parser = formation_bus::positive)]
+    #[arg(long, default_value_t = NEIGHBOUR_WAIT_MS, value_parser = formation_bus::positive)]
     pub neighbour_wait_ms: f64,
     /// Stop using a neighbour whose newest data is older than this (sim seconds); default:
     /// the scenario's `simulation.neighbour_timeout_s` (0.5 s unless set).
     #[arg(long, value_parser = formation_bus::positive)]
     pub neighbour_timeout_s: Option<f64>,
     /// How long to wait for the relay and the tender-service at start-up (s).
-    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
+    #[arg(long, default_value_t = WAIT_S, value_parser = formation_bus::positive)]
     pub wait_s: f64,
+}
+
+impl Args {
+    /// Robot `id` of `scenario` on `bus` in `mode`, every other flag at its default.
+    pub fn new(bus: BusArgs, scenario: PathBuf, id: usize, mode: formation_bus::Mode) -> Self {
+        Self {
+            bus,
+            id,
+            scenario,
+            timing: ModeArgs { mode },
+            neighbour_wait_ms: NEIGHBOUR_WAIT_MS,
+            neighbour_timeout_s: None,
+            wait_s: WAIT_S,
+        }
+    }
+}
+
+impl formation_bus::ToArgs for Args {
+    fn to_args(&self) -> Vec<String> {
+        use formation_bus::{push_flag, push_opt};
+        let mut a = self.bus.to_args();
+        push_flag(&mut a, "id", self.id);
+        push_flag(&mut a, "scenario", self.scenario.display());
+        a.extend(self.timing.to_args());
+        push_flag(&mut a, "neighbour-wait-ms", self.neighbour_wait_ms);
+        push_opt(&mut a, "neighbour-timeout-s", self.neighbour_timeout_s);
+        push_flag(&mut a, "wait-s", self.wait_s);
+        a
+    }
 }
 
 enum Event {
@@ -220,4 +254,26 @@ where
             }
         })
         .await?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use formation_bus::ToArgs;
+
+    #[test]
+    fn flags_round_trip_through_to_args() {
+        let mut a =
+            Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), 3, formation_bus::Mode::Realtime);
+        a.neighbour_timeout_s = Some(0.25);
+        let argv = std::iter::once("agent".to_string()).chain(a.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        let d = Args::try_parse_from(["agent", "--id", "3", "--scenario", "s.toml"]).unwrap();
+        assert_eq!(
+            Args::new(BusArgs::default(), "s.toml".into(), 3, formation_bus::Mode::Lockstep),
+            d,
+            "defaults agree"
+        );
+    }
 }

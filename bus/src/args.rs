@@ -27,7 +27,7 @@ impl SessionMode {
 }
 
 /// Zenoh connection flags.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, PartialEq, Args)]
 pub struct BusArgs {
     /// Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
     #[arg(long = "connect", value_name = "ENDPOINT")]
@@ -85,7 +85,7 @@ impl BusArgs {
 }
 
 /// The timing-mode flag every fleet process takes (it must be the same across the fleet).
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, PartialEq, Args)]
 pub struct ModeArgs {
     /// Timing mode: lockstep (the simulator waits for every torque) or realtime (paced by the
     /// wall clock); see README "Timing model".
@@ -97,6 +97,40 @@ impl ModeArgs {
     /// The mode.
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+
+    /// The flag as command-line arguments.
+    pub fn to_args(&self) -> Vec<String> {
+        vec!["--mode".into(), self.mode.as_str().into()]
+    }
+}
+
+/// A process's parsed flags written back as command-line arguments, so the launcher starts
+/// each child from its typed `Args` and never assembles flag strings by hand. The flag names
+/// live beside the fields they belong to; each crate's round-trip test
+/// (`Args::try_parse_from(args.to_args()) == args`) keeps the two in step.
+pub trait ToArgs {
+    /// The arguments, without the program name.
+    fn to_args(&self) -> Vec<String>;
+}
+
+/// Appends `--name value`.
+pub fn push_flag(out: &mut Vec<String>, name: &str, value: impl ToString) {
+    out.push(format!("--{name}"));
+    out.push(value.to_string());
+}
+
+/// Appends `--name value` when there is a value.
+pub fn push_opt(out: &mut Vec<String>, name: &str, value: Option<impl ToString>) {
+    if let Some(v) = value {
+        push_flag(out, name, v);
+    }
+}
+
+/// Appends `--name` when `on`.
+pub fn push_switch(out: &mut Vec<String>, name: &str, on: bool) {
+    if on {
+        out.push(format!("--{name}"));
     }
 }
 

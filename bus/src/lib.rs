@@ -17,9 +17,11 @@ mod process;
 pub mod runtime;
 mod shutdown;
 
-pub use args::{BusArgs, Mode, ModeArgs, ScenarioLoadError, SessionMode, load_scenario, non_negative, positive};
+pub use args::{
+    BusArgs, Mode, ModeArgs, ScenarioLoadError, SessionMode, ToArgs, load_scenario, non_negative, positive, push_flag,
+    push_opt, push_switch,
+};
 pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, Token, WatchedSub};
 pub use process::{Tasks, Throttle, serve, serve_json};
 pub use shutdown::{cancel_on_signals, init_tracing};
 pub use tokio_util::sync::CancellationToken;
-pub use tokio_util::task::TaskTracker;

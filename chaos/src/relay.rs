@@ -34,7 +34,7 @@ use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
 /// Flags of the `chaos` process (the relay / chaos proxy).
-#[derive(Debug, clap::Parser)]
+#[derive(Debug, Clone, PartialEq, clap::Parser)]
 #[command(
     name = "chaos",
     version,
@@ -59,6 +59,25 @@ pub struct Args {
     /// data waits (a robot whose message was lost on the way in).
     #[arg(long, default_value_t = 2000)]
     pub tick_deadline_ms: u64,
+}
+
+impl Args {
+    /// The proxy for `scenario` on `bus` in `mode`, every other flag at its default.
+    pub fn new(bus: BusArgs, scenario: PathBuf, mode: Mode) -> Self {
+        Self { bus, scenario, timing: ModeArgs { mode }, seed: None, tick_deadline_ms: 2000 }
+    }
+}
+
+impl formation_bus::ToArgs for Args {
+    fn to_args(&self) -> Vec<String> {
+        use formation_bus::{push_flag, push_opt};
+        let mut a = self.bus.to_args();
+        push_flag(&mut a, "scenario", self.scenario.display());
+        a.extend(self.timing.to_args());
+        push_opt(&mut a, "seed", self.seed);
+        push_flag(&mut a, "tick-deadline-ms", self.tick_deadline_ms);
+        a
+    }
 }
 
 /// Checks a shared-data sample: it decodes and its robot is the robot of its key.
@@ -486,4 +505,21 @@ fn plan_json(plan: &ChaosPlan) -> serde_json::Value {
 
 fn lock(core: &Mutex<Core>) -> std::sync::MutexGuard<'_, Core> {
     core.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+#[cfg(test)]
+mod args_tests {
+    use super::*;
+    use clap::Parser;
+    use formation_bus::ToArgs;
+
+    #[test]
+    fn flags_round_trip_through_to_args() {
+        let mut a = Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), Mode::Realtime);
+        a.seed = Some(99);
+        let argv = std::iter::once("chaos".to_string()).chain(a.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        let d = Args::try_parse_from(["chaos", "--scenario", "s.toml"]).unwrap();
+        assert_eq!(Args::new(BusArgs::default(), "s.toml".into(), Mode::Lockstep), d, "defaults agree");
+    }
 }

@@ -201,23 +201,22 @@ async fn probe_with(
         Some(addr) => crate::up::wait_port(addr, Duration::from_secs(15), sup),
         None => Ok(()),
     };
-    let mut args = if a.proxy_hosts_router {
+    let bus = if a.proxy_hosts_router {
         BusArgs {
             listen: vec![endpoint.into()],
             session_mode: Some(SessionMode::Router),
             prefix: prefix.clone(),
             ..Default::default()
         }
-        .to_args()
     } else {
         // The proxy is a client: the router must accept connections before it starts (a
         // client session fails when nothing listens).
-        sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.into()])?;
+        sup.spawn("router", &fleet, &crate::cli::RouterArgs::on(endpoint).to_args())?;
         wait_router(sup)?;
-        BusArgs::client(endpoint, &prefix).to_args()
+        BusArgs::client(endpoint, &prefix)
     };
-    args.extend(["--scenario".into(), scenario.display().to_string(), "--mode".into(), "realtime".into()]);
-    sup.spawn("chaos", chaos_bin, &args)?;
+    let proxy = chaos::relay::Args::new(bus, scenario.to_path_buf(), formation_bus::Mode::Realtime);
+    sup.spawn("chaos", chaos_bin, &formation_bus::ToArgs::to_args(&proxy))?;
     wait_router(sup)?;
     let bus_args = BusArgs::client(endpoint, &prefix);
     let tx = Bus::open(&bus_args, SessionMode::Client).await?;

@@ -162,7 +162,7 @@ pub struct UpArgs {
 }
 
 /// `fleet router`.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, PartialEq, Args)]
 pub struct RouterArgs {
     /// Endpoint to listen on.
     #[arg(long, default_value = "tcp/127.0.0.1:7447")]
@@ -170,6 +170,23 @@ pub struct RouterArgs {
     /// A Zenoh configuration file (JSON5) instead of the defaults.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+}
+
+impl RouterArgs {
+    /// A router listening on `endpoint`.
+    pub fn on(endpoint: &str) -> Self {
+        Self { listen: vec![endpoint.into()], zenoh_config: None }
+    }
+
+    /// `router` and its flags, for starting `fleet router` as a child.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = vec!["router".to_string()];
+        for l in &self.listen {
+            formation_bus::push_flag(&mut a, "listen", l);
+        }
+        formation_bus::push_opt(&mut a, "zenoh-config", self.zenoh_config.as_ref().map(|p| p.display()));
+        a
+    }
 }
 
 /// `fleet get`.

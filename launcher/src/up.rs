@@ -10,7 +10,7 @@
 use crate::children::{Supervisor, describe};
 use crate::cli::UpArgs;
 use anyhow::{Context, Result, anyhow, bail};
-use formation_bus::{Bus, BusArgs, SessionMode};
+use formation_bus::{Bus, BusArgs, SessionMode, ToArgs};
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::keys;
 use formation_core::messages::state::SimProgress;
@@ -104,24 +104,19 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         (None, Some(l)) => l.clone(),
         (None, None) => format!("tcp/127.0.0.1:{}", free_port()?),
     };
-    let mut common = BusArgs::client(&endpoint, &a.prefix).to_args();
-    common.extend(["--scenario".into(), resolved.display().to_string()]);
-    let with = |extra: &[String]| -> Vec<String> { common.iter().cloned().chain(extra.iter().cloned()).collect() };
-    let mode = vec!["--mode".to_string(), a.mode.as_str().to_string()];
+    // Every child is started from its own typed flags (`ToArgs`), never from strings.
+    let bus = BusArgs::client(&endpoint, &a.prefix);
     if a.proxy_hosts_router {
         // The chaos proxy is the router: it listens, everybody else connects to it.
-        let mut args = BusArgs {
+        let listen = BusArgs {
             listen: vec![endpoint.clone()],
             session_mode: Some(formation_bus::SessionMode::Router),
             prefix: a.prefix.clone(),
             ..Default::default()
-        }
-        .to_args();
-        args.extend(["--scenario".into(), resolved.display().to_string()]);
-        args.extend(mode.iter().cloned());
-        sup.spawn("chaos", &programs["chaos"], &args)?;
+        };
+        sup.spawn("chaos", &programs["chaos"], &chaos::relay::Args::new(listen, resolved.clone(), a.mode).to_args())?;
     } else if a.connect.is_none() {
-        sup.spawn("router", &fleet, &["router".into(), "--listen".into(), endpoint.clone()])?;
+        sup.spawn("router", &fleet, &crate::cli::RouterArgs::on(&endpoint).to_args())?;
     }
     if a.connect.is_none()
         && let Some(addr) = tcp_addr(&endpoint)
@@ -130,30 +125,23 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
     if !a.proxy_hosts_router {
-        sup.spawn("chaos", &programs["chaos"], &with(&mode))?;
+        let proxy = chaos::relay::Args::new(bus.clone(), resolved.clone(), a.mode);
+        sup.spawn("chaos", &programs["chaos"], &proxy.to_args())?;
     }
     let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
-    sup.spawn_env("tender", &programs["tender-service"], &with(&[]), zrt)?;
-    for i in 1..=s.len() {
-        let mut extra = mode.clone();
-        extra.extend(["--id".into(), i.to_string()]);
-        sup.spawn_env(&format!("agent-{i}"), &programs["agent"], &with(&extra), zrt)?;
+    let tender = tender_service::node::Args::new(bus.clone(), resolved.clone());
+    sup.spawn_env("tender", &programs["tender-service"], &tender.to_args(), zrt)?;
+    for id in formation_core::RobotId::all(s.len()) {
+        let agent = agent::node::Args::new(bus.clone(), resolved.clone(), id.get(), a.mode);
+        sup.spawn_env(&format!("agent-{id}"), &programs["agent"], &agent.to_args(), zrt)?;
     }
-    let mut sim_extra = mode.clone();
-    sim_extra.extend([
-        "--rate".into(),
-        a.rate.to_string(),
-        "--out".into(),
-        a.out.display().to_string(),
-        "--lockstep-deadline-ms".into(),
-        a.lockstep_deadline_ms.to_string(),
-        "--wait-fleet-s".into(),
-        a.startup_timeout_s.to_string(),
-    ]);
-    if a.no_figures {
-        sim_extra.push("--no-figures".into());
-    }
-    sup.spawn_env("simulator", &programs["simulator"], &with(&sim_extra), zrt)?;
+    let mut plant = simulator::Args::new(bus, resolved.clone(), a.mode);
+    plant.rate = a.rate;
+    plant.out = Some(a.out.clone());
+    plant.lockstep_deadline_ms = a.lockstep_deadline_ms;
+    plant.wait_fleet_s = a.startup_timeout_s;
+    plant.no_figures = a.no_figures;
+    sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
 
     let result = supervise(&a, &s, &endpoint, &mut sup, &bar).await;
     bar.finish_and_clear();

@@ -33,7 +33,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Flags of the `simulator` process.
-#[derive(Debug, clap::Parser)]
+#[derive(Debug, Clone, PartialEq, clap::Parser)]
 #[command(
     name = "simulator",
     version,
@@ -69,6 +69,39 @@ pub struct Args {
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
+}
+
+impl Args {
+    /// The plant of `scenario` on `bus` in `mode`, every other flag at its default.
+    pub fn new(bus: BusArgs, scenario: PathBuf, mode: Mode) -> Self {
+        Self {
+            bus,
+            scenario,
+            timing: ModeArgs { mode },
+            rate: 1.0,
+            lockstep_deadline_ms: 2000.0,
+            deadline_fraction: 0.5,
+            wait_fleet_s: 60.0,
+            out: None,
+            no_figures: false,
+        }
+    }
+}
+
+impl formation_bus::ToArgs for Args {
+    fn to_args(&self) -> Vec<String> {
+        use formation_bus::{push_flag, push_opt, push_switch};
+        let mut a = self.bus.to_args();
+        push_flag(&mut a, "scenario", self.scenario.display());
+        a.extend(self.timing.to_args());
+        push_flag(&mut a, "rate", self.rate);
+        push_flag(&mut a, "lockstep-deadline-ms", self.lockstep_deadline_ms);
+        push_flag(&mut a, "deadline-fraction", self.deadline_fraction);
+        push_flag(&mut a, "wait-fleet-s", self.wait_fleet_s);
+        push_opt(&mut a, "out", self.out.as_ref().map(|o| o.display()));
+        push_switch(&mut a, "no-figures", self.no_figures);
+        a
+    }
 }
 
 /// Checks a torque sample: it decodes and the robot in it is the robot of its key.
@@ -472,4 +505,21 @@ fn run_loop(
         publish,
         plant_links: plant.link_counters(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use formation_bus::ToArgs;
+
+    #[test]
+    fn flags_round_trip_through_to_args() {
+        let mut a = Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), Mode::Realtime);
+        (a.rate, a.out, a.no_figures) = (2.5, Some("out/x".into()), true);
+        let argv = std::iter::once("simulator".to_string()).chain(a.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        let d = Args::try_parse_from(["simulator", "--scenario", "s.toml"]).unwrap();
+        assert_eq!(Args::new(BusArgs::default(), "s.toml".into(), Mode::Lockstep), d, "defaults agree");
+    }
 }

@@ -13,7 +13,7 @@ use formation_core::messages::tender::{AwardReply, AwardRequest};
 use std::path::PathBuf;
 
 /// Flags of the `tender-service` process.
-#[derive(Debug, clap::Parser)]
+#[derive(Debug, Clone, PartialEq, clap::Parser)]
 #[command(
     name = "tender-service",
     version,
@@ -24,7 +24,7 @@ pub struct Args {
     /// Zenoh connection.
     #[command(flatten)]
     pub bus: BusArgs,
-    /// Scenario file (the service uses [tracking], the robot count and the horizon).
+    /// Scenario file (the service uses `[tracking]`, the robot count and the horizon).
     #[arg(long)]
     pub scenario: PathBuf,
     /// An award must start at least this long after the current sim time (s).
@@ -36,6 +36,22 @@ enum Input {
     Time(f64),
     Award(formation_bus::QueryRequest),
     State(formation_bus::QueryRequest),
+}
+
+impl Args {
+    /// The service for `scenario` on `bus`, every other flag at its default.
+    pub fn new(bus: BusArgs, scenario: PathBuf) -> Self {
+        Self { bus, scenario, min_lead_s: 0.05 }
+    }
+}
+
+impl formation_bus::ToArgs for Args {
+    fn to_args(&self) -> Vec<String> {
+        let mut a = self.bus.to_args();
+        formation_bus::push_flag(&mut a, "scenario", self.scenario.display());
+        formation_bus::push_flag(&mut a, "min-lead-s", self.min_lead_s);
+        a
+    }
 }
 
 /// Runs the service until shutdown.
@@ -121,4 +137,21 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     tasks.shutdown(std::time::Duration::from_secs(2)).await;
     bus.close().await;
     Ok(())
+}
+
+#[cfg(test)]
+mod args_tests {
+    use super::*;
+    use clap::Parser;
+    use formation_bus::ToArgs;
+
+    #[test]
+    fn flags_round_trip_through_to_args() {
+        let mut a = Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into());
+        a.min_lead_s = 0.5;
+        let argv = std::iter::once("tender-service".to_string()).chain(a.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
+        let d = Args::try_parse_from(["tender-service", "--scenario", "s.toml"]).unwrap();
+        assert_eq!(Args::new(BusArgs::default(), "s.toml".into()), d, "defaults agree");
+    }
 }

@@ -91,7 +91,7 @@ impl Digraph {
         self.in_neighbours(i).iter().find(|&&(k, _)| k == j).map_or(0.0, |&(_, w)| w)
     }
 
-    /// Dense adjacency matrix A = [a_ij] (for analysis and tests; n x n).
+    /// Dense adjacency matrix A = \[a_ij\] (for analysis and tests; n x n).
     pub fn adjacency(&self) -> nalgebra::DMatrix<f64> {
         let mut a = nalgebra::DMatrix::zeros(self.n, self.n);
         for e in &self.edges {
