@@ -120,7 +120,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
 
     let _sensor = subscribe(&bus, &keys::sensor(&p, id), node.clone(), move |b| {
         let m = SensorSample::decode(b)?;
-        if m.robot != id {
+        if m.robot != robot {
             return Err(DecodeError::Range { field: "robot", reason: format!("{} on robot {id}'s key", m.robot) });
         }
         Ok(Event::Sensor(m))
@@ -128,7 +128,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     .await?;
     let _inbox = subscribe(&bus, &keys::inbox(&p, id), node.clone(), move |b| {
         let bd = Bundle::decode(b, n)?;
-        if bd.to != id {
+        if bd.to != robot {
             return Err(DecodeError::Range {
                 field: "to",
                 reason: format!("bundle for {} on robot {id}'s inbox", bd.to),

@@ -21,6 +21,7 @@ use formation_bus::{
     serve_json,
 };
 use formation_core::faults::{ChaosPlan, Engine};
+use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_agent::{Bundle, Item, SharedData};
 use formation_core::messages::state::{ChaosFaultView, Mode, ProcessingTime, RelayState, TopologyEdge};
 use formation_core::messages::{DecodeError, WireMessage, keys};
@@ -83,7 +84,7 @@ impl formation_bus::ToArgs for Args {
 /// Checks a shared-data sample: it decodes and its robot is the robot of its key.
 pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<SharedData, DecodeError> {
     let m = SharedData::decode(payload)?;
-    if keys::robot_of(prefix, key) != Some(m.robot) || m.robot > n {
+    if keys::robot_of(prefix, key) != Some(m.robot) || m.robot.get() > n {
         return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", m.robot) });
     }
     Ok(m)
@@ -135,10 +136,10 @@ impl Core {
     }
 
     fn publish(&mut self, b: &Bundle) {
-        if let Err(e) = self.inbox[b.to - 1].put_blocking(b.encode())
+        if let Err(e) = self.inbox[b.to.index()].put_blocking(b.encode())
             && let Some(errors) = self.publish_errors.hit()
         {
-            tracing::warn!(err = %e, to = b.to, errors, "delivering a bundle failed");
+            tracing::warn!(err = %e, to = b.to.get(), errors, "delivering a bundle failed");
         }
     }
 
@@ -150,7 +151,7 @@ impl Core {
     }
 
     fn route(&mut self, m: SharedData) {
-        self.t = self.t.max(m.tick as f64 * self.period);
+        self.t = self.t.max(SimClock::new(self.period).time(m.tick));
         match &mut self.router {
             Router::Lockstep(r) => {
                 match r.offer(m) {
@@ -172,7 +173,7 @@ impl Core {
                 self.bundles = bundles;
             }
             Router::Realtime { timeline, engine, seq } => {
-                let t = m.tick as f64 * self.period;
+                let t = SimClock::new(self.period).time(m.tick);
                 self.routed.clear();
                 route_now(timeline, engine, &m, t, &mut self.routed);
                 let phase = timeline.at(t);
@@ -182,13 +183,13 @@ impl Core {
                     if r.verdict.copies == 0 {
                         continue;
                     }
-                    seq[r.to - 1] += 1;
+                    seq[r.to.index()] += 1;
                     let b = Bundle {
                         to: r.to,
                         tick: m.tick,
-                        seq: seq[r.to - 1],
+                        seq: seq[r.to.index()],
                         topology_version: phase.version,
-                        edges: phase.inn[r.to - 1].clone(),
+                        edges: phase.inn[r.to.index()].clone(),
                         items: vec![item; r.verdict.copies as usize],
                     };
                     if r.verdict.delay_s > 0.0 {
@@ -241,7 +242,7 @@ impl Core {
                 .iter()
                 .enumerate()
                 .flat_map(|(i, row)| {
-                    row.iter().map(move |e| TopologyEdge { from: e.from, to: i + 1, weight: e.weight })
+                    row.iter().map(move |e| TopologyEdge { from: e.from, to: RobotId::from_index(i), weight: e.weight })
                 })
                 .collect(),
             seed: plan.seed,
@@ -320,7 +321,7 @@ impl DelayLine {
                     drop(h);
                     let b = self.slots.lock().ok().and_then(|mut s| s.remove(&id));
                     if let Some(b) = b
-                        && let Err(e) = inbox[b.to - 1].put_blocking(b.encode())
+                        && let Err(e) = inbox[b.to.index()].put_blocking(b.encode())
                         && let Some(errors) = errors.hit()
                     {
                         tracing::warn!(err = %e, errors, "delivering a delayed bundle failed");
@@ -435,10 +436,10 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     })
     .await?;
     let mut topo_queryables = Vec::with_capacity(n);
-    for i in 1..=n {
-        let tables = timeline.tables(i);
-        topo_queryables
-            .push(serve_json(&bus, &keys::chaos_topology(&p, i), &tasks, move || Some(tables.clone())).await?);
+    for robot in formation_core::RobotId::all(n) {
+        let tables = timeline.tables(robot);
+        let key = keys::chaos_topology(&p, robot.get());
+        topo_queryables.push(serve_json(&bus, &key, &tasks, move || Some(tables.clone())).await?);
     }
     let _token = bus.token(&keys::alive(&p, keys::role::CHAOS, 0)).await?;
     tracing::info!(robots = n, graphs = timeline.phases.len(), faults, seed, mode = mode.as_str(), "chaos proxy ready");

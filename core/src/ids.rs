@@ -28,6 +28,14 @@ impl RobotId {
         if number == 0 { None } else { Some(Self(number)) }
     }
 
+    /// Robot number `number`, for literals in code and tests; panics on 0 (use [`Self::new`]
+    /// or [`Self::checked`] for anything that comes from outside).
+    #[inline]
+    pub const fn of(number: usize) -> Self {
+        assert!(number > 0, "robot numbers start at 1");
+        Self(number)
+    }
+
     /// Robot number `number` of a fleet of `n`; None unless 1 ≤ number ≤ n (for untrusted
     /// input: a message, a flag).
     #[inline]

@@ -141,7 +141,10 @@ async fn probe(a: ChaosProbeArgs) -> Result<()> {
     }
     let s = validate(file.clone()).context("probe scenario with this plan")?;
     let tl = Timeline::new(&s);
-    let (from, to) = (1usize, tl.phases[0].out[0].first().map(|&(i, _)| i).context("robot 1 has no listener")?);
+    let (from, to) = (
+        formation_core::RobotId::from_index(0),
+        tl.phases[0].out[0].first().map(|&(i, _)| i).context("robot 1 has no listener")?,
+    );
     let dir = std::env::temp_dir().join(format!("fleet-probe-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let scenario_path = dir.join("scenario.toml");
@@ -192,7 +195,7 @@ async fn probe_with(
     chaos_bin: &Path,
     endpoint: &str,
     scenario: &Path,
-    (from, to): (usize, usize),
+    (from, to): (formation_core::RobotId, formation_core::RobotId),
     plan: &ChaosPlan,
 ) -> Result<ProbeReport> {
     let fleet = std::env::current_exe()?;
@@ -230,7 +233,7 @@ async fn probe_with(
     let arrivals: Arc<Mutex<Vec<(u64, Instant)>>> = Arc::new(Mutex::new(Vec::with_capacity(2 * n)));
     let arr = arrivals.clone();
     let _sub = rx
-        .subscribe(&keys::inbox(&prefix, to), move |sample| {
+        .subscribe(&keys::inbox(&prefix, to.get()), move |sample| {
             let now = Instant::now();
             if let Ok(b) = Bundle::decode(&sample.payload, 3)
                 && let Ok(mut g) = arr.lock()
@@ -252,7 +255,7 @@ async fn probe_with(
             }
         })
         .await?;
-    let shared = tx.publisher(&keys::shared(&prefix, from), Some(SharedData::SCHEMA)).await?;
+    let shared = tx.publisher(&keys::shared(&prefix, from.get()), Some(SharedData::SCHEMA)).await?;
     let direct = tx.publisher(&direct_key, Some(SharedData::SCHEMA)).await?;
     tokio::time::sleep(Duration::from_millis(300)).await; // let both subscriptions propagate
     let gap = Duration::from_secs_f64(1.0 / a.rate_hz);

@@ -2,6 +2,7 @@
 
 use crate::cli::{CheckArgs, GenerateArgs, SimArgs};
 use anyhow::{Context, Result, bail};
+use formation_core::SimClock;
 use formation_core::scenario::{Scenario, ScenarioFile, generate as generate_file, validate};
 use formation_sim::output as report;
 use formation_sim::{Recording, RunOptions};
@@ -37,7 +38,7 @@ pub fn run_with_progress(s: &Scenario, label: &str) -> Recording {
     let horizon = s.sim.horizon;
     let update = |k: usize, _total: usize| {
         bar.set_position(k as u64);
-        bar.set_message(format!("t = {:.1} / {horizon} s", k as f64 * period));
+        bar.set_message(format!("t = {:.1} / {horizon} s", SimClock::new(period).time(k as u64)));
     };
     let opts = RunOptions { settling_history: true, progress: Some(&update), progress_every: 500 };
     let rec = formation_sim::run(s, &opts);

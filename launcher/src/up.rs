@@ -11,6 +11,7 @@ use crate::children::{Supervisor, describe};
 use crate::cli::UpArgs;
 use anyhow::{Context, Result, anyhow, bail};
 use formation_bus::{Bus, BusArgs, SessionMode, ToArgs};
+use formation_core::SimClock;
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::keys;
 use formation_core::messages::state::SimProgress;
@@ -254,7 +255,7 @@ async fn supervise(
             }
             m = prx.recv() => if let Some(m) = m {
                 bar.set_position(m.tick);
-                bar.set_message(format!("t = {:.2} / {horizon} s", m.tick as f64 * period));
+                bar.set_message(format!("t = {:.2} / {horizon} s", SimClock::new(period).time(m.tick)));
                 done |= m.done;
             },
             ev = lrx.recv() => if let Some((key, false)) = ev {

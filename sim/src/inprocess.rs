@@ -157,7 +157,7 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
             relay.drain(&mut bundles);
             for bd in bundles.drain(..) {
                 let to = bd.to;
-                agents[to - 1].on_bundle(bd);
+                agents[to.index()].on_bundle(bd);
             }
             if k != 0 || round == 1 {
                 break;

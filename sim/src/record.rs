@@ -11,6 +11,7 @@
 //! - tracking, per tender phase, over the last 20 % of the phase (ERRATA 13): the formation
 //!   error of r̄, the velocity error max_i ‖q̇_i − b_i J̇‖ and the literal max_i ‖r_i − b_i J‖.
 
+use formation_core::ids::{RobotId, SimClock};
 use formation_core::plant::ArmState;
 use formation_core::scenario::{Scenario, SignalSample};
 use nalgebra::Vector2;
@@ -89,7 +90,8 @@ impl Recorder {
             for w in b.windows(2) {
                 let (from, until) = (w[0], w[1]);
                 let mid = 0.5 * (from + until);
-                let tracking_robots = (0..n).filter(|&i| tr.tenders.b(i, mid) > 0.0).map(|i| i + 1).collect();
+                let tracking_robots =
+                    (0..n).filter(|&i| tr.tenders.b(i, mid) > 0.0).map(|i| RobotId::from_index(i).get()).collect();
                 phases.push(PhaseTracking {
                     from_s: from,
                     until_s: until,
@@ -144,7 +146,7 @@ impl Recorder {
         b: &[f64],
         j: &SignalSample,
     ) {
-        let t = tick as f64 * self.period;
+        let t = SimClock::new(self.period).time(tick as u64);
         for i in 0..self.n {
             self.r_bar[i] = arms[i].q - b[i] * j.j - self.h[i];
         }
@@ -352,7 +354,7 @@ pub fn inputs_json(s: &Scenario) -> serde_json::Value {
     let pi = formation_core::graph::left_null_vector(&s.graph, &s.gauge).map(|p| p.iter().copied().collect::<Vec<_>>());
     json!({
         "protocol": s.protocol.as_str(),
-        "edges": s.graph.edges().iter().map(|e| json!({"from": e.from + 1, "to": e.to + 1, "weight": e.weight})).collect::<Vec<_>>(),
+        "edges": s.graph.edges().iter().map(|e| json!({"from": RobotId::from_index(e.from), "to": RobotId::from_index(e.to), "weight": e.weight})).collect::<Vec<_>>(),
         "phi": s.gauge.phi,
         "pi": pi,
         "h": s.robots.iter().map(|r| [r.h[0], r.h[1]]).collect::<Vec<_>>(),
@@ -365,7 +367,7 @@ pub fn inputs_json(s: &Scenario) -> serde_json::Value {
             "sig_derivative_delta": r.gains.sig_delta,
         })).collect::<Vec<_>>(),
         "robots": s.robots.iter().enumerate().map(|(i, r)| json!({
-            "id": i + 1,
+            "id": RobotId::from_index(i),
             "m1": r.params.m1, "m2": r.params.m2, "l1": r.params.l1, "l2": r.params.l2,
             "theta": r.theta.as_slice(),
             "q0": [r.q0[0], r.q0[1]],

@@ -17,7 +17,7 @@
 
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
-use formation_core::ids::SimClock;
+use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
@@ -107,7 +107,7 @@ impl formation_bus::ToArgs for Args {
 /// Checks a torque sample: it decodes and the robot in it is the robot of its key.
 pub fn decode_torque(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<TorqueCommand, DecodeError> {
     let cmd = TorqueCommand::decode(payload)?;
-    if keys::robot_of(prefix, key) != Some(cmd.robot) || cmd.robot > n {
+    if keys::robot_of(prefix, key) != Some(cmd.robot) || cmd.robot.get() > n {
         return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", cmd.robot) });
     }
     if !cmd.b.is_finite() || cmd.b < 0.0 {
@@ -391,7 +391,7 @@ fn run_loop(
                 }
                 match rx.recv_timeout(deadline - now) {
                     Ok((cmd, at)) => {
-                        let i = cmd.robot - 1;
+                        let i = cmd.robot.index();
                         if cmd.tick == k && !fresh[i] {
                             fresh[i] = true;
                             got += 1;
@@ -405,7 +405,7 @@ fn run_loop(
             if got < n {
                 misses += 1;
                 missing += (n - got) as u64;
-                let who: Vec<usize> = (0..n).filter(|&i| !fresh[i]).map(|i| i + 1).collect();
+                let who: Vec<usize> = (0..n).filter(|&i| !fresh[i]).map(|i| RobotId::from_index(i).get()).collect();
                 tracing::warn!(tick = k, missing = ?who, misses, "torques missing at the deadline: holding the previous ones");
             }
         }
@@ -432,7 +432,7 @@ fn run_loop(
                 }
                 match rx.recv_timeout(tick_end - now) {
                     Ok((cmd, at)) => {
-                        let i = cmd.robot - 1;
+                        let i = cmd.robot.index();
                         if cmd.tick == k {
                             fresh[i] = true;
                         }

@@ -15,6 +15,7 @@
 use super::engine::Engine;
 use super::plan::{Channel, ChaosPlan};
 use crate::control::Measurement;
+use crate::ids::{RobotId, SimClock};
 use nalgebra::Vector2;
 use std::collections::VecDeque;
 
@@ -55,7 +56,7 @@ impl<T: Copy> Line<T> {
 /// The sensor and actuator links of every robot.
 #[derive(Debug, Clone)]
 pub struct PlantLinks {
-    period: f64,
+    clock: SimClock,
     keep: usize,
     sensor: Engine,
     actuator: Engine,
@@ -80,7 +81,7 @@ impl PlantLinks {
             })
             .sum();
         Some(Self {
-            period,
+            clock: SimClock::new(period),
             keep: (longest / period).ceil() as usize + 2,
             sensor: Engine::for_channel(plan.clone(), Channel::Sensor),
             actuator: Engine::for_channel(plan.clone(), Channel::Actuator),
@@ -89,20 +90,22 @@ impl PlantLinks {
         })
     }
 
-    fn lag(engine: &mut Engine, from: usize, to: usize, t: f64, period: f64) -> Option<u64> {
+    fn lag(engine: &mut Engine, from: usize, to: usize, t: f64, clock: SimClock) -> Option<u64> {
         let v = engine.decide(from, to, t, 1.0);
-        (v.copies > 0).then(|| (v.delay_s / period).round() as u64)
+        (v.copies > 0).then(|| clock.periods(v.delay_s))
     }
 
     /// What robot `i` (0-based) measures at tick k, given its true state.
     pub fn sense(&mut self, k: u64, i: usize, truth: Measurement) -> Measurement {
-        let lag = Self::lag(&mut self.sensor, 0, i + 1, k as f64 * self.period, self.period);
+        let robot = RobotId::from_index(i).get();
+        let lag = Self::lag(&mut self.sensor, 0, robot, self.clock.time(k), self.clock);
         self.sensed[i].pass(k, truth, lag, self.keep)
     }
 
     /// The torque the plant applies to robot `i` over tick k, given the one computed for it.
     pub fn actuate(&mut self, k: u64, i: usize, computed: Vector2<f64>) -> Vector2<f64> {
-        let lag = Self::lag(&mut self.actuator, i + 1, 0, k as f64 * self.period, self.period);
+        let robot = RobotId::from_index(i).get();
+        let lag = Self::lag(&mut self.actuator, robot, 0, self.clock.time(k), self.clock);
         self.torques[i].pass(k, computed, lag, self.keep)
     }
 

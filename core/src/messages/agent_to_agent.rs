@@ -3,6 +3,7 @@
 
 use super::codec::{DecodeError, Reader, WireMessage, Writer};
 use crate::control::NeighbourData;
+use crate::ids::RobotId;
 use serde::{Deserialize, Serialize};
 
 /// `{p}/agent/{j}/shared`, schema `formation/shared/v1`, 72 bytes:
@@ -10,7 +11,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SharedData {
     /// Sender j.
-    pub robot: usize,
+    pub robot: RobotId,
     /// Tick of the sensor sample the data was computed from.
     pub tick: u64,
     /// Sender's sequence number.
@@ -34,7 +35,7 @@ impl WireMessage for SharedData {
     const SIZE: usize = 72;
     const SCHEMA: &'static str = "formation/shared/v1";
     fn write(&self, w: &mut Writer<'_>) {
-        w.u32(self.robot as u32);
+        w.u32(self.robot.get() as u32);
         w.u64(self.tick);
         w.u64(self.seq);
         write_data(w, &self.data);
@@ -51,7 +52,7 @@ pub const MAX_BUNDLE_ENTRIES: usize = 4096;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Item {
     /// Sender j.
-    pub from: usize,
+    pub from: RobotId,
     /// Sender's tick.
     pub tick: u64,
     /// Sender's sequence number.
@@ -69,7 +70,7 @@ pub struct Item {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Bundle {
     /// Receiver i.
-    pub to: usize,
+    pub to: RobotId,
     /// Consuming tick.
     pub tick: u64,
     /// Relay's sequence number for receiver i.
@@ -100,18 +101,18 @@ impl Bundle {
     pub fn encode(&self) -> Vec<u8> {
         let mut buf = vec![0u8; self.size()];
         let mut w = Writer::with_header(&mut buf, Self::KIND);
-        w.u32(self.to as u32);
+        w.u32(self.to.get() as u32);
         w.u64(self.tick);
         w.u64(self.seq);
         w.u64(self.topology_version);
         w.u32(self.edges.len() as u32);
         w.u32(self.items.len() as u32);
         for e in &self.edges {
-            w.u32(e.from as u32);
+            w.u32(e.from.get() as u32);
             w.f64(e.weight);
         }
         for it in &self.items {
-            w.u32(it.from as u32);
+            w.u32(it.from.get() as u32);
             w.u64(it.tick);
             w.u64(it.seq);
             write_data(&mut w, &it.data);
@@ -137,14 +138,14 @@ impl Bundle {
         if bytes.len() != expected {
             return Err(DecodeError::Length { got: bytes.len(), expected, schema: Self::SCHEMA });
         }
-        let other = |field, j: usize| {
-            if j > n || j == to {
+        let other = |field, j: RobotId| {
+            if j.get() > n || j == to {
                 Err(range(field, format!("robot {j} is not another robot of 1..={n}")))
             } else {
                 Ok(j)
             }
         };
-        if to > n {
+        if to.get() > n {
             return Err(range("to", format!("robot {to} is not in 1..={n}")));
         }
         let mut edges = Vec::with_capacity(ne);
@@ -173,7 +174,7 @@ impl Bundle {
 #[serde(deny_unknown_fields)]
 pub struct InEdge {
     /// Sender j (1-based).
-    pub from: usize,
+    pub from: RobotId,
     /// a_ij.
     pub weight: f64,
 }
@@ -184,7 +185,7 @@ pub struct InEdge {
 #[serde(deny_unknown_fields)]
 pub struct InNeighbours {
     /// Receiver i.
-    pub robot: usize,
+    pub robot: RobotId,
     /// Topology version (increases at every switch).
     pub version: u64,
     /// Sim time from which this table holds (s).
@@ -200,7 +201,7 @@ impl InNeighbours {
     /// non-zero weights.
     pub fn validate(&self, n: usize) -> Result<(), DecodeError> {
         let bad = |field, reason: String| Err(DecodeError::Range { field, reason });
-        if !(1..=n).contains(&self.robot) {
+        if self.robot.get() > n {
             return bad("robot", format!("{} is not in 1..={n}", self.robot));
         }
         if !self.since_s.is_finite() {
@@ -208,16 +209,16 @@ impl InNeighbours {
         }
         let mut prev = 0;
         for e in &self.edges {
-            if !(1..=n).contains(&e.from) || e.from == self.robot {
+            if e.from.get() > n || e.from == self.robot {
                 return bad("edges.from", format!("{} is not another robot in 1..={n}", e.from));
             }
-            if e.from <= prev {
+            if e.from.get() <= prev {
                 return bad("edges.from", "edges must be sorted by `from` and unique".into());
             }
             if !e.weight.is_finite() || e.weight == 0.0 {
                 return bad("edges.weight", format!("{} must be finite and non-zero", e.weight));
             }
-            prev = e.from;
+            prev = e.from.get();
         }
         Ok(())
     }
@@ -241,7 +242,7 @@ mod tests {
     #[test]
     fn every_message_round_trips_bit_exactly() {
         let s = SensorSample {
-            robot: 3,
+            robot: RobotId::of(3),
             tick: 42,
             seq: 43,
             t: 0.042,
@@ -249,19 +250,26 @@ mod tests {
             dq: Vector2::new(-1.0, 2.0),
         };
         assert_eq!(SensorSample::decode(&s.encode()).unwrap(), s);
-        let t = TorqueCommand { robot: 8, tick: 7, seq: 9, tau: Vector2::new(1.5, -2.5), theta_hat_norm: 33.0, b: 1.0 };
+        let t = TorqueCommand {
+            robot: RobotId::of(8),
+            tick: 7,
+            seq: 9,
+            tau: Vector2::new(1.5, -2.5),
+            theta_hat_norm: 33.0,
+            b: 1.0,
+        };
         assert_eq!(TorqueCommand::decode(&t.encode()).unwrap(), t);
-        let d = SharedData { robot: 2, tick: 5, seq: 6, data: data() };
+        let d = SharedData { robot: RobotId::of(2), tick: 5, seq: 6, data: data() };
         assert_eq!(SharedData::decode(&d.encode()).unwrap(), d);
         let b = Bundle {
-            to: 1,
+            to: RobotId::of(1),
             tick: 5,
             seq: 6,
             topology_version: 2,
-            edges: vec![InEdge { from: 2, weight: -1.0 }, InEdge { from: 3, weight: 0.5 }],
+            edges: vec![InEdge { from: RobotId::of(2), weight: -1.0 }, InEdge { from: RobotId::of(3), weight: 0.5 }],
             items: vec![
-                Item { from: 2, tick: 4, seq: 4, data: data() },
-                Item { from: 2, tick: 4, seq: 4, data: data() },
+                Item { from: RobotId::of(2), tick: 4, seq: 4, data: data() },
+                Item { from: RobotId::of(2), tick: 4, seq: 4, data: data() },
             ],
         };
         assert_eq!(b.encode().len(), b.size());
@@ -271,7 +279,7 @@ mod tests {
 
     #[test]
     fn malformed_payloads_are_refused() {
-        let d = SharedData { robot: 2, tick: 5, seq: 6, data: data() };
+        let d = SharedData { robot: RobotId::of(2), tick: 5, seq: 6, data: data() };
         let good = d.encode();
         assert!(matches!(SharedData::decode(&good[..70]), Err(DecodeError::Length { .. })));
         assert!(matches!(SharedData::decode(&[]), Err(DecodeError::Length { .. })));
@@ -287,17 +295,25 @@ mod tests {
         // A sensor payload is not a torque even if the sizes happened to match.
         assert!(
             TorqueCommand::decode(
-                &SensorSample { robot: 1, tick: 0, seq: 0, t: 0.0, q: Vector2::zeros(), dq: Vector2::zeros() }.encode()
+                &SensorSample {
+                    robot: RobotId::of(1),
+                    tick: 0,
+                    seq: 0,
+                    t: 0.0,
+                    q: Vector2::zeros(),
+                    dq: Vector2::zeros()
+                }
+                .encode()
             )
             .is_err()
         );
         let b = Bundle {
-            to: 1,
+            to: RobotId::of(1),
             tick: 0,
             seq: 0,
             topology_version: 1,
-            edges: vec![InEdge { from: 2, weight: 1.0 }],
-            items: vec![Item { from: 2, tick: 0, seq: 0, data: data() }],
+            edges: vec![InEdge { from: RobotId::of(2), weight: 1.0 }],
+            items: vec![Item { from: RobotId::of(2), tick: 0, seq: 0, data: data() }],
         };
         let good = b.encode();
         assert!(Bundle::decode(&good, 2).is_ok());
@@ -310,7 +326,7 @@ mod tests {
         huge[36..40].copy_from_slice(&u32::MAX.to_le_bytes());
         assert!(Bundle::decode(&huge, 2).is_err());
         let mut self_edge = b.clone();
-        self_edge.edges[0].from = 1;
+        self_edge.edges[0].from = RobotId::of(1);
         assert!(Bundle::decode(&self_edge.encode(), 2).is_err());
         let mut zero = b.clone();
         zero.edges[0].weight = 0.0;
@@ -319,26 +335,27 @@ mod tests {
         nan.items[0].data.s_bar[1] = f64::NAN;
         assert!(matches!(Bundle::decode(&nan.encode(), 2), Err(DecodeError::NonFinite(_))));
         let mut unsorted = b.clone();
-        unsorted.to = 3;
-        unsorted.edges = vec![InEdge { from: 2, weight: 1.0 }, InEdge { from: 1, weight: 1.0 }];
+        unsorted.to = RobotId::of(3);
+        unsorted.edges =
+            vec![InEdge { from: RobotId::of(2), weight: 1.0 }, InEdge { from: RobotId::of(1), weight: 1.0 }];
         assert!(Bundle::decode(&unsorted.encode(), 3).is_err());
     }
 
     #[test]
     fn in_neighbour_tables_are_validated() {
         let ok = InNeighbours {
-            robot: 2,
+            robot: RobotId::of(2),
             version: 1,
             since_s: 0.0,
             seq: 0,
-            edges: vec![InEdge { from: 1, weight: 1.0 }, InEdge { from: 3, weight: -1.0 }],
+            edges: vec![InEdge { from: RobotId::of(1), weight: 1.0 }, InEdge { from: RobotId::of(3), weight: -1.0 }],
         };
         assert!(ok.validate(3).is_ok());
         let mut bad = ok.clone();
         bad.edges.reverse();
         assert!(bad.validate(3).is_err());
         let mut bad = ok.clone();
-        bad.edges[0].from = 2;
+        bad.edges[0].from = RobotId::of(2);
         assert!(bad.validate(3).is_err());
         let mut bad = ok.clone();
         bad.edges[1].weight = f64::INFINITY;

@@ -1,6 +1,7 @@
 //! Agent -> simulator: the torque for one tick.
 
 use super::codec::{DecodeError, Reader, WireMessage, Writer};
+use crate::ids::RobotId;
 use nalgebra::Vector2;
 
 /// `{p}/agent/{i}/torque`, schema `formation/torque/v1`, 56 bytes:
@@ -9,7 +10,7 @@ use nalgebra::Vector2;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TorqueCommand {
     /// Robot number.
-    pub robot: usize,
+    pub robot: RobotId,
     /// The sensor tick this torque answers.
     pub tick: u64,
     /// Agent's sequence number.
@@ -27,7 +28,7 @@ impl WireMessage for TorqueCommand {
     const SIZE: usize = 56;
     const SCHEMA: &'static str = "formation/torque/v1";
     fn write(&self, w: &mut Writer<'_>) {
-        w.u32(self.robot as u32);
+        w.u32(self.robot.get() as u32);
         w.u64(self.tick);
         w.u64(self.seq);
         w.v2(&self.tau);

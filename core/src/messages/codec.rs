@@ -13,6 +13,8 @@ pub const VERSION: u8 = 1;
 /// Header length.
 pub const HEADER: usize = 4;
 
+use crate::ids::RobotId;
+
 /// Why a payload was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DecodeError {
@@ -163,11 +165,9 @@ impl<'a> Reader<'a> {
         Ok(nalgebra::Vector2::new(self.f64(field)?, self.f64(field)?))
     }
     /// Reads a robot number (1-based, non-zero).
-    pub fn robot(&mut self, field: &'static str) -> Result<usize, DecodeError> {
-        match self.u32() {
-            0 => Err(DecodeError::Range { field, reason: "robot numbers start at 1".into() }),
-            r => Ok(r as usize),
-        }
+    pub fn robot(&mut self, field: &'static str) -> Result<RobotId, DecodeError> {
+        RobotId::new(self.u32() as usize)
+            .ok_or_else(|| DecodeError::Range { field, reason: "robot numbers start at 1".into() })
     }
 }
 

@@ -129,10 +129,10 @@ pub fn all_alive(p: &str) -> String {
 }
 
 /// The robot number in a key `{p}/agent/{i}/...`, if the key has that shape.
-pub fn robot_of(p: &str, key: &str) -> Option<usize> {
+pub fn robot_of(p: &str, key: &str) -> Option<crate::ids::RobotId> {
     let rest = key.strip_prefix(p)?.strip_prefix("/agent/")?;
     let (id, _) = rest.split_once('/')?;
-    id.parse().ok()
+    crate::ids::RobotId::new(id.parse().ok()?)
 }
 
 #[cfg(test)]
@@ -144,7 +144,8 @@ mod tests {
         assert_eq!(sensor("fleet", 3), "fleet/agent/3/sensor");
         assert_eq!(agent_state("a/b", 12), "a/b/agent/12/state");
         assert_eq!(alive("fleet", role::AGENT, 4), "fleet/alive/agent/4");
-        assert_eq!(robot_of("fleet", "fleet/agent/7/torque"), Some(7));
+        assert_eq!(robot_of("fleet", "fleet/agent/7/torque").map(|r| r.get()), Some(7));
+        assert_eq!(robot_of("fleet", "fleet/agent/0/torque"), None);
         assert_eq!(robot_of("fleet", "fleet/agent/x/torque"), None);
         assert_eq!(robot_of("fleet", "other/agent/7/torque"), None);
     }

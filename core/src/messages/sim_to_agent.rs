@@ -1,6 +1,7 @@
 //! Simulator -> agent: one robot's measured state at a tick.
 
 use super::codec::{DecodeError, Reader, WireMessage, Writer};
+use crate::ids::RobotId;
 use nalgebra::Vector2;
 
 /// `{p}/agent/{i}/sensor`, schema `formation/sensor/v1`, 64 bytes:
@@ -8,7 +9,7 @@ use nalgebra::Vector2;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorSample {
     /// Robot number (1-based).
-    pub robot: usize,
+    pub robot: RobotId,
     /// Tick k of the simulator.
     pub tick: u64,
     /// Sequence number of the simulator for this robot.
@@ -26,7 +27,7 @@ impl WireMessage for SensorSample {
     const SIZE: usize = 64;
     const SCHEMA: &'static str = "formation/sensor/v1";
     fn write(&self, w: &mut Writer<'_>) {
-        w.u32(self.robot as u32);
+        w.u32(self.robot.get() as u32);
         w.u64(self.tick);
         w.u64(self.seq);
         w.f64(self.t);

@@ -34,7 +34,7 @@ impl Mode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct NeighbourView {
     /// Robot number j.
-    pub id: usize,
+    pub id: crate::ids::RobotId,
     /// a_ij.
     pub weight: f64,
     /// Tick of the newest data held from j (None before any).
@@ -77,7 +77,7 @@ pub struct Counters {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AgentState {
     /// Robot number.
-    pub id: usize,
+    pub id: crate::ids::RobotId,
     /// Sim time of the last sensor sample used (s).
     pub t: f64,
     /// Its tick.
@@ -156,9 +156,9 @@ pub use crate::faults::engine::LinkCounters;
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TopologyEdge {
     /// Sender j.
-    pub from: usize,
+    pub from: crate::ids::RobotId,
     /// Receiver i.
-    pub to: usize,
+    pub to: crate::ids::RobotId,
     /// a_ij.
     pub weight: f64,
 }

@@ -17,6 +17,7 @@
 
 use super::relay::WINDOW;
 use crate::control::NeighbourData;
+use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_agent::{Bundle, InEdge, Item};
 use std::collections::BTreeMap;
 
@@ -90,14 +91,14 @@ impl Inbox {
         &self.edges
     }
 
-    /// Newest sample held from `from` (1-based).
-    pub fn newest(&self, from: usize) -> Option<&Held> {
-        self.newest[from - 1].as_ref()
+    /// Newest sample held from `from`.
+    pub fn newest(&self, from: RobotId) -> Option<&Held> {
+        self.newest[from.index()].as_ref()
     }
 
-    /// Counters of sender `from` (1-based).
-    pub fn sender(&self, from: usize) -> SenderCounters {
-        self.counters[from - 1]
+    /// Counters of sender `from`.
+    pub fn sender(&self, from: RobotId) -> SenderCounters {
+        self.counters[from.index()]
     }
 
     /// Totals over every sender.
@@ -111,7 +112,7 @@ impl Inbox {
 
     /// Stores one item under the sequence rules.
     pub fn accept(&mut self, it: &Item) -> Accept {
-        let k = it.from - 1;
+        let k = it.from.index();
         let verdict = match self.newest[k] {
             Some(h) if it.seq == h.seq => Accept::Duplicate,
             Some(h) if it.seq < h.seq => Accept::Stale,
@@ -177,8 +178,8 @@ impl Inbox {
         out.clear();
         let mut missing = 0;
         for e in &self.edges {
-            match &self.newest[e.from - 1] {
-                Some(h) if t - h.tick as f64 * period <= timeout_s + 1e-12 => out.push((e.weight, h.data)),
+            match &self.newest[e.from.index()] {
+                Some(h) if t - SimClock::new(period).time(h.tick) <= timeout_s + 1e-12 => out.push((e.weight, h.data)),
                 _ => missing += 1,
             }
         }
@@ -193,7 +194,7 @@ mod tests {
 
     fn item(from: usize, tick: u64) -> Item {
         Item {
-            from,
+            from: RobotId::of(from),
             tick,
             seq: tick,
             data: NeighbourData { r_bar: Vector2::new(tick as f64, 0.0), ..Default::default() },
@@ -202,11 +203,11 @@ mod tests {
 
     fn bundle(tick: u64, version: u64, items: Vec<Item>) -> Bundle {
         Bundle {
-            to: 1,
+            to: RobotId::of(1),
             tick,
             seq: tick,
             topology_version: version,
-            edges: vec![InEdge { from: 2, weight: 1.0 }, InEdge { from: 3, weight: -1.0 }],
+            edges: vec![InEdge { from: RobotId::of(2), weight: 1.0 }, InEdge { from: RobotId::of(3), weight: -1.0 }],
             items,
         }
     }
@@ -218,9 +219,9 @@ mod tests {
         assert_eq!(ib.accept(&item(2, 5)), Accept::Duplicate);
         assert_eq!(ib.accept(&item(2, 4)), Accept::Stale);
         assert_eq!(ib.accept(&item(2, 7)), Accept::Ok);
-        assert_eq!(ib.newest(2).unwrap().tick, 7);
-        assert_eq!(ib.sender(2), SenderCounters { received: 2, duplicates: 1, stale: 1 });
-        assert!(ib.newest(3).is_none());
+        assert_eq!(ib.newest(RobotId::of(2)).unwrap().tick, 7);
+        assert_eq!(ib.sender(RobotId::of(2)), SenderCounters { received: 2, duplicates: 1, stale: 1 });
+        assert!(ib.newest(RobotId::of(3)).is_none());
     }
 
     #[test]
@@ -234,7 +235,7 @@ mod tests {
         assert!(out.is_empty());
         ib.apply(&bundle(2, 1, vec![item(3, 400)]));
         assert_eq!(ib.select(0.501, 0.001, 0.5, &mut out), 1);
-        assert_eq!(out, vec![(-1.0, ib.newest(3).unwrap().data)]);
+        assert_eq!(out, vec![(-1.0, ib.newest(RobotId::of(3)).unwrap().data)]);
     }
 
     #[test]
@@ -245,11 +246,11 @@ mod tests {
         assert!(!ib.stash(bundle(1, 1, vec![])), "a second bundle for one tick is refused");
         assert!(ib.has(0) && ib.has(1) && !ib.has(2));
         ib.apply_through(0);
-        assert_eq!(ib.newest(2).unwrap().tick, 0, "tick 1's bundle must wait for tick 1");
+        assert_eq!(ib.newest(RobotId::of(2)).unwrap().tick, 0, "tick 1's bundle must wait for tick 1");
         assert!(!ib.stash(bundle(0, 1, vec![])), "tick 0 was applied");
         assert!(!ib.stash(bundle(1 + WINDOW + 1, 1, vec![])));
         ib.apply_through(1);
-        assert_eq!(ib.newest(2).unwrap().tick, 1);
+        assert_eq!(ib.newest(RobotId::of(2)).unwrap().tick, 1);
         assert_eq!(ib.bundles_refused, 3);
     }
 
@@ -258,7 +259,7 @@ mod tests {
         let mut ib = Inbox::new(3);
         ib.apply(&bundle(5, 2, vec![]));
         let mut old = bundle(4, 1, vec![]);
-        old.edges = vec![InEdge { from: 2, weight: 5.0 }];
+        old.edges = vec![InEdge { from: RobotId::of(2), weight: 5.0 }];
         ib.apply(&old);
         assert_eq!(ib.topology_version(), 2);
         assert_eq!(ib.edges().len(), 2);

@@ -15,6 +15,7 @@
 
 use super::timeline::Timeline;
 use crate::faults::engine::{Engine, Verdict};
+use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_agent::{Bundle, Item, SharedData};
 use std::collections::BTreeMap;
 
@@ -36,9 +37,9 @@ pub enum Offer {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Routed {
     /// Sender j.
-    pub from: usize,
+    pub from: RobotId,
     /// Receiver i.
-    pub to: usize,
+    pub to: RobotId,
     /// What the engine decided.
     pub verdict: Verdict,
 }
@@ -47,7 +48,7 @@ pub struct Routed {
 #[derive(Debug, Clone)]
 pub struct LockstepRelay {
     n: usize,
-    period: f64,
+    clock: SimClock,
     last_tick: u64,
     timeline: Timeline,
     engine: Engine,
@@ -68,7 +69,7 @@ impl LockstepRelay {
     pub fn new(n: usize, period: f64, last_tick: u64, timeline: Timeline, engine: Engine) -> Self {
         Self {
             n,
-            period,
+            clock: SimClock::new(period),
             last_tick,
             timeline,
             engine,
@@ -110,7 +111,7 @@ impl LockstepRelay {
         if m.tick < self.next || m.tick > self.next + WINDOW || m.tick > self.last_tick {
             return if m.tick < self.next { Offer::Duplicate } else { Offer::OutOfWindow };
         }
-        let slot = &mut self.pending.entry(m.tick).or_insert_with(|| vec![None; self.n])[m.robot - 1];
+        let slot = &mut self.pending.entry(m.tick).or_insert_with(|| vec![None; self.n])[m.robot.index()];
         if slot.is_some() {
             return Offer::Duplicate;
         }
@@ -123,11 +124,11 @@ impl LockstepRelay {
         self.pending.keys().any(|&k| k > self.next)
     }
 
-    /// Robots (1-based) whose data of tick `k` is not in.
-    pub fn missing(&self, k: u64) -> Vec<usize> {
+    /// Robots whose data of tick `k` is not in.
+    pub fn missing(&self, k: u64) -> Vec<RobotId> {
         match self.pending.get(&k) {
-            None => (1..=self.n).collect(),
-            Some(v) => v.iter().enumerate().filter(|(_, m)| m.is_none()).map(|(i, _)| i + 1).collect(),
+            None => RobotId::all(self.n).collect(),
+            Some(v) => v.iter().enumerate().filter(|(_, m)| m.is_none()).map(|(i, _)| RobotId::from_index(i)).collect(),
         }
     }
 
@@ -149,17 +150,17 @@ impl LockstepRelay {
             let k = self.next;
             let data = self.pending.remove(&k).unwrap_or_default();
             let c0 = base_tick(k);
-            let phase_index = self.timeline.index_at(c0 as f64 * self.period);
+            let phase_index = self.timeline.index_at(self.clock.time(c0));
             for m in data.into_iter().flatten() {
-                let targets = &self.timeline.phases[phase_index].out[m.robot - 1];
+                let targets = &self.timeline.phases[phase_index].out[m.robot.index()];
                 if targets.is_empty() {
                     self.unrouted += 1;
                 }
                 for &(to, weight) in targets {
-                    let v = self.engine.decide(m.robot, to, k as f64 * self.period, weight);
-                    let c = c0 + (v.delay_s / self.period).round() as u64;
+                    let v = self.engine.decide(m.robot.get(), to.get(), self.clock.time(k), weight);
+                    let c = c0 + self.clock.periods(v.delay_s);
                     let item = Item { from: m.robot, tick: m.tick, seq: m.seq, data: m.data };
-                    let q = self.queues[to - 1].entry(c).or_default();
+                    let q = self.queues[to.index()].entry(c).or_default();
                     for _ in 0..v.copies {
                         q.push(item);
                     }
@@ -177,11 +178,11 @@ impl LockstepRelay {
         if c > self.last_tick {
             return;
         }
-        let phase = self.timeline.at(c as f64 * self.period);
+        let phase = self.timeline.at(self.clock.time(c));
         for i in 0..self.n {
             self.seq[i] += 1;
             out.push(Bundle {
-                to: i + 1,
+                to: RobotId::from_index(i),
                 tick: c,
                 seq: self.seq[i],
                 topology_version: phase.version,
@@ -196,8 +197,8 @@ impl LockstepRelay {
 /// each with the engine's verdict.
 pub fn route_now(timeline: &Timeline, engine: &mut Engine, m: &SharedData, t: f64, out: &mut Vec<Routed>) {
     let phase = timeline.at(t);
-    for &(to, weight) in &phase.out[m.robot - 1] {
-        out.push(Routed { from: m.robot, to, verdict: engine.decide(m.robot, to, t, weight) });
+    for &(to, weight) in &phase.out[m.robot.index()] {
+        out.push(Routed { from: m.robot, to, verdict: engine.decide(m.robot.get(), to.get(), t, weight) });
     }
 }
 
@@ -216,8 +217,8 @@ mod tests {
         let mut out = vec![Vec::new(); 3];
         let mut inn = vec![Vec::new(); 3];
         for &(j, i) in &edges {
-            out[j - 1].push((i, 1.0));
-            inn[i - 1].push(InEdge { from: j, weight: 1.0 });
+            out[j - 1].push((RobotId::of(i), 1.0));
+            inn[i - 1].push(InEdge { from: RobotId::of(j), weight: 1.0 });
         }
         inn.iter_mut().for_each(|v| v.sort_by_key(|e| e.from));
         Timeline { phases: vec![Phase { from_s: 0.0, version: 1, out, inn, edges: edges.len() }] }
@@ -225,7 +226,7 @@ mod tests {
 
     fn data(robot: usize, tick: u64) -> SharedData {
         SharedData {
-            robot,
+            robot: RobotId::of(robot),
             tick,
             seq: tick,
             data: NeighbourData { r_bar: Vector2::new(robot as f64, tick as f64), ..Default::default() },
@@ -291,14 +292,17 @@ mod tests {
             r.drain(&mut out);
         }
         // Robot 2 listens to robot 1 only: tick-k data is consumed at k + 1 + 3 (k = 0: at 3).
-        let to2: Vec<(u64, Vec<u64>)> =
-            out.iter().filter(|b| b.to == 2).map(|b| (b.tick, b.items.iter().map(|i| i.tick).collect())).collect();
+        let to2: Vec<(u64, Vec<u64>)> = out
+            .iter()
+            .filter(|b| b.to == RobotId::of(2))
+            .map(|b| (b.tick, b.items.iter().map(|i| i.tick).collect()))
+            .collect();
         assert_eq!(to2[0], (0, vec![]));
         assert_eq!(to2[3], (3, vec![0]));
         assert_eq!(to2[4], (4, vec![]), "tick 0's data is consumed at 0 without delay, so nothing is due at 4");
         assert_eq!(to2[5], (5, vec![1]));
         assert_eq!(to2[10], (10, vec![6]));
-        assert_eq!(out.iter().find(|b| b.to == 3 && b.tick == 10).map(|b| b.items.len()), Some(2));
+        assert_eq!(out.iter().find(|b| b.to == RobotId::of(3) && b.tick == 10).map(|b| b.items.len()), Some(2));
     }
 
     #[test]
@@ -313,12 +317,15 @@ mod tests {
         r.offer(data(1, 1));
         r.drain(&mut out);
         assert!(out.is_empty(), "robot 3's tick-0 data is missing");
-        assert_eq!(r.missing(0), vec![3]);
+        assert_eq!(r.missing(0), vec![RobotId::of(3)]);
         assert!(r.has_later_data());
         r.force_next(&mut out);
         assert_eq!(r.next_tick(), 1);
         assert_eq!(out.len(), 6, "bundles of ticks 0 and 1 for 3 receivers");
-        assert!(out.iter().filter(|b| b.to == 1).all(|b| b.items.is_empty()), "robot 1 listens only to robot 3");
+        assert!(
+            out.iter().filter(|b| b.to == RobotId::of(1)).all(|b| b.items.is_empty()),
+            "robot 1 listens only to robot 3"
+        );
         assert_eq!(r.offer(data(3, 0)), Offer::Duplicate, "a tick that was routed is closed");
     }
 }

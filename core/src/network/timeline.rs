@@ -3,6 +3,7 @@
 //! in-neighbour table (handed to the agent in every bundle), precomputed so that routing is a
 //! slice scan.
 
+use crate::ids::RobotId;
 use crate::messages::agent_to_agent::{InEdge, InNeighbours};
 use crate::scenario::Scenario;
 
@@ -13,9 +14,9 @@ pub struct Phase {
     pub from_s: f64,
     /// Version (1 for the base graph, +1 per switch).
     pub version: u64,
-    /// `out[j]` = (i, a_ij) for every robot i that listens to robot j (0-based j, 1-based i),
+    /// `out[j]` = (i, a_ij) for every robot i that listens to robot j (indexed by j's slot),
     /// sorted by i.
-    pub out: Vec<Vec<(usize, f64)>>,
+    pub out: Vec<Vec<(RobotId, f64)>>,
     /// `inn[i]` = robot i+1's in-neighbours, sorted by `from`.
     pub inn: Vec<Vec<InEdge>>,
     /// Edge count.
@@ -41,8 +42,8 @@ impl Timeline {
                 let mut out = vec![Vec::new(); n];
                 let mut inn = vec![Vec::new(); n];
                 for e in p.graph.edges() {
-                    out[e.from].push((e.to + 1, e.weight));
-                    inn[e.to].push(InEdge { from: e.from + 1, weight: e.weight });
+                    out[e.from].push((RobotId::from_index(e.to), e.weight));
+                    inn[e.to].push(InEdge { from: RobotId::from_index(e.from), weight: e.weight });
                 }
                 out.iter_mut().for_each(|o| o.sort_by_key(|&(i, _)| i));
                 inn.iter_mut().for_each(|o| o.sort_by_key(|e| e.from));
@@ -62,8 +63,8 @@ impl Timeline {
         &self.phases[self.index_at(t)]
     }
 
-    /// Robot `robot`'s (1-based) in-neighbour table for every graph of the timeline.
-    pub fn tables(&self, robot: usize) -> Vec<InNeighbours> {
+    /// Robot `robot`'s in-neighbour table for every graph of the timeline.
+    pub fn tables(&self, robot: RobotId) -> Vec<InNeighbours> {
         self.phases
             .iter()
             .map(|p| InNeighbours {
@@ -71,7 +72,7 @@ impl Timeline {
                 version: p.version,
                 since_s: p.from_s,
                 seq: p.version,
-                edges: p.inn[robot - 1].clone(),
+                edges: p.inn[robot.index()].clone(),
             })
             .collect()
     }

@@ -143,7 +143,7 @@ impl AgentStep {
     /// [`Self::step`] advances s̄).
     #[inline]
     pub fn share(&self, k: u64, m: &Measurement, r: &Reference) -> SharedData {
-        SharedData { robot: self.id.get(), tick: k, seq: k, data: self.ctl.share(m, r) }
+        SharedData { robot: self.id, tick: k, seq: k, data: self.ctl.share(m, r) }
     }
 
     /// Runs the law once over one control period. `neighbours` yields (a_ij, data of j) for
@@ -174,7 +174,7 @@ impl AgentStep {
     pub fn torque(&mut self, k: u64, tau: Vector2<f64>, r: &Reference) -> TorqueCommand {
         self.torque_seq += 1;
         TorqueCommand {
-            robot: self.id.get(),
+            robot: self.id,
             tick: k,
             seq: self.torque_seq,
             tau,
@@ -402,7 +402,7 @@ impl AgentMachine {
             })
             .collect();
         AgentState {
-            id: self.step.id.get(),
+            id: self.step.id,
             t: l.t,
             tick: l.tick,
             mode: self.cfg.mode,
@@ -441,7 +441,14 @@ mod tests {
     }
 
     fn sample(k: u64) -> SensorSample {
-        SensorSample { robot: 1, tick: k, seq: k, t: 0.0, q: Vector2::new(0.3, -0.2), dq: Vector2::zeros() }
+        SensorSample {
+            robot: RobotId::of(1),
+            tick: k,
+            seq: k,
+            t: 0.0,
+            q: Vector2::new(0.3, -0.2),
+            dq: Vector2::zeros(),
+        }
     }
 
     fn collect(m: &mut AgentMachine, now: Instant) -> Vec<Output> {
@@ -459,9 +466,9 @@ mod tests {
         let out = collect(&mut m, now);
         assert!(matches!(out.as_slice(), [Output::Shared(d)] if d.tick == 0), "{out:?}");
         assert!(collect(&mut m, now).is_empty(), "waits for the bundle, shares once");
-        let edges = vec![InEdge { from: 2, weight: 1.0 }];
-        let item = Item { from: 2, tick: 0, seq: 0, data: NeighbourData::default() };
-        m.on_bundle(Bundle { to: 1, tick: 0, seq: 1, topology_version: 1, edges, items: vec![item] });
+        let edges = vec![InEdge { from: RobotId::of(2), weight: 1.0 }];
+        let item = Item { from: RobotId::of(2), tick: 0, seq: 0, data: NeighbourData::default() };
+        m.on_bundle(Bundle { to: RobotId::of(1), tick: 0, seq: 1, topology_version: 1, edges, items: vec![item] });
         let out = collect(&mut m, now);
         assert!(matches!(out.as_slice(), [Output::Torque(c)] if c.tick == 0), "{out:?}");
         // Tick 1 without its bundle: released at the deadline, counted, then shared after.

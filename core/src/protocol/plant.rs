@@ -108,14 +108,7 @@ impl PlantTick {
                 Some(l) => l.sense(k, i, truth),
                 None => truth,
             };
-            self.samples.push(SensorSample {
-                robot: RobotId::from_index(i).get(),
-                tick: k,
-                seq: k,
-                t,
-                q: m.q,
-                dq: m.dq,
-            });
+            self.samples.push(SensorSample { robot: RobotId::from_index(i), tick: k, seq: k, t, q: m.q, dq: m.dq });
         }
         &self.samples
     }
@@ -126,7 +119,7 @@ impl PlantTick {
         if cmd.tick >= before {
             return Offered::Future;
         }
-        let i = cmd.robot - 1;
+        let i = cmd.robot.index();
         if self.held_tick[i].is_some_and(|h| cmd.tick <= h) {
             return Offered::Late;
         }
@@ -186,7 +179,14 @@ mod tests {
     }
 
     fn torque(robot: usize, tick: u64, tau: f64) -> TorqueCommand {
-        TorqueCommand { robot, tick, seq: tick, tau: Vector2::new(tau, 0.0), theta_hat_norm: 1.0, b: 0.0 }
+        TorqueCommand {
+            robot: RobotId::of(robot),
+            tick,
+            seq: tick,
+            tau: Vector2::new(tau, 0.0),
+            theta_hat_norm: 1.0,
+            b: 0.0,
+        }
     }
 
     #[test]
@@ -206,7 +206,7 @@ mod tests {
         let s = scenario();
         let mut p = PlantTick::new(&s);
         let m = p.sense(3)[2];
-        assert_eq!((m.robot, m.tick, m.t), (3, 3, 3.0 * s.sim.control_period));
+        assert_eq!((m.robot.get(), m.tick, m.t), (3, 3, 3.0 * s.sim.control_period));
         assert_eq!(m.q, s.robots[2].q0);
         p.actuate(0);
         p.advance();

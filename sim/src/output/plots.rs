@@ -159,7 +159,7 @@ impl Figure for Plane<'_> {
             let series = chart.draw_series(LineSeries::new(pts, c.stroke_width(2)))?;
             if rec.n <= LEGEND_MAX {
                 series
-                    .label(format!("robot {}", i + 1))
+                    .label(format!("robot {}", formation_core::RobotId::from_index(i)))
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
             }
             let s0 = rec.at(0, i);
@@ -232,7 +232,7 @@ impl Figure for TimeSeries<'_> {
                 let series = chart.draw_series(LineSeries::new(pts, c.stroke_width(1)))?;
                 if rec.n <= LEGEND_MAX && k == 0 {
                     series
-                        .label(format!("robot {}", i + 1))
+                        .label(format!("robot {}", formation_core::RobotId::from_index(i)))
                         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
                 }
             }
