@@ -133,6 +133,12 @@ impl QueryRequest {
         self.query.selector().to_string()
     }
 
+    /// True when the query names exactly the queryable's key (not a wildcard that merely
+    /// matches it): command queryables act only on such queries.
+    pub fn is_exact(&self) -> bool {
+        self.query.key_expr().as_str() == self.reply_key
+    }
+
     /// The payload, if any.
     pub fn payload(&self) -> Option<Vec<u8>> {
         self.query.payload().map(|p| p.to_bytes().into_owned())

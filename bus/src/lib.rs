@@ -22,6 +22,6 @@ pub use args::{
     push_opt, push_switch,
 };
 pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, Token, WatchedSub};
-pub use process::{Tasks, Throttle, serve, serve_json};
-pub use shutdown::{cancel_on_signals, init_tracing};
+pub use process::{Tasks, Throttle, serve, serve_command, serve_json};
+pub use shutdown::{EXIT_DIVERGED, WATCH_PARENT_ENV, cancel_on_signals, init_tracing, signal_exit_code, stop_signal};
 pub use tokio_util::sync::CancellationToken;

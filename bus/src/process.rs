@@ -104,6 +104,42 @@ where
     Ok(sub)
 }
 
+/// Serves a *command* queryable: like [`serve`], but a query whose key expression is not
+/// exactly `key` (e.g. `get('fleet/**')` from a browsing client) is neither answered nor handed
+/// to `handle`, so reading the key space never changes anything. Such queries are counted in
+/// `ignored` and logged at debug level.
+pub async fn serve_command<H, Fut>(
+    bus: &Bus,
+    key: &str,
+    tasks: &Tasks,
+    ignored: std::sync::Arc<Throttle>,
+    handle: H,
+) -> Result<WatchedSub, BusError>
+where
+    H: Fn(QueryRequest) -> Fut + Send + 'static,
+    Fut: Future<Output = Result<(), BusError>> + Send + 'static,
+{
+    let k = key.to_string();
+    serve(bus, key, tasks, move |q| {
+        let exact = q.is_exact();
+        let fut = if exact {
+            Some(handle(q))
+        } else {
+            if let Some(c) = ignored.hit() {
+                tracing::debug!(key = %k, ignored = c, "a wildcard query reached a command queryable: ignored");
+            }
+            None
+        };
+        async move {
+            match fut {
+                Some(f) => f.await,
+                None => Ok(()),
+            }
+        }
+    })
+    .await
+}
+
 /// Serves `key` with the JSON of `state()` (an error reply when it gives None).
 pub async fn serve_json<T, F>(bus: &Bus, key: &str, tasks: &Tasks, state: F) -> Result<WatchedSub, BusError>
 where

@@ -17,8 +17,8 @@
 
 use anyhow::Result;
 use formation_bus::{
-    Bus, BusArgs, BusError, CancellationToken, ModeArgs, Publisher, QueryRequest, SessionMode, Tasks, Throttle, serve,
-    serve_json,
+    Bus, BusArgs, BusError, CancellationToken, ModeArgs, Publisher, QueryRequest, SessionMode, Tasks, Throttle,
+    serve_command, serve_json,
 };
 use formation_core::faults::{ChaosPlan, Engine};
 use formation_core::ids::{RobotId, SimClock};
@@ -411,13 +411,15 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let _state_q =
         serve_json(&bus, &keys::chaos_state(&p), &tasks, move || Some(lock(&c).state(mode, bad.count()))).await?;
     let c = core.clone();
-    let _plan_q = serve(&bus, &keys::chaos_plan(&p), &tasks, move |q| {
+    // Commands act only on a query for exactly their key: `get('fleet/**')` changes nothing.
+    let ignored = Arc::new(Throttle::new());
+    let _plan_q = serve_command(&bus, &keys::chaos_plan(&p), &tasks, ignored.clone(), move |q| {
         let c = c.clone();
         async move { on_plan_query(&c, &q, n).await }
     })
     .await?;
     let c = core.clone();
-    let _clear_q = serve(&bus, &keys::chaos_clear(&p), &tasks, move |q| {
+    let _clear_q = serve_command(&bus, &keys::chaos_clear(&p), &tasks, ignored, move |q| {
         let c = c.clone();
         async move {
             if q.payload().is_some_and(|b| !b.is_empty()) {

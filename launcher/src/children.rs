@@ -21,6 +21,10 @@ const TAIL: usize = 25;
 struct Proc {
     name: String,
     child: Child,
+    /// The write end of the child's standard input, never written: when the launcher dies
+    /// (even by SIGKILL) the kernel closes it and the child shuts down
+    /// (`formation_bus::WATCH_PARENT_ENV`).
+    _lifeline: Option<std::process::ChildStdin>,
     status: Option<ExitStatus>,
     tail: Arc<Mutex<VecDeque<String>>>,
 }
@@ -61,12 +65,13 @@ impl Supervisor {
     /// Starts a child with one more environment variable.
     pub fn spawn_env(&mut self, name: &str, program: &Path, args: &[String], env: Option<(&str, &str)>) -> Result<()> {
         let mut cmd = Command::new(program);
-        cmd.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
-        cmd.env("NO_COLOR", "1");
+        cmd.args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
+        cmd.env("NO_COLOR", "1").env(formation_bus::WATCH_PARENT_ENV, "1");
         if let Some((k, v)) = env {
             cmd.env(k, v);
         }
         let mut child = cmd.spawn().with_context(|| format!("starting {name} ({})", program.display()))?;
+        let lifeline = child.stdin.take();
         let tail = Arc::new(Mutex::new(VecDeque::with_capacity(TAIL)));
         let log = std::fs::File::create(self.log_dir.join(format!("{name}.log")))
             .with_context(|| format!("creating the log of {name}"))?;
@@ -99,7 +104,7 @@ impl Supervisor {
             });
         }
         tracing::debug!(child = name, pid = child.id(), "started");
-        self.procs.push(Proc { name: name.into(), child, status: None, tail });
+        self.procs.push(Proc { name: name.into(), child, _lifeline: lifeline, status: None, tail });
         Ok(())
     }
 
@@ -133,6 +138,27 @@ impl Supervisor {
     /// Process ids of every child started.
     pub fn pids(&self) -> Vec<u32> {
         self.procs.iter().map(|p| p.child.id()).collect()
+    }
+
+    /// Stops one child (SIGTERM to its process group, SIGKILL after `grace`) and reaps it;
+    /// true when it stopped on SIGTERM (or had already exited).
+    pub fn stop_one(&mut self, name: &str, grace: Duration) -> bool {
+        let Some(p) = self.procs.iter_mut().find(|p| p.name == name) else { return true };
+        if p.status.is_some() {
+            return true;
+        }
+        let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGTERM);
+        let deadline = Instant::now() + grace;
+        while Instant::now() < deadline {
+            if let Ok(Some(st)) = p.child.try_wait() {
+                p.status = Some(st);
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGKILL);
+        p.status = p.child.wait().ok();
+        false
     }
 
     /// Stops every child: SIGTERM to its process group, SIGKILL after `grace`, then reaps all.

@@ -18,6 +18,24 @@ use anyhow::Result;
 use formation_core::scenario::Scenario;
 use std::path::Path;
 
+/// An error that ends `fleet` with a specific exit code (README "Exit codes"): 3 when the run
+/// diverged, 128 + signal when a signal stopped it. Every other error exits 1, usage errors 2.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct ExitWith {
+    /// The exit code.
+    pub code: u8,
+    /// What to print.
+    pub message: String,
+}
+
+impl ExitWith {
+    /// The run diverged.
+    pub fn diverged(message: String) -> anyhow::Error {
+        anyhow::Error::new(Self { code: formation_bus::EXIT_DIVERGED, message })
+    }
+}
+
 /// Logs to stderr (`RUST_LOG` overrides the default `info`, Zenoh at `warn`).
 pub fn init_tracing() {
     formation_bus::init_tracing("fleet");

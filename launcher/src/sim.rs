@@ -80,6 +80,16 @@ pub fn run(a: SimArgs) -> Result<()> {
         });
     }
     report::write_run(&a.out, &s, &rec, &metrics, !a.no_figures)?;
+    if let Some(formation_sim::record::End::Diverged(d)) = &rec.end {
+        return Err(crate::ExitWith::diverged(format!(
+            "{}: the run DIVERGED at t = {} s (robot {}, {}); outputs up to then in {}",
+            s.name,
+            d.t_s,
+            d.robot,
+            d.what,
+            a.out.display()
+        )));
+    }
     println!(
         "{}: formation error at T = {:.3e}, max speed at T = {:.3e} rad/s, wall {:.3} s -> {}",
         s.name,

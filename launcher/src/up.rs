@@ -145,6 +145,14 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
 
     let result = supervise(&a, &s, &endpoint, &mut sup, &bar).await;
+    if let Err(e) = &result
+        && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
+    {
+        // Stopping early (a child died, a signal): give the simulator the grace period to
+        // write what it has first, then say in its outputs why the run stopped.
+        let _ = sup.stop_one("simulator", Duration::from_secs_f64(a.grace_s.max(1.0) * 2.0));
+        amend_aborted(&a.out, &format!("{e:#}"));
+    }
     bar.finish_and_clear();
     let killed = sup.stop_all(Duration::from_secs_f64(a.grace_s));
     if !killed.is_empty() {
@@ -191,6 +199,7 @@ async fn supervise(
     sup: &mut Supervisor,
     bar: &ProgressBar,
 ) -> Result<()> {
+    let mut stop = StopSignals::new()?;
     let bus = Bus::open(&BusArgs::client(endpoint, &a.prefix), SessionMode::Client).await?;
     let p = bus.prefix().to_string();
     let mut need: HashSet<String> = (1..=s.len()).map(|i| keys::alive(&p, keys::role::AGENT, i)).collect();
@@ -216,7 +225,7 @@ async fn supervise(
     let total = need.len();
     while !need.is_empty() {
         tokio::select! {
-            _ = tokio::signal::ctrl_c() => bail!("interrupted (Ctrl-C) while the fleet was starting"),
+            sig = stop.recv() => return Err(sig.stopped("while the fleet was starting")),
             _ = tokio::time::sleep_until(deadline) => {
                 let mut m: Vec<_> = need.iter().cloned().collect();
                 m.sort();
@@ -241,9 +250,12 @@ async fn supervise(
     let mut done = false;
     loop {
         tokio::select! {
-            _ = tokio::signal::ctrl_c() => bail!("interrupted (Ctrl-C): fleet stopped"),
+            sig = stop.recv() => return Err(sig.stopped("fleet stopped")),
             _ = poll.tick() => {
                 if let Some((name, st)) = sup.poll() {
+                    if name == "simulator" && st.code() == Some(i32::from(formation_bus::EXIT_DIVERGED)) {
+                        return Err(diverged(&a.out));
+                    }
                     if name == "simulator" && st.success() {
                         if !done {
                             tracing::warn!("the simulator ended before announcing the horizon");
@@ -265,4 +277,86 @@ async fn supervise(
             },
         }
     }
+}
+
+/// SIGINT, SIGTERM and SIGHUP to `fleet up`: each stops the fleet and sets the exit code.
+struct StopSignals {
+    int: tokio::signal::unix::Signal,
+    term: tokio::signal::unix::Signal,
+    hup: tokio::signal::unix::Signal,
+}
+
+/// Which signal arrived.
+struct Stopped {
+    name: &'static str,
+    number: u8,
+}
+
+impl Stopped {
+    /// The error that ends `fleet up` with 128 + the signal's number.
+    fn stopped(&self, what: &str) -> anyhow::Error {
+        anyhow::Error::new(crate::ExitWith {
+            code: 128 + self.number,
+            message: format!("interrupted ({}): {what}", self.name),
+        })
+    }
+}
+
+impl StopSignals {
+    fn new() -> Result<Self> {
+        use tokio::signal::unix::{SignalKind, signal};
+        Ok(Self {
+            int: signal(SignalKind::interrupt()).context("listening for SIGINT")?,
+            term: signal(SignalKind::terminate()).context("listening for SIGTERM")?,
+            hup: signal(SignalKind::hangup()).context("listening for SIGHUP")?,
+        })
+    }
+
+    async fn recv(&mut self) -> Stopped {
+        tokio::select! {
+            _ = self.int.recv() => Stopped { name: "Ctrl-C, SIGINT", number: 2 },
+            _ = self.term.recv() => Stopped { name: "SIGTERM", number: 15 },
+            _ = self.hup.recv() => Stopped { name: "SIGHUP", number: 1 },
+        }
+    }
+}
+
+/// The error of a diverged run, from the simulator's metrics.json.
+fn diverged(out: &Path) -> anyhow::Error {
+    let m: Option<serde_json::Value> =
+        std::fs::read_to_string(out.join("metrics.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+    let d = m.as_ref().map(|m| &m["divergence"]);
+    let what = match d {
+        Some(d) if d.is_object() => {
+            format!("at t = {} s, robot {}: {}", d["t_s"], d["robot"], d["what"].as_str().unwrap_or("?"))
+        }
+        _ => "(no metrics.json)".into(),
+    };
+    crate::ExitWith::diverged(format!("the run DIVERGED {what}; outputs up to then in {}", out.display()))
+}
+
+/// After a run stopped early: the simulator wrote `"outcome": "aborted"` with only its own view
+/// ("stopped by a shutdown signal"); add the launcher's (which child died, or which signal).
+fn amend_aborted(out: &Path, reason: &str) {
+    let path = out.join("metrics.json");
+    let Some(mut m) =
+        std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        tracing::warn!("the run stopped early and the simulator wrote no metrics.json");
+        return;
+    };
+    if m["outcome"] != "aborted" {
+        return;
+    }
+    let first_line = reason.lines().next().unwrap_or(reason).to_string();
+    m["stopped_by"] = m["aborted"].clone();
+    m["aborted"] = serde_json::Value::String(first_line.clone());
+    if let Ok(text) = serde_json::to_string_pretty(&m) {
+        let _ = std::fs::write(&path, text);
+    }
+    let report = out.join("report.md");
+    if let Ok(text) = std::fs::read_to_string(&report) {
+        let _ = std::fs::write(&report, format!("> **Why the run stopped**: {first_line}.\n\n{text}"));
+    }
+    tracing::info!(out = %out.display(), "partial outputs kept (outcome aborted)");
 }

@@ -84,6 +84,13 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
         plant.actuate(k as u64);
         rec.observe(k, plant.arms(), Some(plant.applied()), |i| steps[i].controller().theta_hat.norm(), &b, &j);
         plant.advance();
+        if let Some(d) = plant.check(k as u64 + 1) {
+            // Diverged: record the state found, end the run here (an outcome, not a success).
+            rec.diverged(d);
+            let j = s.reference_at(clock.time(k as u64 + 1), &mut b);
+            rec.observe(k + 1, plant.arms(), None, |i| steps[i].controller().theta_hat.norm(), &b, &j);
+            return rec.finish(plant.steps(), start.elapsed().as_secs_f64());
+        }
         previous.copy_from_slice(&shared);
         progress(opts, k, s.sim.ticks);
     }
@@ -171,6 +178,12 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
         plant.actuate(k);
         rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
         plant.advance();
+        if let Some(d) = plant.check(k + 1) {
+            rec.diverged(d);
+            let j = s.reference_at(clock.time(k + 1), &mut b);
+            rec.observe(k as usize + 1, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+            break;
+        }
         progress(opts, k as usize, s.sim.ticks);
     }
     rec.finish(plant.steps(), start.elapsed().as_secs_f64())

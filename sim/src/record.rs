@@ -12,7 +12,7 @@
 //!   error of r̄, the velocity error max_i ‖q̇_i − b_i J̇‖ and the literal max_i ‖r_i − b_i J‖.
 
 use formation_core::ids::{RobotId, SimClock};
-use formation_core::plant::ArmState;
+use formation_core::plant::{ArmState, Divergence};
 use formation_core::scenario::{Scenario, SignalSample};
 use nalgebra::Vector2;
 use serde::Serialize;
@@ -76,6 +76,7 @@ pub struct Recorder {
     max_abs_torque: Vec<[f64; 2]>,
     phases: Vec<PhaseTracking>,
     r_bar: Vec<Vector2<f64>>,
+    end: Option<End>,
 }
 
 impl Recorder {
@@ -114,6 +115,7 @@ impl Recorder {
             h: s.robots.iter().map(|r| r.h).collect(),
             record_every: s.sim.record_every,
             period: s.sim.control_period,
+            end: None,
             times: Vec::with_capacity(rows_expected),
             rows: Vec::with_capacity(rows_expected * n),
             formation_error: Vec::with_capacity(rows_expected),
@@ -129,10 +131,7 @@ impl Recorder {
         let k = self.topologies.iter().rposition(|p| p.0 <= t).unwrap_or(0);
         let (_, edges, phi) = &self.topologies[k];
         // NaN-propagating max: a diverged run must not report a formation error of 0.
-        edges
-            .iter()
-            .map(|&(i, j)| (phi[i] * self.r_bar[i] - phi[j] * self.r_bar[j]).norm())
-            .fold(0.0, |a, e| if e.is_nan() || a.is_nan() { f64::NAN } else { a.max(e) })
+        edges.iter().map(|&(i, j)| (phi[i] * self.r_bar[i] - phi[j] * self.r_bar[j]).norm()).fold(0.0, nan_max)
     }
 
     /// Observes tick `tick` (time t = tick · period): the measured state, the applied torques
@@ -155,8 +154,8 @@ impl Recorder {
         }
         if let Some(tau) = tau {
             for (m, t) in self.max_abs_torque.iter_mut().zip(tau) {
-                m[0] = m[0].max(t[0].abs());
-                m[1] = m[1].max(t[1].abs());
+                m[0] = nan_max(m[0], t[0].abs());
+                m[1] = nan_max(m[1], t[1].abs());
             }
         }
         let in_window = self.phases.iter().position(|p| t >= p.window_from_s && t < p.until_s);
@@ -169,13 +168,13 @@ impl Recorder {
             let mut vel = 0.0f64;
             let mut lit = 0.0f64;
             for i in 0..self.n {
-                vel = vel.max((arms[i].dq - b[i] * j.dj).norm());
-                lit = lit.max(self.r_bar[i].norm());
+                vel = nan_max(vel, (arms[i].dq - b[i] * j.dj).norm());
+                lit = nan_max(lit, self.r_bar[i].norm());
             }
             let p = &mut self.phases[k];
-            p.formation_error_r_bar = p.formation_error_r_bar.max(fe);
-            p.velocity_error = p.velocity_error.max(vel);
-            p.literal_error = p.literal_error.max(lit);
+            p.formation_error_r_bar = nan_max(p.formation_error_r_bar, fe);
+            p.velocity_error = nan_max(p.velocity_error, vel);
+            p.literal_error = nan_max(p.literal_error, lit);
             p.samples += 1;
         }
         if record {
@@ -193,12 +192,24 @@ impl Recorder {
         }
     }
 
+    /// The run diverged (it ends here: the caller records the state it found and finishes).
+    pub fn diverged(&mut self, d: Divergence) {
+        self.end.get_or_insert(End::Diverged(d));
+    }
+
+    /// The run ended before its horizon for `reason` (a signal, a dead process).
+    pub fn aborted(&mut self, reason: String) {
+        self.end.get_or_insert(End::Aborted(reason));
+    }
+
     /// Ends the recording. The last [`Self::observe`] must have been the final state (tau None).
     pub fn finish(self, steps: u64, wall_time_s: f64) -> Recording {
         let final_row = self.rows.len().saturating_sub(self.n);
         let final_state: Vec<RobotSample> = self.rows[final_row..].to_vec();
         let formation_error_final = self.formation_error.last().copied().unwrap_or(f64::NAN);
-        let settling_time_s = self.settle.as_ref().map(|h| settling_times(h, self.n, self.period));
+        // Settling is measured against the state at T: meaningless for a run that ended early.
+        let settling_time_s =
+            self.settle.as_ref().filter(|_| self.end.is_none()).map(|h| settling_times(h, self.n, self.period));
         Recording {
             n: self.n,
             times: self.times,
@@ -211,8 +222,24 @@ impl Recorder {
             tracking: self.phases,
             steps,
             wall_time_s,
+            end: self.end,
         }
     }
+}
+
+/// max that propagates NaN (f64::max drops it): a diverged run must not report a finite maximum.
+#[inline]
+fn nan_max(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) }
+}
+
+/// How a run ended, when not at its horizon.
+#[derive(Debug, Clone, PartialEq)]
+pub enum End {
+    /// The plant left the finite numbers or the state bound.
+    Diverged(Divergence),
+    /// Stopped early (signal, a dead process), with the reason.
+    Aborted(String),
 }
 
 /// Settling time of every coordinate from q at every tick (see the module doc).
@@ -262,9 +289,27 @@ pub struct Recording {
     pub steps: u64,
     /// Wall time of the run (s).
     pub wall_time_s: f64,
+    /// How the run ended before its horizon, if it did.
+    pub end: Option<End>,
 }
 
 impl Recording {
+    /// `"ok"`, `"diverged"` or `"aborted"`.
+    pub fn outcome(&self) -> &'static str {
+        match &self.end {
+            None => "ok",
+            Some(End::Diverged(_)) => "diverged",
+            Some(End::Aborted(_)) => "aborted",
+        }
+    }
+
+    /// Marks a finished recording as aborted (the launcher learns why after the fact).
+    pub fn set_aborted(&mut self, reason: String) {
+        if self.end.is_none() {
+            self.end = Some(End::Aborted(reason));
+        }
+    }
+
     /// Robot i at recorded index k.
     pub fn at(&self, k: usize, i: usize) -> &RobotSample {
         &self.rows[k * self.n + i]
@@ -273,12 +318,22 @@ impl Recording {
     /// The metrics of metrics.json.
     pub fn metrics(&self, s: &Scenario) -> Metrics {
         let max_speed_final =
-            self.final_state.iter().map(|r| (r.dq[0] * r.dq[0] + r.dq[1] * r.dq[1]).sqrt()).fold(0.0, f64::max);
+            self.final_state.iter().map(|r| (r.dq[0] * r.dq[0] + r.dq[1] * r.dq[1]).sqrt()).fold(0.0, nan_max);
         let settling_iterations_0_15 = self
             .settling_time_s
             .as_ref()
             .map(|st| st.iter().map(|r| [r[0].map(|t| t / PAPER_STEP_S), r[1].map(|t| t / PAPER_STEP_S)]).collect());
         Metrics {
+            outcome: self.outcome(),
+            divergence: match &self.end {
+                Some(End::Diverged(d)) => Some(d.clone()),
+                _ => None,
+            },
+            aborted: match &self.end {
+                Some(End::Aborted(r)) => Some(r.clone()),
+                _ => None,
+            },
+            ended_at_s: self.times.last().copied().unwrap_or(0.0),
             scenario: s.name.clone(),
             robots: self.n,
             protocol: s.protocol.as_str().into(),
@@ -306,6 +361,15 @@ impl Recording {
 /// metrics.json (documented field by field in README "Metrics").
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
+    /// How the run ended: `ok` (at its horizon), `diverged` (the plant left the finite numbers
+    /// or the state bound: see `divergence`) or `aborted` (stopped early: see `aborted`).
+    pub outcome: &'static str,
+    /// When, which robot and what, for a diverged run.
+    pub divergence: Option<Divergence>,
+    /// Why, for an aborted run.
+    pub aborted: Option<String>,
+    /// Sim time of the last recorded state (T for a complete run) (s).
+    pub ended_at_s: f64,
     /// Scenario name.
     pub scenario: String,
     /// Robot count.

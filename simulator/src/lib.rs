@@ -25,7 +25,7 @@ use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::protocol::{Offered, PlantTick};
 use formation_core::scenario::Scenario;
 use formation_sim::output;
-use formation_sim::record::Recorder;
+use formation_sim::record::{End, Recorder};
 use hdrhistogram::Histogram;
 use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
@@ -117,7 +117,7 @@ pub fn decode_torque(prefix: &str, key: &str, payload: &[u8], n: usize) -> Resul
 }
 
 /// Runs the plant process until the horizon (then writes the outputs) or a shutdown.
-pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
+pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     let s = formation_bus::load_scenario(&args.scenario)?;
     if !(args.rate.is_finite() && args.rate > 0.0) {
         bail!("--rate {}: must be a positive number", args.rate);
@@ -234,16 +234,20 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     if !out.plant_links.is_empty() {
         metrics["plant_links"] = serde_json::to_value(&out.plant_links)?;
     }
-    // What the network did: the proxy's plan and per-link counters, and every agent's view.
+    // What the network did: the proxy's plan and per-link counters, and every agent's view
+    // (not when the fleet is being stopped: the outputs must be written before the grace
+    // period ends, and the others are stopping too).
+    let stopping = matches!(out.rec.end, Some(End::Aborted(_)));
+    let query_wait = if stopping { Duration::from_millis(1) } else { Duration::from_secs(2) };
     let p = bus.prefix().to_string();
     let json_replies = |replies: Vec<formation_bus::Reply>| -> Vec<serde_json::Value> {
         replies.into_iter().filter(|r| r.ok).filter_map(|r| serde_json::from_slice(&r.payload).ok()).collect()
     };
-    match bus.get(&keys::chaos_state(&p), None, Duration::from_secs(2)).await {
+    match bus.get(&keys::chaos_state(&p), None, query_wait).await {
         Ok(r) => metrics["chaos"] = json_replies(r).into_iter().next().unwrap_or_default(),
         Err(e) => tracing::warn!(err = %e, "reading chaos/state for metrics.json"),
     }
-    match bus.get(&keys::all_agent_states(&p), None, Duration::from_secs(2)).await {
+    match bus.get(&keys::all_agent_states(&p), None, query_wait).await {
         Ok(r) => {
             let mut agents = json_replies(r);
             agents.sort_by_key(|a| a["id"].as_u64());
@@ -260,15 +264,32 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         p50_us = out.latency.value_at_quantile(0.5),
         p99_us = out.latency.value_at_quantile(0.99),
         wall_s = out.rec.wall_time_s,
-        "horizon reached"
+        outcome = out.rec.outcome(),
+        "run ended"
     );
     if let Some(dir) = &args.out {
-        output::write_run(dir, &s, &out.rec, &metrics, !args.no_figures)?;
-        tracing::info!(out = %dir.display(), "outputs written");
+        // A stopped run skips the figures: the CSV, metrics.json and report.md come first.
+        output::write_run(dir, &s, &out.rec, &metrics, !args.no_figures && !stopping)?;
+        tracing::info!(out = %dir.display(), outcome = out.rec.outcome(), "outputs written");
     }
     tasks.shutdown(Duration::from_secs(2)).await;
     bus.close().await;
-    Ok(())
+    Ok(match out.rec.end {
+        None => RunEnd::Complete,
+        Some(End::Diverged(_)) => RunEnd::Diverged,
+        Some(End::Aborted(_)) => RunEnd::Aborted,
+    })
+}
+
+/// How the plant's run ended (the process's exit code says it: README "Exit codes").
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunEnd {
+    /// The horizon was reached.
+    Complete,
+    /// The plant left the finite numbers or the state bound; outputs say when and where.
+    Diverged,
+    /// Stopped early by a signal; outputs hold the run up to then.
+    Aborted,
 }
 
 /// Sensor send times kept to measure sensor-to-torque latency.
@@ -324,6 +345,15 @@ struct LoopOut {
     plant_links: Vec<formation_core::messages::state::LinkCounters>,
 }
 
+/// Stopped early (a signal, or the launcher stopping the fleet): keep what the run has, up to
+/// the state at t_k, and say so in the outputs.
+fn abort_at(rec: &mut Recorder, plant: &PlantTick, s: &Scenario, k: u64, b: &mut [f64]) {
+    let t = SimClock::new(s.sim.control_period).time(k);
+    let j = s.reference_at(t, b);
+    rec.aborted(format!("stopped by a shutdown signal at tick {k} of {} (t = {t} s)", s.sim.ticks));
+    rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+}
+
 /// Drives the plant's tick ([`PlantTick`]): publish the sensor samples, collect torques until
 /// the tick's deadline (lockstep: every torque or the wall-clock deadline; realtime: the end
 /// of the wall period, applying each torque from its arrival), record, advance.
@@ -358,7 +388,8 @@ fn run_loop(
     let ticks = s.sim.ticks as u64;
     for k in 0..=ticks {
         if shutdown.is_cancelled() {
-            bail!("stopped at tick {k} of {ticks} (shutdown)");
+            abort_at(&mut rec, &plant, s, k, &mut b_sched);
+            break;
         }
         let t = clock.time(k);
         if timing.mode == Mode::Realtime {
@@ -389,7 +420,11 @@ fn run_loop(
                 if now >= deadline {
                     break;
                 }
-                match rx.recv_timeout(deadline - now) {
+                if shutdown.is_cancelled() {
+                    break;
+                }
+                // Waits in slices so a shutdown is seen within 50 ms, not at the deadline.
+                match rx.recv_timeout((deadline - now).min(Duration::from_millis(50))) {
                     Ok((cmd, at)) => {
                         let i = cmd.robot.index();
                         if cmd.tick == k && !fresh[i] {
@@ -398,9 +433,13 @@ fn run_loop(
                         }
                         book.offer(&mut plant, &cmd, at, k + 1);
                     }
-                    Err(RecvTimeoutError::Timeout) => break,
+                    Err(RecvTimeoutError::Timeout) => continue,
                     Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
                 }
+            }
+            if shutdown.is_cancelled() {
+                abort_at(&mut rec, &plant, s, k, &mut b_sched);
+                break;
             }
             if got < n {
                 misses += 1;
@@ -468,6 +507,14 @@ fn run_loop(
         } else {
             plant.advance();
         }
+        if let Some(d) = plant.check(k + 1) {
+            // Diverged: the non-finite state is recorded, never published.
+            tracing::error!(t_s = d.t_s, robot = d.robot.get(), what = %d.what, "the plant diverged: run stopped");
+            let j = s.reference_at(clock.time(k + 1), &mut b_sched);
+            rec.diverged(d);
+            rec.observe(k as usize + 1, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+            break;
+        }
         if let Ok(mut st) = state.lock() {
             st.t = t;
             st.tick = k;
@@ -482,19 +529,19 @@ fn run_loop(
         }
     }
     let rec = rec.finish(plant.steps(), start.elapsed().as_secs_f64());
+    // The last state recorded: T for a complete run, earlier for a diverged or stopped one.
+    let t_end = rec.times.last().copied().unwrap_or(0.0);
+    let (k_end, complete) = (clock.periods(t_end), rec.end.is_none());
     if let Ok(mut st) = state.lock() {
-        st.t = s.sim.horizon;
-        st.tick = ticks;
-        st.done = true;
+        st.t = t_end;
+        st.tick = k_end;
+        st.done = complete;
     }
     progress_seq += 1;
-    progress.put_json_blocking(&SimProgress {
-        tick: ticks,
-        t_s: s.sim.horizon,
-        horizon_s: s.sim.horizon,
-        done: true,
-        seq: progress_seq,
-    })?;
+    let last = SimProgress { tick: k_end, t_s: t_end, horizon_s: s.sim.horizon, done: complete, seq: progress_seq };
+    if let Err(e) = progress.put_json_blocking(&last) {
+        tracing::warn!(err = %e, "publishing the last progress message");
+    }
     Ok(LoopOut {
         rec,
         misses,

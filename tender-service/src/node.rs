@@ -5,7 +5,9 @@
 
 use crate::book::TenderBook;
 use anyhow::{Result, bail};
-use formation_bus::{Bus, BusArgs, CancellationToken, QueryRequest, SessionMode, Tasks, Throttle, serve};
+use formation_bus::{
+    Bus, BusArgs, CancellationToken, QueryRequest, SessionMode, Tasks, Throttle, serve, serve_command,
+};
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::keys;
 use formation_core::messages::state::SimProgress;
@@ -87,7 +89,9 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             std::future::ready(Ok(()))
         }
     };
-    let _aq = serve(&bus, &keys::tender_award(&p), &tasks, forward(tx.clone(), Input::Award)).await?;
+    // An award acts only on a query for exactly its key: `get('fleet/**')` changes nothing.
+    let ignored = std::sync::Arc::new(Throttle::new());
+    let _aq = serve_command(&bus, &keys::tender_award(&p), &tasks, ignored, forward(tx.clone(), Input::Award)).await?;
     let _sq = serve(&bus, &keys::tender_state(&p), &tasks, forward(tx, Input::State)).await?;
     let _token = bus.token(&keys::alive(&p, keys::role::TENDER, 0)).await?;
     tracing::info!(tracking = s.tracking.is_some(), "tender-service ready");

@@ -8,6 +8,7 @@ mod chaos;
 mod lockstep;
 mod machine;
 mod malformed;
+mod outcome;
 mod python;
 mod realtime;
 mod supervision;

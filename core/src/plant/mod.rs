@@ -3,9 +3,27 @@
 
 pub mod integrate;
 use crate::dynamics::{Theta, forward_dynamics};
+use crate::ids::RobotId;
 use crate::scenario::{Integrator, Scenario};
 pub use integrate::{AdaptiveStats, dopri5, rk4_step};
 use nalgebra::{Vector2, Vector4};
+
+/// |q| (rad) and |q̇| (rad/s) past which an arm has left any plausible motion (a 2-link arm at
+/// 10^6 rad/s turns 160 000 times a second): a state beyond it, or non-finite, means the run has
+/// diverged. Far above anything a converging or even a badly tuned run reaches (the paper's runs
+/// stay below 10^2), so it never flags a run that is merely slow.
+pub const STATE_BOUND: f64 = 1e6;
+
+/// A run left the finite numbers (or [`STATE_BOUND`]): when, which robot, and what.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Divergence {
+    /// Sim time of the first state found out of bounds (s).
+    pub t_s: f64,
+    /// The first robot (in robot order) out of bounds.
+    pub robot: RobotId,
+    /// What, e.g. `q̇[2] = NaN` or `q[1] = 3.1e7 rad (bound 1e6)`.
+    pub what: String,
+}
 
 /// One arm's measured state.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -54,6 +72,22 @@ impl Plant {
             h_last: vec![s.sim.dt; s.len()],
             steps: 0,
         }
+    }
+
+    /// The first arm whose state is non-finite or beyond [`STATE_BOUND`], as of sim time `t`.
+    pub fn check(&self, t: f64) -> Option<Divergence> {
+        let ok = |x: &f64| x.abs() <= STATE_BOUND; // false for NaN
+        let i = self.arms.iter().position(|a| !(a.q.iter().all(ok) && a.dq.iter().all(ok)))?;
+        let a = &self.arms[i];
+        let named =
+            [("q[1]", a.q[0], "rad"), ("q[2]", a.q[1], "rad"), ("q̇[1]", a.dq[0], "rad/s"), ("q̇[2]", a.dq[1], "rad/s")];
+        let (name, v, unit) = named.into_iter().find(|(_, v, _)| !ok(v)).unwrap_or(named[0]);
+        let what = if v.is_finite() {
+            format!("{name} = {v:e} {unit} (bound {STATE_BOUND:e})")
+        } else {
+            format!("{name} = {v}")
+        };
+        Some(Divergence { t_s: t, robot: RobotId::from_index(i), what })
     }
 
     /// The torque the plant applies for a commanded τ: clamped per joint to the limit, if any.

@@ -20,7 +20,7 @@ use crate::faults::engine::LinkCounters;
 use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_sim::TorqueCommand;
 use crate::messages::sim_to_agent::SensorSample;
-use crate::plant::{ArmState, Plant};
+use crate::plant::{ArmState, Divergence, Plant};
 use crate::scenario::Scenario;
 use nalgebra::Vector2;
 
@@ -153,6 +153,12 @@ impl PlantTick {
         for (i, a) in self.applied.iter().enumerate() {
             self.plant.advance_arm(i, a, self.clock.period);
         }
+    }
+
+    /// The first arm out of the finite numbers or [`crate::plant::STATE_BOUND`], at tick k
+    /// (call after [`Self::advance`] with k + 1). The plant never publishes such a state.
+    pub fn check(&self, k: u64) -> Option<Divergence> {
+        self.plant.check(self.clock.time(k))
     }
 
     /// Real time: `fraction` of a control period of arm `i` under its applied torque.

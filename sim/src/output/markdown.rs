@@ -1,6 +1,7 @@
 //! report.md of one run.
 
 use crate::Recording;
+use crate::record::End;
 use formation_core::scenario::Scenario;
 use std::fmt::Write;
 
@@ -57,7 +58,28 @@ pub fn tracking_table(rec: &Recording) -> String {
 /// report.md for one run.
 pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, figures: bool) -> String {
     let mut out = String::new();
-    let _ = writeln!(out, "# {}\n\n{}\n", s.name, s.description);
+    let _ = writeln!(out, "# {}\n", s.name);
+    // How the run ended comes first: a diverged or stopped run must not read like a result.
+    match &rec.end {
+        None => {}
+        Some(End::Diverged(d)) => {
+            let _ = writeln!(
+                out,
+                "> **Outcome: DIVERGED** at t = {} s: robot {}, {}. The run stopped there; every figure, \
+                 table and metric below covers [0, {} s] only and is not a result of the scenario.\n",
+                d.t_s, d.robot, d.what, d.t_s
+            );
+        }
+        Some(End::Aborted(why)) => {
+            let t = rec.times.last().copied().unwrap_or(0.0);
+            let _ = writeln!(
+                out,
+                "> **Outcome: ABORTED** at t = {t} s of {} s: {why}. What follows covers [0, {t} s] only.\n",
+                s.sim.horizon
+            );
+        }
+    }
+    let _ = writeln!(out, "{}\n", s.description);
     let _ = writeln!(
         out,
         "{} robots, protocol `{}`, horizon {} s, control period {} s, plant step {} s ({}), neighbour data `{}`.\n",

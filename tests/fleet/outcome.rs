@@ -1,0 +1,131 @@
+//! Fail loudly (issue "Fail loudly and refuse the implausible"): a diverged run is an outcome
+//! with its own exit code, a run that ends early keeps its outputs, every stop signal stops the
+//! whole fleet with 128 + signal, the fleet dies with its launcher, and reading the key space
+//! never changes anything.
+
+use fleet_tests::{Fleet, bin_dir, out_dir, processes_with, read_csv, root, wait_until};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const DIVERGES: &str = "scenarios/test/diverges.toml";
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+}
+
+#[test]
+fn a_diverged_run_exits_3_and_says_when_which_robot_and_what_in_process_and_as_a_fleet() {
+    let inproc = out_dir("diverges-inprocess");
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["sim", DIVERGES, "--no-figures", "--out"])
+        .arg(&inproc)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "fleet sim of a diverging run must exit 3: {err}");
+    assert!(err.contains("DIVERGED"), "{err}");
+    let m = json(&inproc.join("metrics.json"));
+    assert_eq!(m["outcome"], "diverged", "{m}");
+    let d = &m["divergence"];
+    assert!(d["t_s"].as_f64().unwrap() < 10.0 && d["robot"].as_u64().is_some() && d["what"].is_string(), "{d}");
+    assert!(m["formation_error_final"].is_null(), "a non-finite final error must not be reported as a number: {m}");
+    let report = std::fs::read_to_string(inproc.join("report.md")).unwrap();
+    assert!(report.lines().nth(2).is_some_and(|l| l.contains("Outcome: DIVERGED")), "{report}");
+
+    // The same scenario as a lockstep fleet: the same divergence, the same trajectory up to it.
+    let mut f = Fleet::start("diverges", DIVERGES, &["--no-figures"]);
+    let st = f.wait(Duration::from_secs(120));
+    assert_eq!(st.code(), Some(3), "fleet up of a diverging run must exit 3: {}", f.stderr());
+    assert!(f.stderr().contains("DIVERGED"), "{}", f.stderr());
+    let fm = f.metrics();
+    assert_eq!(fm["outcome"], "diverged");
+    assert_eq!(fm["divergence"], m["divergence"], "the fleet diverges exactly where the in-process twin does");
+    let (ha, a) = read_csv(&f.out.join("trajectory.csv"));
+    let (hb, b) = read_csv(&inproc.join("trajectory.csv"));
+    assert_eq!(ha, hb);
+    assert_eq!(a.len(), b.len(), "both record up to the divergence");
+    let same = a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x == y || (x.is_nan() && y.is_nan()));
+    assert!(same, "fleet and in-process trajectories differ");
+    assert!(processes_with(&format!("--prefix {}", f.prefix)).is_empty(), "children left");
+}
+
+#[test]
+fn a_run_whose_agent_is_killed_keeps_its_outputs_and_says_why() {
+    let mut f = Fleet::start("aborted", "scenarios/paper/h4-g2-b2.toml", &["--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.3));
+    let needle = format!("--prefix {}", f.prefix);
+    let victim = wait_until(Duration::from_secs(5), "agent 3's process", || {
+        processes_with(&needle).into_iter().find(|(_, cmd)| cmd.contains("agent ") && cmd.contains("--id 3 "))
+    });
+    kill(Pid::from_raw(victim.0), Signal::SIGKILL).unwrap();
+    let st = f.wait(Duration::from_secs(60));
+    assert_eq!(st.code(), Some(1), "a dead child is an error: {}", f.stderr());
+    let m = f.metrics();
+    assert_eq!(m["outcome"], "aborted", "{m}");
+    assert!(m["aborted"].as_str().is_some_and(|r| r.contains("agent-3") && r.contains("SIGKILL")), "{}", m["aborted"]);
+    let ended = m["ended_at_s"].as_f64().unwrap();
+    assert!(ended > 0.3 && ended < 50.0, "ended at {ended}");
+    let (_, rows) = read_csv(&f.out.join("trajectory.csv"));
+    let last_t = rows.last().unwrap()[0];
+    assert!((last_t - ended).abs() < 1e-9, "the trajectory runs up to the last complete tick ({last_t} vs {ended})");
+    let report = std::fs::read_to_string(f.out.join("report.md")).unwrap();
+    assert!(report.starts_with("> **Why the run stopped**") && report.contains("ABORTED"), "{report}");
+    assert!(processes_with(&needle).is_empty(), "children left");
+}
+
+#[test]
+fn sigterm_and_sighup_stop_the_fleet_with_128_plus_the_signal() {
+    for (sig, code) in [(Signal::SIGTERM, 143), (Signal::SIGHUP, 129), (Signal::SIGINT, 130)] {
+        let name = format!("signal{}", sig as i32);
+        let mut f = Fleet::start(&name, "scenarios/paper/h4-g2-b2.toml", &["--no-figures"]);
+        wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+        kill(Pid::from_raw(f.child.as_ref().unwrap().id() as i32), sig).unwrap();
+        let st = f.wait(Duration::from_secs(30));
+        assert_eq!(st.code(), Some(code), "{sig:?}: {}", f.stderr());
+        let needle = format!("--prefix {}", f.prefix);
+        assert!(processes_with(&needle).is_empty(), "{sig:?}: children left: {:?}", processes_with(&needle));
+        assert_eq!(f.metrics()["outcome"], "aborted", "{sig:?}: the partial run is kept");
+    }
+}
+
+#[test]
+fn the_fleet_dies_with_its_launcher_even_on_sigkill() {
+    let mut f = Fleet::start("launcherkilled", "scenarios/paper/h4-g2-b2.toml", &["--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+    let needle = format!("--prefix {}", f.prefix);
+    let children = processes_with(&needle).len();
+    assert!(children >= 12, "{children} children");
+    kill(Pid::from_raw(f.child.as_ref().unwrap().id() as i32), Signal::SIGKILL).unwrap();
+    let killed = Instant::now();
+    let _ = f.wait(Duration::from_secs(5));
+    wait_until(Duration::from_secs(2), "every child to go within 2 s of the launcher's SIGKILL", || {
+        processes_with(&needle).is_empty().then_some(())
+    });
+    println!("{children} children gone {:?} after the launcher's SIGKILL", killed.elapsed());
+}
+
+#[test]
+fn a_wildcard_query_reaches_no_command() {
+    let plan = root().join("scenarios/chaos/loss.toml");
+    let f = Fleet::start("wildcard", "scenarios/chaos/base.toml", &["--chaos", plan.to_str().unwrap(), "--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.5));
+    let before = f.get("chaos/state");
+    assert_eq!(before[0]["plan_version"], 1, "{}", before[0]);
+    // Every key of the fleet, as a browsing client would ask (and with a payload, too).
+    for args in [vec!["get", "PFX/**"], vec!["get", "PFX/**", "--payload", "{}"], vec!["get", "PFX/chaos/*"]] {
+        let args: Vec<String> = args.iter().map(|a| a.replace("PFX", &f.prefix)).collect();
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = f.cli(&args);
+        assert!(o.status.success(), "{args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let after = f.get("chaos/state");
+    assert_eq!(after[0]["plan_version"], 1, "a wildcard query changed the plan: {}", after[0]);
+    assert!(!after[0]["faults"].as_array().unwrap().is_empty(), "the fault plan is still there");
+    // The command itself still works when asked by its exact key.
+    let o = f.cli(&["chaos", "clear"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(f.get("chaos/state")[0]["plan_version"], 2);
+}
