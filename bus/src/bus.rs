@@ -402,6 +402,26 @@ impl Bus {
         Ok(WatchedSub { _sub: None, _queryable: None, _liveliness: Some(sub) })
     }
 
+    /// The liveliness tokens alive now under `key_expr` (a liveliness query, bounded by
+    /// `timeout`).
+    pub async fn alive_tokens(&self, key_expr: &str, timeout: Duration) -> Result<Vec<String>, BusError> {
+        let replies = self
+            .session
+            .liveliness()
+            .get(key_expr.to_string())
+            .timeout(timeout)
+            .await
+            .map_err(|e| op("liveliness query", key_expr, e))?;
+        let mut out = Vec::new();
+        while let Ok(r) = replies.recv_async().await {
+            if let Ok(s) = r.result() {
+                out.push(s.key_expr().as_str().to_string());
+            }
+        }
+        out.sort();
+        Ok(out)
+    }
+
     /// Waits until every key in `keys` has a liveliness token, bounded by `timeout` and the
     /// cancellation token. The error names the keys still missing.
     pub async fn wait_alive(

@@ -82,10 +82,18 @@ impl formation_bus::ToArgs for Args {
 }
 
 /// Checks a shared-data sample: it decodes and its robot is the robot of its key.
-pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<SharedData, DecodeError> {
+/// Also refuses data of a tick after the horizon (`ticks`), which nobody can have computed:
+/// taken, a forged tick of 10^12 would move the proxy's clock, and so its topology, to the end.
+pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize, ticks: u64) -> Result<SharedData, DecodeError> {
     let m = SharedData::decode(payload)?;
     if keys::robot_of(prefix, key) != Some(m.robot) || m.robot.get() > n {
         return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", m.robot) });
+    }
+    if m.tick > ticks {
+        return Err(DecodeError::Range {
+            field: "tick",
+            reason: format!("tick {} is after the horizon ({ticks})", m.tick),
+        });
     }
     Ok(m)
 }
@@ -395,12 +403,15 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let malformed = Arc::new(Throttle::new());
     let (pfx, bad, c) = (p.clone(), malformed.clone(), core.clone());
     // Routing runs inside the Zenoh callback: no thread hop on the agents' critical path.
+    let ticks = s.sim.ticks as u64;
     let _sub = bus
-        .subscribe(&keys::all_shared(&p), move |sample| match decode_shared(&pfx, &sample.key, &sample.payload, n) {
-            Ok(m) => lock(&c).on_shared(m),
-            Err(e) => {
-                if let Some(k) = bad.hit() {
-                    tracing::warn!(key = %sample.key, err = %e, dropped = k, "dropped malformed shared data");
+        .subscribe(&keys::all_shared(&p), move |sample| {
+            match decode_shared(&pfx, &sample.key, &sample.payload, n, ticks) {
+                Ok(m) => lock(&c).on_shared(m),
+                Err(e) => {
+                    if let Some(k) = bad.hit() {
+                        tracing::warn!(key = %sample.key, err = %e, dropped = k, "dropped malformed shared data");
+                    }
                 }
             }
         })

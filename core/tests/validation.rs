@@ -346,3 +346,51 @@ fn chaos_faults_are_validated_with_their_scenario_path() {
         "",
     );
 }
+
+#[test]
+fn implausible_magnitudes_are_refused_with_field_value_and_limit() {
+    // The inputs: gains, masses and weights of 1e308, dt of 1e-300.
+    expect_field(with("k1 = [39.0, 48.0]", "k1 = [1e308, 1e308]"), "gains.k1[0]", "plausible limit");
+    expect_field(with("m1 = 1.4", "m1 = 1e308"), "robots[0].m1", "1e3");
+    expect_field(with("l2 = 2.34", "l2 = 1e5"), "robots[0].l2", "plausible limit");
+    expect_field(
+        with("{ from = 1, to = 2, weight = 1.0 }", "{ from = 1, to = 2, weight = 1e308 }"),
+        "topology.edges[0].weight",
+        "plausible range",
+    );
+    expect_field(with("dt_s = 0.0005", "dt_s = 1e-300"), "simulation.dt_s", "floor");
+    expect_field(
+        with(
+            "dt_s = 0.0005\ncontrol_period_s = 0.001\nrecord_every_s = 0.01",
+            "dt_s = 0.000001\ncontrol_period_s = 0.1\nrecord_every_s = 0.1",
+        ),
+        "simulation.dt_s",
+        "plant steps per control period",
+    );
+    expect_field(with("q0 = [0.5, -0.5]", "q0 = [1e9, -0.5]"), "robots[0].q0[0]", "plausible range");
+    expect_field(
+        with("theta_hat0 = [30.0, 4.0, 4.0, 6.0, 2.0]", "theta_hat0 = [3e7, 4.0, 4.0, 6.0, 2.0]"),
+        "robots[0].theta_hat0[0]",
+        "plausible range",
+    );
+    expect_field(with("robots = [1, 2]", "robots = [1, 2]\nb = 1e9"), "tracking.tenders[0].b", "plausible limit");
+    expect_field(
+        with("[tracking]", "[plant]\ntorque_limit = [1e300, 1.0]\n\n[tracking]"),
+        "plant.torque_limit[0]",
+        "1e6",
+    );
+    // Values at the edge of the ranges are fine.
+    assert!(with("k1 = [39.0, 48.0]", "k1 = [1e6, 48.0]").is_ok());
+    assert!(with("dt_s = 0.0005", "dt_s = 0.000001").is_ok());
+}
+
+#[test]
+fn too_many_robots_or_a_huge_file_are_refused_before_anything_is_built() {
+    let big = " ".repeat(formation_core::scenario::bounds::MAX_SCENARIO_BYTES + 1);
+    let e = Scenario::from_toml(&big).unwrap_err();
+    assert!(e.to_string().contains("at most"), "{e}");
+    let text =
+        toml::to_string(&formation_core::scenario::generate(formation_core::scenario::bounds::MAX_ROBOTS + 1, 1.0))
+            .unwrap();
+    expect_field(Scenario::from_toml(&text), "robots", "at most 10000");
+}

@@ -25,6 +25,11 @@ use std::time::{Duration, Instant};
 /// The paper's tender-tracking experiment, the default of `fleet up`.
 pub const DEFAULT_SCENARIO: &str = "scenarios/paper/h4-g2-b2.toml";
 
+/// Most robots `fleet up` starts: one agent process each, ~12 MB resident per agent
+/// (measured with `ps` on the paper fleet), so 256 agents are ~3 GB; past that, use fewer
+/// robots or run in process (`fleet sim`, up to `scenario::bounds::MAX_ROBOTS`).
+pub const MAX_FLEET_ROBOTS: usize = 256;
+
 /// Summary of a finished fleet run.
 #[derive(Debug)]
 pub struct UpOutcome {
@@ -68,6 +73,15 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     let file = a.overrides.apply(crate::sim::read_file(&path)?)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
+    if s.len() > MAX_FLEET_ROBOTS {
+        bail!(
+            "invalid scenario {}: robots: {} robots would start {} processes; fleet up starts at most {MAX_FLEET_ROBOTS} \
+             agents (~12 MB each); run it in process with `fleet sim`",
+            path.display(),
+            s.len(),
+            s.len() + 4
+        );
+    }
     if !(a.rate.is_finite() && a.rate > 0.0) {
         bail!("--rate {}: must be a positive number", a.rate);
     }
@@ -123,6 +137,23 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         && let Some(addr) = tcp_addr(&endpoint)
     {
         wait_port(addr, Duration::from_secs(15), &mut sup)?;
+    }
+    if a.connect.is_some() {
+        // One run per prefix: on a shared router, a second fleet on the same prefix would
+        // start on the first one's liveliness tokens and mix with its traffic.
+        let probe = Bus::open(&BusArgs::client(&endpoint, &a.prefix), SessionMode::Client).await?;
+        let tokens = probe.alive_tokens(&keys::all_alive(&a.prefix), Duration::from_secs(2)).await;
+        probe.close().await;
+        let tokens = tokens?;
+        if !tokens.is_empty() {
+            bail!(
+                "the prefix `{}` is in use on {endpoint}: {} process(es) of another run are alive ({}); \
+                 pick another prefix with --prefix NAME (every key of a run is under it)",
+                a.prefix,
+                tokens.len(),
+                tokens.join(", ")
+            );
+        }
     }
     tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
     if !a.proxy_hosts_router {

@@ -20,17 +20,22 @@ pub struct TenderBook {
     seq: u64,
     now: f64,
     min_lead: f64,
+    refused_progress: u64,
 }
 
 impl TenderBook {
     /// From the scenario's tracking section.
     pub fn new(robots: usize, horizon: f64, tracking: Option<TrackingFile>, min_lead: f64) -> Self {
-        Self { robots, horizon, tracking, version: 1, seq: 0, now: 0.0, min_lead }
+        Self { robots, horizon, tracking, version: 1, seq: 0, now: 0.0, min_lead, refused_progress: 0 }
     }
 
     /// Advances the service's notion of sim time (never backwards).
+    /// Sim time past the horizon (or not finite) is implausible: refused and counted, so a
+    /// forged progress message cannot make every later award "too early".
     pub fn observe_time(&mut self, t: f64) {
-        if t.is_finite() && t > self.now {
+        if !(t.is_finite() && t <= self.horizon * (1.0 + 1e-9)) {
+            self.refused_progress += 1;
+        } else if t > self.now {
             self.now = t;
         }
     }
@@ -101,6 +106,7 @@ impl TenderBook {
             tracking: self.tracking.clone(),
             b,
             j,
+            refused_progress: self.refused_progress,
         }
     }
 }
@@ -162,5 +168,16 @@ mod tests {
         b.observe_time(3.0);
         b.observe_time(f64::NAN);
         assert_eq!(b.now(), 5.0);
+    }
+
+    #[test]
+    fn progress_past_the_horizon_is_refused_and_counted() {
+        let mut b = book();
+        b.observe_time(1e300);
+        b.observe_time(f64::INFINITY);
+        assert_eq!(b.now(), 0.0, "a forged sim time must not move the clock");
+        assert_eq!(b.state().refused_progress, 2);
+        b.observe_time(2.0);
+        assert_eq!(b.now(), 2.0);
     }
 }

@@ -51,3 +51,63 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
         .fold(0.0, f64::max);
     assert!(worst <= 1e-9, "malformed traffic changed the run by {worst:e}");
 }
+
+#[test]
+fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
+    let scenario = "scenarios/paper/h4-g2-b2.toml";
+    let horizon = "6";
+    let ticks = "6000";
+    let mut f = Fleet::start("forged", scenario, &["--horizon", horizon, "--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.2));
+    let o = Command::new("python3")
+        .arg(root().join("tests/python/forged.py"))
+        .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--ticks", ticks, "--rounds", "5"])
+        .output()
+        .expect("python3 with eclipse-zenoh");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    println!("forged messages sent: {}", String::from_utf8_lossy(&o.stdout).trim());
+    let agents = f.get("agent/*/state");
+    let tender = f.get("tender/state");
+    let chaos = f.get("chaos/state");
+    let st = f.wait(Duration::from_secs(240));
+    assert!(st.success(), "the fleet did not survive forged traffic: {}", f.stderr());
+    let m = f.metrics();
+    assert_eq!(m["fleet"]["deadline_misses"], 0, "a forged sample stalled the lockstep run");
+
+    // Each attack was refused where it landed, and counted (if the run was still going when
+    // we asked; it may finish first on a fast machine).
+    if let Some(a3) = agents.iter().find(|a| a["id"] == 3) {
+        assert!(a3["counters"]["implausible_sensor"].as_u64().unwrap() >= 1, "{a3}");
+    }
+    if let Some(a4) = agents.iter().find(|a| a["id"] == 4) {
+        assert!(a4["counters"]["implausible_bundles"].as_u64().unwrap() >= 1, "{a4}");
+        assert_eq!(a4["topology_version"], 1, "a forged topology was installed: {a4}");
+    }
+    if let Some(t) = tender.first() {
+        assert!(t["refused_progress"].as_u64().unwrap() >= 1, "{t}");
+        assert!(t["t_s"].as_f64().unwrap() <= 6.0, "the tender-service's clock was moved: {t}");
+    }
+    if let Some(c) = chaos.first() {
+        assert!(c["dropped_malformed"].as_u64().unwrap_or(0) >= 1, "the proxy took shared data past the horizon: {c}");
+    }
+    assert!(
+        m["agents"].as_array().unwrap().iter().all(|a| a["topology_version"] == 1),
+        "every agent ends on the scenario's topology: {}",
+        m["agents"]
+    );
+
+    // Nothing reached a robot: the run is exactly the in-process one.
+    let inproc = out_dir("forged-inprocess");
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["sim", scenario, "--horizon", horizon, "--neighbour-data", "previous-tick", "--no-figures", "--out"])
+        .arg(&inproc)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let (_, a) = read_csv(&f.out.join("trajectory.csv"));
+    let (_, b) = read_csv(&inproc.join("trajectory.csv"));
+    assert_eq!(a.len(), b.len());
+    let same = a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x == y || (x.is_nan() && y.is_nan()));
+    assert!(same, "forged traffic changed the run");
+}

@@ -129,3 +129,42 @@ fn a_wildcard_query_reaches_no_command() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(f.get("chaos/state")[0]["plan_version"], 2);
 }
+
+#[test]
+fn a_second_run_on_a_prefix_in_use_is_refused_and_the_first_is_unharmed() {
+    let mut f = Fleet::start("prefixinuse", "scenarios/paper/h4-g2-b2.toml", &["--horizon", "8", "--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+    let dir = out_dir("prefixinuse-second");
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["up", "scenarios/paper/h1-g1-ft.toml", "--connect", &f.endpoint, "--prefix", &f.prefix, "--quiet"])
+        .arg("--out")
+        .arg(dir.join("out"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("is in use") && err.contains("--prefix"), "{err}");
+    let st = f.wait(Duration::from_secs(120));
+    assert!(st.success(), "the first run must be unharmed: {}", f.stderr());
+    assert_eq!(f.metrics()["agents"].as_array().unwrap().len(), 8, "the first run's metrics list only its own agents");
+}
+
+#[test]
+fn fleet_up_refuses_more_robots_than_it_can_start_before_starting_anything() {
+    fleet_tests::ensure_binaries();
+    let dir = out_dir("toomany");
+    let file = dir.join("300.toml");
+    let o = Command::new(bin_dir().join("fleet"))
+        .args(["generate", "--robots", "300", "--horizon", "1", "--out"])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let o =
+        Command::new(bin_dir().join("fleet")).arg("up").arg(&file).arg("--out").arg(dir.join("out")).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("robots") && err.contains("at most 256"), "{err}");
+    assert!(!dir.join("out/logs").exists(), "nothing may start");
+}

@@ -71,6 +71,14 @@ pub struct Counters {
     /// torque was sent again and θ̂, s̄ kept).
     #[serde(default)]
     pub refused_steps: u64,
+    /// Well-formed sensor samples refused as implausible (`{p}/agent/{i}/sensor`): a tick
+    /// other than the next one (lockstep) or more than a second ahead of it (realtime).
+    #[serde(default)]
+    pub implausible_sensor: u64,
+    /// Well-formed bundles refused as implausible (`{p}/agent/{i}/inbox`): a topology version
+    /// or in-neighbour table that is not the scenario's, or data from after the bundle's tick.
+    #[serde(default)]
+    pub implausible_bundles: u64,
 }
 
 /// `{p}/agent/{i}/state`.

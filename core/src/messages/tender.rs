@@ -24,6 +24,10 @@ pub struct TenderState {
     pub b: Vec<f64>,
     /// J(t_s), when there is a signal.
     pub j: Option<[f64; 2]>,
+    /// `{p}/sim/progress` messages refused as implausible (sim time past the horizon, or not
+    /// finite): taken, one would make every later award "too early".
+    #[serde(default)]
+    pub refused_progress: u64,
 }
 
 /// `{p}/tender/award` query payload: robots that track J from `from_s` until `until_s`

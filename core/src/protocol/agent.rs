@@ -28,7 +28,7 @@ use crate::messages::agent_to_sim::TorqueCommand;
 use crate::messages::sim_to_agent::SensorSample;
 use crate::messages::state::{AgentState, Counters, Mode, NeighbourView};
 use crate::messages::tender::TenderState;
-use crate::network::Inbox;
+use crate::network::{Inbox, Timeline};
 use crate::scenario::{Scenario, Tracking, validate_tracking};
 use nalgebra::Vector2;
 use std::collections::VecDeque;
@@ -237,6 +237,10 @@ pub struct AgentMachine {
     cfg: MachineConfig,
     ticks: u64,
     inbox: Inbox,
+    /// The scenario's topology timeline: every bundle's table must be one of its tables.
+    timeline: Timeline,
+    /// How far ahead of the next expected tick a sensor sample may be (1: exactly the next).
+    max_ahead: u64,
     last_tick: Option<u64>,
     /// Sensor samples not yet answered, with their arrival time (lockstep may wait) and
     /// whether their shared data went out.
@@ -256,6 +260,13 @@ impl AgentMachine {
             cfg,
             ticks: s.sim.ticks as u64,
             inbox: Inbox::new(n),
+            timeline: Timeline::new(s),
+            // Lockstep: the simulator publishes every tick in order, so only the next tick is
+            // plausible. Realtime: samples may be lost, but not a second's worth.
+            max_ahead: match cfg.mode {
+                Mode::Lockstep => 1,
+                Mode::Realtime => (1.0 / s.sim.control_period).ceil().max(1.0) as u64,
+            },
             last_tick: None,
             pending: VecDeque::new(),
             used: Vec::with_capacity(n),
@@ -286,18 +297,38 @@ impl AgentMachine {
         &self.counters
     }
 
-    /// A sensor sample arrived at `now`. Older than one held (or past the horizon): stale.
+    /// A sensor sample arrived at `now`. Older than one held: stale. Past the horizon, or
+    /// further ahead of the next expected tick than the mode allows: implausible (a forged or
+    /// corrupt tick would otherwise make every genuine sample look stale for the rest of the
+    /// run).
     pub fn on_sensor(&mut self, m: SensorSample, now: Instant) {
         let newest = self.pending.back().map(|(p, _, _)| p.tick).or(self.last_tick);
-        if newest.is_some_and(|k| m.tick <= k) || m.tick > self.ticks {
+        if newest.is_some_and(|k| m.tick <= k) {
             self.counters.stale += 1;
+            return;
+        }
+        let next = newest.map_or(0, |k| k + 1);
+        if m.tick > self.ticks || m.tick >= next + self.max_ahead {
+            self.counters.implausible_sensor += 1;
             return;
         }
         self.pending.push_back((m, now, false));
     }
 
     /// A bundle of the relay arrived: lockstep stashes it until its tick, realtime applies it.
+    /// One whose topology version or table is not the scenario's, or (lockstep) that carries
+    /// data from after its own tick, is refused whole as implausible.
     pub fn on_bundle(&mut self, b: Bundle) {
+        let known = self
+            .timeline
+            .phases
+            .iter()
+            .any(|p| p.version == b.topology_version && p.inn[self.step.id.index()] == b.edges);
+        let lockstep = self.cfg.mode == Mode::Lockstep;
+        if !known || (lockstep && b.items.iter().any(|it| it.tick > b.tick)) {
+            self.counters.implausible_bundles += 1;
+            return;
+        }
         match self.cfg.mode {
             Mode::Lockstep => {
                 if !self.inbox.stash(b) {
@@ -466,7 +497,7 @@ mod tests {
         let out = collect(&mut m, now);
         assert!(matches!(out.as_slice(), [Output::Shared(d)] if d.tick == 0), "{out:?}");
         assert!(collect(&mut m, now).is_empty(), "waits for the bundle, shares once");
-        let edges = vec![InEdge { from: RobotId::of(2), weight: 1.0 }];
+        let edges = Timeline::new(&s).phases[0].inn[0].clone();
         let item = Item { from: RobotId::of(2), tick: 0, seq: 0, data: NeighbourData::default() };
         m.on_bundle(Bundle { to: RobotId::of(1), tick: 0, seq: 1, topology_version: 1, edges, items: vec![item] });
         let out = collect(&mut m, now);
@@ -506,11 +537,49 @@ mod tests {
     }
 
     #[test]
+    fn implausible_samples_and_bundles_are_refused_and_counted() {
+        let s = scenario();
+        let mut m = machine(&s, Mode::Lockstep);
+        let now = Instant::now();
+        // A forged sensor tick (the horizon) must not freeze the agent: refused, then the
+        // genuine tick 0 is still taken.
+        m.on_sensor(sample(s.sim.ticks as u64), now);
+        m.on_sensor(sample(1), now);
+        assert_eq!(m.counters().implausible_sensor, 2, "lockstep takes only the next tick");
+        m.on_sensor(sample(0), now);
+        assert!(matches!(collect(&mut m, now).as_slice(), [Output::Shared(_)]));
+        let table = Timeline::new(&s).phases[0].inn[0].clone();
+        let bundle = |version, edges: Vec<InEdge>, item_tick| Bundle {
+            to: RobotId::of(1),
+            tick: 0,
+            seq: 1,
+            topology_version: version,
+            edges,
+            items: vec![Item { from: RobotId::of(2), tick: item_tick, seq: item_tick, data: NeighbourData::default() }],
+        };
+        let mut heavy = table.clone();
+        heavy[0].weight = 1000.0;
+        m.on_bundle(bundle(1 << 62, table.clone(), 0));
+        m.on_bundle(bundle(1, heavy, 0));
+        m.on_bundle(bundle(1, table.clone(), 1_000_000_000_000));
+        assert_eq!(m.counters().implausible_bundles, 3);
+        assert!(collect(&mut m, now).is_empty(), "none of them released tick 0");
+        m.on_bundle(bundle(1, table, 0));
+        assert!(matches!(collect(&mut m, now).as_slice(), [Output::Torque(c)] if c.tick == 0));
+        assert_eq!(m.state().topology_version, 1);
+    }
+
+    #[test]
     fn the_final_tick_reports_without_adapting() {
         let s = scenario();
         let mut m = machine(&s, Mode::Realtime);
-        let theta = m.step().controller().theta_hat;
         let k = s.sim.ticks as u64;
+        // Realtime accepts a sample at most a second ahead of the next tick: walk there.
+        for j in (0..k).step_by(999) {
+            m.on_sensor(sample(j), Instant::now());
+            collect(&mut m, Instant::now());
+        }
+        let theta = m.step().controller().theta_hat;
         m.on_sensor(sample(k), Instant::now());
         let out = collect(&mut m, Instant::now());
         assert!(matches!(&out[0], Output::Torque(c) if c.tick == k && c.tau == Vector2::zeros()), "{out:?}");

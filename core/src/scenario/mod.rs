@@ -7,6 +7,7 @@ mod signal;
 mod tender;
 mod validate;
 
+pub mod bounds;
 pub use file::*;
 pub use generate::generate;
 pub use signal::{DampedSine, Signal, SignalSample};
@@ -157,6 +158,13 @@ pub struct Scenario {
 impl Scenario {
     /// Parses and validates TOML text.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        if text.len() > bounds::MAX_SCENARIO_BYTES {
+            return Err(ConfigError::Parse(format!(
+                "{} bytes: a scenario file may have at most {} (refused before parsing)",
+                text.len(),
+                bounds::MAX_SCENARIO_BYTES
+            )));
+        }
         let file: ScenarioFile = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
         validate(file)
     }

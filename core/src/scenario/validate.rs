@@ -1,6 +1,7 @@
 //! Validation: a [`ScenarioFile`] becomes a [`Scenario`] only here, and every rejection names
 //! the field and the reason, before anything starts.
 
+use super::bounds;
 use super::file::*;
 use super::{
     Integrator, NeighbourPattern, Robot, Scenario, Signal, SimSettings, TenderPhase, TenderSchedule, TopologyPhase,
@@ -63,6 +64,9 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
     if n == 0 {
         return Err(invalid("robots", "at least one robot is needed"));
     }
+    if n > bounds::MAX_ROBOTS {
+        return Err(invalid("robots", format!("{n} robots: a scenario may have at most {}", bounds::MAX_ROBOTS)));
+    }
     let protocol = match file.protocol.as_str() {
         "finite-time" => Protocol::FiniteTime,
         "non-finite-time" => Protocol::NonFiniteTime,
@@ -73,6 +77,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
     let torque_limit = match file.plant.torque_limit {
         Some(l) => {
             positive_all("plant.torque_limit", &l)?;
+            bounds::all_at_most("plant.torque_limit", &l, bounds::MAX_TORQUE_NM)?;
             Some(v2(l))
         }
         None => None,
@@ -90,14 +95,17 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
             ));
         }
         let params = ArmParams {
-            m1: positive(&f("m1"), r.m1)?,
-            m2: positive(&f("m2"), r.m2)?,
-            l1: positive(&f("l1"), r.l1)?,
-            l2: positive(&f("l2"), r.l2)?,
+            m1: bounds::at_most(&f("m1"), positive(&f("m1"), r.m1)?, bounds::MAX_MASS_KG)?,
+            m2: bounds::at_most(&f("m2"), positive(&f("m2"), r.m2)?, bounds::MAX_MASS_KG)?,
+            l1: bounds::at_most(&f("l1"), positive(&f("l1"), r.l1)?, bounds::MAX_LENGTH_M)?,
+            l2: bounds::at_most(&f("l2"), positive(&f("l2"), r.l2)?, bounds::MAX_LENGTH_M)?,
         };
         finite_all(&f("q0"), &r.q0)?;
         finite_all(&f("dq0"), &r.dq0)?;
         finite_all(&f("theta_hat0"), &r.theta_hat0)?;
+        bounds::magnitudes(&f("q0"), &r.q0, bounds::MAX_ANGLE_RAD)?;
+        bounds::magnitudes(&f("dq0"), &r.dq0, bounds::MAX_SPEED_RAD_S)?;
+        bounds::magnitudes(&f("theta_hat0"), &r.theta_hat0, bounds::MAX_THETA)?;
         let theta = params.theta();
         if !mass_is_positive_definite(&theta) {
             return Err(invalid(
@@ -195,6 +203,7 @@ fn edges_to_graph(field: &str, edges: &[EdgeFile], n: usize) -> Result<Digraph, 
         let from = robot_index(&format!("{field}[{k}].from"), e.from, n)?;
         let to = robot_index(&format!("{field}[{k}].to"), e.to, n)?;
         finite(&format!("{field}[{k}].weight"), e.weight)?;
+        bounds::magnitude(&format!("{field}[{k}].weight"), e.weight, bounds::MAX_WEIGHT)?;
         out.push(Edge { from, to, weight: e.weight });
     }
     Digraph::new(n, out)
@@ -238,6 +247,25 @@ fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
     let horizon = positive("simulation.horizon_s", s.horizon_s)?;
     let dt = positive("simulation.dt_s", s.dt_s)?;
     let period = positive("simulation.control_period_s", s.control_period_s)?;
+    if dt < bounds::MIN_DT_S {
+        return Err(invalid("simulation.dt_s", format!("{dt} s is below the floor {:e} s", bounds::MIN_DT_S)));
+    }
+    if period < bounds::MIN_CONTROL_PERIOD_S {
+        return Err(invalid(
+            "simulation.control_period_s",
+            format!("{period} s is below the floor {:e} s", bounds::MIN_CONTROL_PERIOD_S),
+        ));
+    }
+    if period / dt > bounds::MAX_STEPS_PER_PERIOD * (1.0 + 1e-9) {
+        return Err(invalid(
+            "simulation.dt_s",
+            format!(
+                "{dt} s gives {:.0} plant steps per control period of {period} s; at most {}",
+                period / dt,
+                bounds::MAX_STEPS_PER_PERIOD
+            ),
+        ));
+    }
     if dt > period * (1.0 + 1e-9) {
         return Err(invalid("simulation.dt_s", format!("{dt} s is longer than the control period {period} s")));
     }
@@ -281,7 +309,8 @@ fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
             ));
         }
     };
-    positive("simulation.sig_derivative_delta", s.sig_derivative_delta)?;
+    let delta = positive("simulation.sig_derivative_delta", s.sig_derivative_delta)?;
+    bounds::at_most("simulation.sig_derivative_delta", delta, 1.0)?;
     let neighbour_timeout = positive("simulation.neighbour_timeout_s", s.neighbour_timeout_s)?;
     Ok(SimSettings {
         horizon,
@@ -303,13 +332,16 @@ fn validate_formation(f: &FormationFile, n: usize) -> Result<Vec<Vector2<f64>>, 
         (None, Some(h)) => {
             for (k, p) in h.iter().enumerate() {
                 finite_all(&format!("formation.h[{k}]"), p)?;
+                bounds::magnitudes(&format!("formation.h[{k}]"), p, bounds::MAX_ANGLE_RAD)?;
             }
             h.iter().map(|&p| v2(p)).collect::<Vec<_>>()
         }
         (Some(name), None) if name == "circle" => {
             let radius = positive("formation.radius", f.radius.unwrap_or(1.0))?;
+            bounds::at_most("formation.radius", radius, bounds::MAX_ANGLE_RAD)?;
             let c = f.center.unwrap_or([0.0, 0.0]);
             finite_all("formation.center", &c)?;
+            bounds::magnitudes("formation.center", &c, bounds::MAX_ANGLE_RAD)?;
             formation::circle(n, radius, v2(c))
         }
         (Some(name), None) => {
@@ -349,6 +381,10 @@ fn validate_gains(g: &GainsFile, n: usize, sig_delta: f64) -> Result<Vec<Gains>,
         positive_all(&format!("{prefix}.k1"), k1)?;
         positive_all(&format!("{prefix}.k2"), k2)?;
         positive_all(&format!("{prefix}.gamma"), gamma)?;
+        bounds::all_at_most(&format!("{prefix}.beta"), beta, bounds::MAX_GAIN)?;
+        bounds::all_at_most(&format!("{prefix}.k1"), k1, bounds::MAX_GAIN)?;
+        bounds::all_at_most(&format!("{prefix}.k2"), k2, bounds::MAX_GAIN)?;
+        bounds::all_at_most(&format!("{prefix}.gamma"), gamma, bounds::MAX_GAIN)?;
         Ok(Gains {
             alpha,
             beta: v2(*beta),
@@ -386,6 +422,7 @@ pub fn validate_tracking(t: &TrackingFile, n: usize, horizon: f64) -> Result<Tra
         SignalFile::PaperEq44 {} => Signal::paper_eq44(),
         SignalFile::DampedSines { x, y, offset } => {
             finite_all("tracking.signal.offset", offset)?;
+            bounds::magnitudes("tracking.signal.offset", offset, bounds::MAX_SIGNAL)?;
             let conv = |axis: &str, comps: &[SineFile]| -> Result<Vec<DampedSine>, ConfigError> {
                 comps
                     .iter()
@@ -393,6 +430,7 @@ pub fn validate_tracking(t: &TrackingFile, n: usize, horizon: f64) -> Result<Tra
                     .map(|(k, c)| {
                         let f = format!("tracking.signal.{axis}[{k}]");
                         finite_all(&f, &[c.amplitude, c.decay_rate, c.omega, c.phase])?;
+                        bounds::magnitudes(&f, &[c.amplitude, c.decay_rate, c.omega], bounds::MAX_SIGNAL)?;
                         if c.decay_rate < 0.0 {
                             return Err(invalid(
                                 format!("{f}.decay_rate"),
@@ -419,6 +457,7 @@ pub fn validate_tracking(t: &TrackingFile, n: usize, horizon: f64) -> Result<Tra
                 let f = format!("tracking.signal.points[{k}]");
                 finite(&format!("{f}.t_s"), p.t_s)?;
                 finite_all(&format!("{f}.at"), &p.at)?;
+                bounds::magnitudes(&format!("{f}.at"), &p.at, bounds::MAX_SIGNAL)?;
                 if let Some(&(prev, _)) = out.last()
                     && p.t_s <= prev
                 {
@@ -449,6 +488,12 @@ pub fn validate_tracking(t: &TrackingFile, n: usize, horizon: f64) -> Result<Tra
         }
         if p.b < 0.0 {
             return Err(invalid(format!("{f}.b"), format!("tender value {} must be non-negative", p.b)));
+        }
+        if p.b > bounds::MAX_TENDER_B {
+            return Err(invalid(
+                format!("{f}.b"),
+                format!("tender value {} is above the plausible limit {:e}", p.b, bounds::MAX_TENDER_B),
+            ));
         }
         if p.robots.is_empty() {
             return Err(invalid(format!("{f}.robots"), "a tender phase needs at least one robot"));
