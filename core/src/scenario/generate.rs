@@ -4,7 +4,9 @@
 //!   smallest, robot N the largest), so every arm is different, as in the paper;
 //! - topology: a bidirectional ring (weight 1) plus directed chords i -> i + ⌊√N⌋ on every
 //!   fourth robot; the ring alone is a spanning tree, so Assumption 2 holds for any N >= 2;
-//! - formation: a circle of radius N/4 (rad, at least 2) around the origin;
+//! - formation: a circle of radius 2 rad around the origin, whatever N (a radius growing with N,
+//!   N/4 as before, sends each arm hundreds of radians from its start at N = 1024, where the
+//!   high-gain law diverges within 0.1 s: `fleet bench` then timed NaN arithmetic);
 //! - initial conditions: q_i(0) = 1.5 (sin(1.3 i + 0.2), cos(0.7 i + 0.4)), q̇ = 0; θ̂(0) is the
 //!   θ of the mid-range arm (the controllers believe every arm is the average one);
 //! - gains: the paper's (ERRATA 8), K2 cycling through z = (2, 6, 3, 2, 3, 2, 2, 2).
@@ -90,7 +92,7 @@ pub fn generate(n: usize, horizon_s: f64) -> ScenarioFile {
         topology: TopologyFile { edges, switch: Vec::new() },
         formation: FormationFile {
             preset: Some("circle".into()),
-            radius: Some((n as f64 / 4.0).max(2.0)),
+            radius: Some(2.0),
             center: Some([0.0, 0.0]),
             h: None,
         },
