@@ -105,9 +105,8 @@ fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
         .output()
         .unwrap();
     assert!(o.status.success());
-    let (_, a) = read_csv(&f.out.join("trajectory.csv"));
-    let (_, b) = read_csv(&inproc.join("trajectory.csv"));
-    assert_eq!(a.len(), b.len());
-    let same = a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x == y || (x.is_nan() && y.is_nan()));
-    assert!(same, "forged traffic changed the run");
+    assert!(
+        fleet_tests::same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")),
+        "forged traffic changed the run"
+    );
 }

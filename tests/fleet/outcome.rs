@@ -43,12 +43,12 @@ fn a_diverged_run_exits_3_and_says_when_which_robot_and_what_in_process_and_as_a
     let fm = f.metrics();
     assert_eq!(fm["outcome"], "diverged");
     assert_eq!(fm["divergence"], m["divergence"], "the fleet diverges exactly where the in-process twin does");
-    let (ha, a) = read_csv(&f.out.join("trajectory.csv"));
-    let (hb, b) = read_csv(&inproc.join("trajectory.csv"));
-    assert_eq!(ha, hb);
-    assert_eq!(a.len(), b.len(), "both record up to the divergence");
-    let same = a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| x == y || (x.is_nan() && y.is_nan()));
-    assert!(same, "fleet and in-process trajectories differ");
+    let (_, rows) = read_csv(&f.out.join("trajectory.csv"));
+    assert!(rows.last().is_some_and(|r| r[0] < 10.0), "the fleet records up to the divergence, not to T");
+    assert!(
+        fleet_tests::same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")),
+        "fleet and in-process trajectories differ"
+    );
     assert!(processes_with(&format!("--prefix {}", f.prefix)).is_empty(), "children left");
 }
 

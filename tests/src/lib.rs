@@ -194,6 +194,18 @@ impl Fleet {
     }
 }
 
+/// True when two trajectory.csv files hold exactly the same header and numbers (NaN equal to
+/// NaN): "the fleet equals the in-process run" means this, a difference of 0.
+pub fn same_trajectory(a: &Path, b: &Path) -> bool {
+    let ((ha, ra), (hb, rb)) = (read_csv(a), read_csv(b));
+    ha == hb
+        && ra.len() == rb.len()
+        && ra
+            .iter()
+            .zip(&rb)
+            .all(|(x, y)| x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p == q || (p.is_nan() && q.is_nan())))
+}
+
 /// Splits `fleet get` output ("key:\n{json}\n" per reply) into JSON values.
 pub fn parse_replies(text: &str) -> Vec<serde_json::Value> {
     let mut out = Vec::new();

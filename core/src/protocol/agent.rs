@@ -458,9 +458,7 @@ mod tests {
     use crate::messages::agent_to_agent::{InEdge, Item};
 
     fn scenario() -> Scenario {
-        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper/h1-g1-ft.toml"))
-            .expect("paper scenario");
-        Scenario::from_toml(&text).expect("valid")
+        super::super::paper_h1()
     }
 
     fn machine(s: &Scenario, mode: Mode) -> AgentMachine {

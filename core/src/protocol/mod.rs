@@ -19,3 +19,11 @@ pub mod plant;
 
 pub use agent::{AgentMachine, AgentStep, MachineConfig, Output, Schedule, Stepped};
 pub use plant::{Offered, PlantTick};
+
+/// The paper's H1 on G1, for the unit tests of both machines.
+#[cfg(test)]
+fn paper_h1() -> crate::scenario::Scenario {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper/h1-g1-ft.toml");
+    let text = std::fs::read_to_string(path).expect("paper scenario");
+    crate::scenario::Scenario::from_toml(&text).expect("valid")
+}

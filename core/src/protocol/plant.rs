@@ -179,9 +179,7 @@ mod tests {
     use super::*;
 
     fn scenario() -> Scenario {
-        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper/h1-g1-ft.toml"))
-            .expect("paper scenario");
-        Scenario::from_toml(&text).expect("valid")
+        super::super::paper_h1()
     }
 
     fn torque(robot: usize, tick: u64, tau: f64) -> TorqueCommand {
