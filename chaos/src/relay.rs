@@ -89,6 +89,9 @@ pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize, ticks: u
     if keys::robot_of(prefix, key) != Some(m.robot) || m.robot.get() > n {
         return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", m.robot) });
     }
+    if m.seq != m.tick {
+        return Err(DecodeError::Range { field: "seq", reason: format!("seq {} is not the tick {}", m.seq, m.tick) });
+    }
     if m.tick > ticks {
         return Err(DecodeError::Range {
             field: "tick",
@@ -526,6 +529,19 @@ mod args_tests {
     use super::*;
     use clap::Parser;
     use formation_bus::ToArgs;
+
+    #[test]
+    fn shared_data_whose_seq_is_not_its_tick_or_past_the_horizon_is_refused() {
+        use formation_core::RobotId;
+        let key = keys::shared("fleet", 2);
+        let msg = |tick, seq| SharedData { robot: RobotId::of(2), tick, seq, data: Default::default() }.encode();
+        assert!(decode_shared("fleet", &key, &msg(5, 5), 8, 100).is_ok());
+        let err = decode_shared("fleet", &key, &msg(5, 1 << 62), 8, 100).unwrap_err();
+        assert!(err.to_string().contains("seq"), "{err}");
+        let err = decode_shared("fleet", &key, &msg(1_000_000_000_000, 1_000_000_000_000), 8, 100).unwrap_err();
+        assert!(err.to_string().contains("horizon"), "{err}");
+        assert!(decode_shared("fleet", &keys::shared("fleet", 3), &msg(5, 5), 8, 100).is_err(), "robot of the key");
+    }
 
     #[test]
     fn flags_round_trip_through_to_args() {

@@ -16,7 +16,7 @@ import argparse
 import json
 import struct
 
-import zenoh
+from fleet_client import open_client
 
 HEADER = lambda kind: struct.pack("<4B", 0xF0, 1, kind, 0)
 
@@ -45,13 +45,9 @@ def main():
     ap.add_argument("--ticks", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=5)
     a = ap.parse_args()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([a.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
     p = a.prefix
     sent = {"sensor": 0, "shared": 0, "bundle": 0, "progress": 0}
-    with zenoh.open(conf) as s:
+    with open_client(a.connect) as s:
         # Robot 4's real in-neighbour table, from the proxy.
         table = []
         for r in s.get(f"{p}/chaos/topology/4", timeout=3.0):

@@ -13,7 +13,7 @@ import json
 import os
 import struct
 
-import zenoh
+from fleet_client import open_client
 
 # (size, kind); the inbox bundle is 40 + 12 e + 68 m bytes: one edge and one item here.
 SIZES = {"sensor": (64, 1), "torque": (56, 2), "shared": (72, 3), "inbox": (120, 5)}
@@ -41,10 +41,6 @@ def main():
     ap.add_argument("--robots", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=20)
     a = ap.parse_args()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([a.connect]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
     p = a.prefix
     keys = [f"{p}/tender/schedule", f"{p}/sim/progress"]
     for i in range(1, a.robots + 1):
@@ -55,7 +51,7 @@ def main():
     queryables += [f"{p}/chaos/topology/{i}" for i in range(1, a.robots + 1)]
     sent = 0
     queried = 0
-    with zenoh.open(conf) as s:
+    with open_client(a.connect) as s:
         for _ in range(a.rounds):
             for key in keys:
                 for body in payloads(key):

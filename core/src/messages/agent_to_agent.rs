@@ -14,7 +14,8 @@ pub struct SharedData {
     pub robot: RobotId,
     /// Tick of the sensor sample the data was computed from.
     pub tick: u64,
-    /// Sender's sequence number.
+    /// Sender's sequence number: the tick itself (one message per tick), so that "newest wins"
+    /// has an upper bound: the proxy and the agents refuse any other value.
     pub seq: u64,
     /// (r̄_j, dr̄_j, s̄_j).
     pub data: NeighbourData,

@@ -302,22 +302,33 @@ impl AgentMachine {
     /// corrupt tick would otherwise make every genuine sample look stale for the rest of the
     /// run).
     pub fn on_sensor(&mut self, m: SensorSample, now: Instant) {
-        let newest = self.pending.back().map(|(p, _, _)| p.tick).or(self.last_tick);
+        let newest = self.newest_sample();
         if newest.is_some_and(|k| m.tick <= k) {
             self.counters.stale += 1;
             return;
         }
-        let next = newest.map_or(0, |k| k + 1);
-        if m.tick > self.ticks || m.tick >= next + self.max_ahead {
+        if m.tick > self.ticks || m.tick >= self.next_tick() + self.max_ahead {
             self.counters.implausible_sensor += 1;
             return;
         }
         self.pending.push_back((m, now, false));
     }
 
+    /// The newest sensor tick received (answered or pending).
+    fn newest_sample(&self) -> Option<u64> {
+        self.pending.back().map(|(p, _, _)| p.tick).or(self.last_tick)
+    }
+
+    /// The sensor tick expected next.
+    fn next_tick(&self) -> u64 {
+        self.newest_sample().map_or(0, |k| k + 1)
+    }
+
     /// A bundle of the relay arrived: lockstep stashes it until its tick, realtime applies it.
-    /// One whose topology version or table is not the scenario's, or (lockstep) that carries
-    /// data from after its own tick, is refused whole as implausible.
+    /// One whose topology version or table is not the scenario's, that carries an item whose
+    /// seq is not its tick, or data from after the bundle's tick (lockstep) or further ahead of
+    /// this agent than a sensor sample may be (realtime: its age would be negative), is
+    /// refused whole as implausible.
     pub fn on_bundle(&mut self, b: Bundle) {
         let known = self
             .timeline
@@ -325,7 +336,11 @@ impl AgentMachine {
             .iter()
             .any(|p| p.version == b.topology_version && p.inn[self.step.id.index()] == b.edges);
         let lockstep = self.cfg.mode == Mode::Lockstep;
-        if !known || (lockstep && b.items.iter().any(|it| it.tick > b.tick)) {
+        let ahead = self.next_tick() + self.max_ahead;
+        let implausible = |it: &crate::messages::agent_to_agent::Item| {
+            it.seq != it.tick || if lockstep { it.tick > b.tick } else { it.tick >= ahead }
+        };
+        if !known || b.items.iter().any(implausible) {
             self.counters.implausible_bundles += 1;
             return;
         }
@@ -560,7 +575,10 @@ mod tests {
         m.on_bundle(bundle(1 << 62, table.clone(), 0));
         m.on_bundle(bundle(1, heavy, 0));
         m.on_bundle(bundle(1, table.clone(), 1_000_000_000_000));
-        assert_eq!(m.counters().implausible_bundles, 3);
+        let mut jump = bundle(1, table.clone(), 0);
+        jump.items[0].seq = 1 << 62; // newest-wins by seq would hold it forever
+        m.on_bundle(jump);
+        assert_eq!(m.counters().implausible_bundles, 4);
         assert!(collect(&mut m, now).is_empty(), "none of them released tick 0");
         m.on_bundle(bundle(1, table, 0));
         assert!(matches!(collect(&mut m, now).as_slice(), [Output::Torque(c)] if c.tick == 0));
