@@ -1,4 +1,4 @@
-//! The lockstep fleet is the in-process simulator with the previous-tick pattern, to 1e-9 on
+//! The lockstep fleet is the in-process simulator with the previous-tick pattern, exactly (a difference of 0) on
 //! every state of every tick, through tender switches and a topology switch that changes Φ.
 
 use fleet_tests::{Fleet, bin_dir, out_dir, processes_with, read_csv, root};
@@ -46,7 +46,7 @@ fn lockstep_fleet_equals_the_in_process_previous_tick_run() {
         }
     }
     println!("lockstep vs in-process: max |difference| over {} ticks x {} columns = {worst:e}", a.len(), ha.len());
-    assert!(worst <= 1e-9, "lockstep fleet differs from the in-process run by {worst:e}");
+    assert_eq!(worst, 0.0, "lockstep fleet differs from the in-process run by {worst:e}: it must be bit-identical");
     let m = f.metrics();
     assert_eq!(m["fleet"]["deadline_misses"], 0);
     assert_eq!(m["fleet"]["mode"], "lockstep");

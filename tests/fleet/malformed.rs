@@ -49,7 +49,7 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
         .filter(|(x, y)| !(x.is_nan() && y.is_nan()))
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max);
-    assert!(worst <= 1e-9, "malformed traffic changed the run by {worst:e}");
+    assert_eq!(worst, 0.0, "malformed traffic changed the run by {worst:e}");
 }
 
 #[test]
