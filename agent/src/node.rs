@@ -150,10 +150,11 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     node.on_event(Event::Schedule(Box::new(tender)));
 
     let tasks = Tasks::new(shutdown.child_token());
-    let st = node.clone();
+    let (st, stray) = (node.clone(), bus.stray());
     let _state_q = formation_bus::serve_json(&bus, &keys::agent_state(&p, id), &tasks, move || {
         let mut state = st.lock().state();
         state.counters.dropped_malformed += st.malformed.count();
+        state.counters.stray = stray.total();
         Some(state)
     })
     .await?;

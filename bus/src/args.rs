@@ -44,6 +44,29 @@ pub struct BusArgs {
     /// Key prefix of this fleet, so several fleets can share one router.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
+    /// The id of the run this process belongs to (`fleet up` makes one per run and writes it to
+    /// OUT/run_id). Every sample this process puts carries it as its Zenoh attachment, and
+    /// samples that carry another id, or none, are dropped and counted as stray (`stray` in
+    /// the process's state). Without it the process puts no attachment and takes every sample.
+    #[arg(long = "run-id", env = "FLEET_RUN_ID", value_name = "ID", value_parser = run_id)]
+    pub run_id: Option<String>,
+}
+
+/// Command-line value parser for a run id: 1 to 64 characters from `A-Z a-z 0-9 . _ -`.
+pub fn run_id(s: &str) -> Result<String, String> {
+    let ok = (1..=64).contains(&s.len()) && s.bytes().all(|b| b.is_ascii_alphanumeric() || b"._-".contains(&b));
+    if ok { Ok(s.to_string()) } else { Err(format!("{s:?}: a run id is 1 to 64 characters from A-Z a-z 0-9 . _ -")) }
+}
+
+/// A fresh run id: 16 hex digits from the time, the process id and the standard library's
+/// per-process random hash keys (no dependency, and no two runs on one machine collide).
+pub fn new_run_id() -> String {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    h.write_u128(now.as_nanos());
+    h.write_u32(std::process::id());
+    format!("{:016x}", h.finish())
 }
 
 impl Default for BusArgs {
@@ -54,6 +77,7 @@ impl Default for BusArgs {
             zenoh_config: None,
             session_mode: None,
             prefix: formation_core::messages::keys::DEFAULT_PREFIX.into(),
+            run_id: None,
         }
     }
 }
@@ -80,6 +104,7 @@ impl BusArgs {
             a.extend(["--session-mode".into(), m.as_str().into()]);
         }
         a.extend(["--prefix".into(), self.prefix.clone()]);
+        push_opt(&mut a, "run-id", self.run_id.as_deref());
         a
     }
 }
@@ -185,6 +210,17 @@ fn number(s: &str) -> Result<f64, String> {
 #[cfg(test)]
 mod value_tests {
     use super::*;
+
+    #[test]
+    fn run_ids_are_checked_and_fresh_ones_differ() {
+        assert_eq!(run_id("a1.b_c-D"), Ok("a1.b_c-D".into()));
+        for bad in ["", "a b", "x/y", "é", &"x".repeat(65)] {
+            assert!(run_id(bad).is_err(), "{bad}");
+        }
+        let (a, b) = (new_run_id(), new_run_id());
+        assert_ne!(a, b);
+        assert!(run_id(&a).is_ok() && a.len() == 16, "{a}");
+    }
 
     #[test]
     fn number_flags_refuse_non_finite_and_out_of_range_values() {

@@ -2,12 +2,15 @@
 
 use crate::args::{BusArgs, SessionMode};
 use serde::Serialize;
-use std::collections::HashSet;
+use std::collections::{BTreeMap, HashSet};
+use std::sync::Arc;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 use zenoh::Wait;
-use zenoh::bytes::Encoding;
+use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 
@@ -78,17 +81,20 @@ fn express_override() -> Option<bool> {
 pub struct Publisher {
     inner: zenoh::pubsub::Publisher<'static>,
     key: String,
+    /// The run id, put as every sample's attachment (a reference-counted clone per put: no
+    /// allocation).
+    run: Option<ZBytes>,
 }
 
 impl Publisher {
     /// Puts raw bytes (the publisher's encoding).
     pub async fn put(&self, payload: Vec<u8>) -> Result<(), BusError> {
-        self.inner.put(payload).await.map_err(|e| op("put", &self.key, e))
+        self.inner.put(payload).attachment(self.run.clone()).await.map_err(|e| op("put", &self.key, e))
     }
 
     /// Puts raw bytes from synchronous code (the fleet's hot loops run on their own threads).
     pub fn put_blocking(&self, payload: Vec<u8>) -> Result<(), BusError> {
-        self.inner.put(payload).wait().map_err(|e| op("put", &self.key, e))
+        self.inner.put(payload).attachment(self.run.clone()).wait().map_err(|e| op("put", &self.key, e))
     }
 
     /// Puts a JSON value from synchronous code.
@@ -181,11 +187,40 @@ pub struct Reply {
 /// All replies to one query.
 pub type Replies = Vec<Reply>;
 
+/// Samples a session dropped because they carried another run's id, or none, per
+/// subscription key expression. A cheap handle: clones share the counts.
+#[derive(Clone, Default)]
+pub struct StrayCounts {
+    per_key: Arc<Mutex<BTreeMap<String, Arc<AtomicU64>>>>,
+}
+
+impl StrayCounts {
+    fn counter(&self, key: &str) -> Arc<AtomicU64> {
+        let mut g = self.per_key.lock().unwrap_or_else(|p| p.into_inner());
+        g.entry(key.to_string()).or_default().clone()
+    }
+
+    /// The counts per subscription key expression (keys with none dropped are left out).
+    pub fn per_key(&self) -> BTreeMap<String, u64> {
+        let g = self.per_key.lock().unwrap_or_else(|p| p.into_inner());
+        g.iter().map(|(k, v)| (k.clone(), v.load(Ordering::Relaxed))).filter(|(_, n)| *n > 0).collect()
+    }
+
+    /// All stray samples dropped so far.
+    pub fn total(&self) -> u64 {
+        let g = self.per_key.lock().unwrap_or_else(|p| p.into_inner());
+        g.values().map(|v| v.load(Ordering::Relaxed)).sum()
+    }
+}
+
 /// An open session with the fleet's prefix.
 pub struct Bus {
     session: zenoh::Session,
     prefix: String,
     express: bool,
+    /// The run id as the attachment every put carries and every subscription requires.
+    run: Option<ZBytes>,
+    stray: StrayCounts,
 }
 
 impl Bus {
@@ -228,7 +263,16 @@ impl Bus {
             listen: args.listen.clone(),
             reason: e.to_string(),
         })?;
-        Ok(Self { session, prefix: args.prefix.clone(), express: false })
+        if let Some(id) = &args.run_id {
+            crate::args::run_id(id).map_err(|e| BusError::Config(format!("--run-id: {e}")))?;
+        }
+        Ok(Self {
+            session,
+            prefix: args.prefix.clone(),
+            express: false,
+            run: args.run_id.as_ref().map(|id| ZBytes::from(id.as_bytes().to_vec())),
+            stray: StrayCounts::default(),
+        })
     }
 
     /// Chooses "express" publishers (never batched: lowest latency) or batched ones (highest
@@ -259,19 +303,48 @@ impl Bus {
             .express(self.express)
             .await
             .map_err(|e| op("declare publisher", key, e))?;
-        Ok(Publisher { inner, key: key.into() })
+        Ok(Publisher { inner, key: key.into(), run: self.run.clone() })
+    }
+
+    /// The run id this session puts on every sample and requires of every sample it takes.
+    pub fn run_id(&self) -> Option<String> {
+        self.run.as_ref().map(|z| String::from_utf8_lossy(&z.to_bytes()).into_owned())
+    }
+
+    /// The samples this session's subscriptions dropped because they carried another run's
+    /// id or none (a handle that stays current).
+    pub fn stray(&self) -> StrayCounts {
+        self.stray.clone()
     }
 
     /// Subscribes with a callback run on Zenoh's receive thread for every sample. The callback
-    /// must not block; decode and hand the value to a channel.
+    /// must not block; decode and hand the value to a channel. When the session has a run id,
+    /// a sample whose attachment is not that id is dropped here, counted in [`Bus::stray`], and
+    /// the first one per key is logged with the id it carried.
     pub async fn subscribe<F>(&self, key: &str, f: F) -> Result<WatchedSub, BusError>
     where
         F: Fn(Incoming) + Send + Sync + 'static,
     {
+        let expected = self.run.as_ref().map(|z| z.to_bytes().into_owned());
+        let stray = self.stray.counter(key);
+        let sub_key = key.to_string();
         let sub = self
             .session
             .declare_subscriber(key.to_string())
             .callback(move |s| {
+                if let Some(want) = &expected {
+                    let got = s.attachment().map(|a| a.to_bytes());
+                    if got.as_deref() != Some(want.as_slice()) {
+                        if stray.fetch_add(1, Ordering::Relaxed) == 0 {
+                            let carried = got.map(|g| String::from_utf8_lossy(&g).into_owned());
+                            tracing::warn!(
+                                key = %s.key_expr(), subscription = %sub_key, run_id = ?carried,
+                                "dropped a sample of another run (or of none); further ones on this key are only counted"
+                            );
+                        }
+                        return;
+                    }
+                }
                 f(Incoming {
                     key: s.key_expr().as_str().to_string(),
                     payload: s.payload().to_bytes().into_owned(),

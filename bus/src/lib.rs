@@ -18,10 +18,10 @@ pub mod runtime;
 mod shutdown;
 
 pub use args::{
-    BusArgs, Mode, ModeArgs, ScenarioLoadError, SessionMode, ToArgs, load_scenario, non_negative, positive, push_flag,
-    push_opt, push_switch,
+    BusArgs, Mode, ModeArgs, ScenarioLoadError, SessionMode, ToArgs, load_scenario, new_run_id, non_negative, positive,
+    push_flag, push_opt, push_switch, run_id,
 };
-pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, Token, WatchedSub};
+pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, StrayCounts, Token, WatchedSub};
 pub use process::{Tasks, Throttle, serve, serve_command, serve_json};
 pub use shutdown::{EXIT_DIVERGED, WATCH_PARENT_ENV, cancel_on_signals, init_tracing, signal_exit_code, stop_signal};
 pub use tokio_util::sync::CancellationToken;

@@ -287,6 +287,7 @@ impl Core {
                 Router::Lockstep(r) => r.unrouted(),
                 Router::Realtime { .. } => 0,
             },
+            stray: 0,
         }
     }
 }
@@ -421,9 +422,11 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         .await?;
 
     let tasks = Tasks::new(shutdown.child_token());
-    let (c, bad) = (core.clone(), malformed.clone());
-    let _state_q =
-        serve_json(&bus, &keys::chaos_state(&p), &tasks, move || Some(lock(&c).state(mode, bad.count()))).await?;
+    let (c, bad, stray) = (core.clone(), malformed.clone(), bus.stray());
+    let _state_q = serve_json(&bus, &keys::chaos_state(&p), &tasks, move || {
+        Some(RelayState { stray: stray.total(), ..lock(&c).state(mode, bad.count()) })
+    })
+    .await?;
     let c = core.clone();
     // Commands act only on a query for exactly their key: `get('fleet/**')` changes nothing.
     let ignored = Arc::new(Throttle::new());

@@ -28,12 +28,8 @@ pub async fn run(a: ChaosArgs) -> Result<()> {
     }
 }
 
-fn bus_args(b: &ToolBus) -> BusArgs {
-    BusArgs::client(&b.connect, &b.prefix)
-}
-
 async fn query_print(b: &ToolBus, key: fn(&str) -> String, payload: Option<Vec<u8>>, what: &str) -> Result<()> {
-    let bus = Bus::open(&bus_args(b), SessionMode::Client).await?;
+    let bus = Bus::open(&b.bus_args(), SessionMode::Client).await?;
     let key = key(bus.prefix());
     let replies = bus.get(&key, payload, Duration::from_secs(5)).await?;
     bus.close().await;
@@ -200,6 +196,8 @@ async fn probe_with(
 ) -> Result<ProbeReport> {
     let fleet = std::env::current_exe()?;
     let prefix = format!("probe{}", std::process::id());
+    // The probe's traffic carries a run id like a fleet's, so it measures the same path.
+    let run_id = Some(formation_bus::new_run_id());
     let wait_router = |sup: &mut Supervisor| match crate::up::tcp_addr(endpoint) {
         Some(addr) => crate::up::wait_port(addr, Duration::from_secs(15), sup),
         None => Ok(()),
@@ -209,6 +207,7 @@ async fn probe_with(
             listen: vec![endpoint.into()],
             session_mode: Some(SessionMode::Router),
             prefix: prefix.clone(),
+            run_id: run_id.clone(),
             ..Default::default()
         }
     } else {
@@ -216,12 +215,12 @@ async fn probe_with(
         // client session fails when nothing listens).
         sup.spawn("router", &fleet, &crate::cli::RouterArgs::on(endpoint).to_args())?;
         wait_router(sup)?;
-        BusArgs::client(endpoint, &prefix)
+        BusArgs { run_id: run_id.clone(), ..BusArgs::client(endpoint, &prefix) }
     };
     let proxy = chaos::relay::Args::new(bus, scenario.to_path_buf(), formation_bus::Mode::Realtime);
     sup.spawn("chaos", chaos_bin, &formation_bus::ToArgs::to_args(&proxy))?;
     wait_router(sup)?;
-    let bus_args = BusArgs::client(endpoint, &prefix);
+    let bus_args = BusArgs { run_id, ..BusArgs::client(endpoint, &prefix) };
     let tx = Bus::open(&bus_args, SessionMode::Client).await?;
     let rx = Bus::open(&bus_args, SessionMode::Client).await?;
     let shutdown = formation_bus::CancellationToken::new();

@@ -61,6 +61,20 @@ pub struct ToolBus {
     /// Key prefix of the fleet.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
+    /// The run's id (OUT/run_id of `fleet up`): needed only by tools that put samples into a
+    /// run (`fleet chaos probe`, `fleet sub` of data keys sees only that run's samples).
+    #[arg(long = "run-id", env = "FLEET_RUN_ID", value_name = "ID", value_parser = formation_bus::run_id)]
+    pub run_id: Option<String>,
+}
+
+impl ToolBus {
+    /// The session flags of a tool.
+    pub fn bus_args(&self) -> formation_bus::BusArgs {
+        formation_bus::BusArgs {
+            run_id: self.run_id.clone(),
+            ..formation_bus::BusArgs::client(&self.connect, &self.prefix)
+        }
+    }
 }
 
 /// Changes to a scenario for one run, shared by `fleet up` and `fleet sim` (applied to the
@@ -125,6 +139,11 @@ pub struct UpArgs {
     /// Key prefix, so several fleets can share one router.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
+    /// The run id every process of this run puts on its samples and requires of the samples
+    /// it takes (default: a fresh one; written to OUT/run_id). Give it to a process started
+    /// by hand to join this run (`--run-id` or FLEET_RUN_ID).
+    #[arg(long, value_name = "ID", value_parser = formation_bus::run_id)]
+    pub run_id: Option<String>,
     /// Changes to the scenario for this run.
     #[command(flatten)]
     pub overrides: RunOverrides,

@@ -58,6 +58,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             listen: None,
             connect: None,
             prefix: format!("bench{name}"),
+            run_id: None,
             overrides: crate::cli::RunOverrides { horizon: Some(a.horizon), ..Default::default() },
             proxy_hosts_router: false,
             zenoh_runtime: a.zenoh_runtime.clone(),

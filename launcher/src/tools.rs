@@ -1,6 +1,6 @@
 //! `fleet router`, `fleet get`, `fleet sub`, `fleet tender ...`: looking inside a running fleet.
 
-use crate::cli::{AwardArgs, GetArgs, RouterArgs, SubArgs, TenderAction, TenderArgs, ToolBus};
+use crate::cli::{AwardArgs, GetArgs, RouterArgs, SubArgs, TenderAction, TenderArgs};
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, SessionMode};
 use formation_core::messages::agent_to_agent::{Bundle, MAX_BUNDLE_ENTRIES, SharedData};
@@ -9,10 +9,6 @@ use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::tender::{AwardReply, AwardRequest};
 use formation_core::messages::{WireMessage, keys};
 use std::time::Duration;
-
-fn bus_args(b: &ToolBus) -> BusArgs {
-    BusArgs::client(&b.connect, &b.prefix)
-}
 
 /// `fleet router`: a Zenoh router on explicit endpoints, multicast scouting off.
 pub async fn router(a: RouterArgs) -> Result<()> {
@@ -97,7 +93,7 @@ pub fn render(encoding: &str, payload: &[u8]) -> String {
 
 /// `fleet get`.
 pub async fn get(a: GetArgs) -> Result<()> {
-    let bus = Bus::open(&bus_args(&a.bus), SessionMode::Client).await?;
+    let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
     let payload = match &a.payload {
         Some(p) => {
             serde_json::from_str::<serde_json::Value>(p).context("--payload must be JSON")?;
@@ -137,7 +133,7 @@ pub async fn get(a: GetArgs) -> Result<()> {
 
 /// `fleet sub`.
 pub async fn sub(a: SubArgs) -> Result<()> {
-    let bus = Bus::open(&bus_args(&a.bus), SessionMode::Client).await?;
+    let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
     let (_sub, mut rx) = bus.subscribe_channel(&a.key_expr).await?;
     let shutdown = formation_bus::cancel_on_signals();
     let until = a.duration.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
@@ -163,7 +159,7 @@ pub async fn tender(a: TenderArgs) -> Result<()> {
     match a.action {
         TenderAction::Award(w) => award(w).await,
         TenderAction::State(b) => {
-            let bus = Bus::open(&bus_args(&b), SessionMode::Client).await?;
+            let bus = Bus::open(&b.bus_args(), SessionMode::Client).await?;
             let key = keys::tender_state(bus.prefix());
             let replies = bus.get(&key, None, Duration::from_secs(5)).await?;
             bus.close().await;
@@ -175,7 +171,7 @@ pub async fn tender(a: TenderArgs) -> Result<()> {
 }
 
 async fn award(a: AwardArgs) -> Result<()> {
-    let bus = Bus::open(&bus_args(&a.bus), SessionMode::Client).await?;
+    let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
     let key = keys::tender_award(bus.prefix());
     let req = AwardRequest { robots: a.robots.clone(), from_s: a.from_s, until_s: a.until_s, b: a.b };
     let replies = bus.get(&key, Some(serde_json::to_vec(&req)?), Duration::from_secs(5)).await?;

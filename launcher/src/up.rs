@@ -120,13 +120,17 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         (None, None) => format!("tcp/127.0.0.1:{}", free_port()?),
     };
     // Every child is started from its own typed flags (`ToArgs`), never from strings.
-    let bus = BusArgs::client(&endpoint, &a.prefix);
+    let run_id = a.run_id.clone().unwrap_or_else(formation_bus::new_run_id);
+    let run_file = a.out.join("run_id");
+    std::fs::write(&run_file, format!("{run_id}\n")).with_context(|| format!("writing {}", run_file.display()))?;
+    let bus = BusArgs { run_id: Some(run_id.clone()), ..BusArgs::client(&endpoint, &a.prefix) };
     if a.proxy_hosts_router {
         // The chaos proxy is the router: it listens, everybody else connects to it.
         let listen = BusArgs {
             listen: vec![endpoint.clone()],
             session_mode: Some(formation_bus::SessionMode::Router),
             prefix: a.prefix.clone(),
+            run_id: Some(run_id.clone()),
             ..Default::default()
         };
         sup.spawn("chaos", &programs["chaos"], &chaos::relay::Args::new(listen, resolved.clone(), a.mode).to_args())?;
@@ -155,7 +159,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             );
         }
     }
-    tracing::info!(%endpoint, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
+    tracing::info!(%endpoint, %run_id, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
     if !a.proxy_hosts_router {
         let proxy = chaos::relay::Args::new(bus.clone(), resolved.clone(), a.mode);
         sup.spawn("chaos", &programs["chaos"], &proxy.to_args())?;
@@ -167,7 +171,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         let agent = agent::node::Args::new(bus.clone(), resolved.clone(), id.get(), a.mode);
         sup.spawn_env(&format!("agent-{id}"), &programs["agent"], &agent.to_args(), zrt)?;
     }
-    let mut plant = simulator::Args::new(bus, resolved.clone(), a.mode);
+    let mut plant = simulator::Args::new(bus.clone(), resolved.clone(), a.mode);
     plant.rate = a.rate;
     plant.out = Some(a.out.clone());
     plant.lockstep_deadline_ms = a.lockstep_deadline_ms;
@@ -175,7 +179,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     plant.no_figures = a.no_figures;
     sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
 
-    let result = supervise(&a, &s, &endpoint, &mut sup, &bar).await;
+    let result = supervise(&a, &s, &bus, &mut sup, &bar).await;
     if let Err(e) = &result
         && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
     {
@@ -226,12 +230,12 @@ fn child_failed(sup: &Supervisor, name: &str, st: &std::process::ExitStatus, whe
 async fn supervise(
     a: &UpArgs,
     s: &formation_core::scenario::Scenario,
-    endpoint: &str,
+    bus_args: &BusArgs,
     sup: &mut Supervisor,
     bar: &ProgressBar,
 ) -> Result<()> {
     let mut stop = StopSignals::new()?;
-    let bus = Bus::open(&BusArgs::client(endpoint, &a.prefix), SessionMode::Client).await?;
+    let bus = Bus::open(bus_args, SessionMode::Client).await?;
     let p = bus.prefix().to_string();
     let mut need: HashSet<String> = (1..=s.len()).map(|i| keys::alive(&p, keys::role::AGENT, i)).collect();
     for (role, id) in [(keys::role::SIMULATOR, 0), (keys::role::CHAOS, 0), (keys::role::TENDER, 0)] {

@@ -173,12 +173,15 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         missing_torques: 0,
         dropped_torques: 0,
         done: false,
+        stray: 0,
+        run_id: bus.run_id(),
     }));
     let tasks = Tasks::new(shutdown.child_token());
-    let (st, dr) = (state.clone(), dropped.clone());
+    let (st, dr, stray) = (state.clone(), dropped.clone(), bus.stray());
     let _state_q = formation_bus::serve_json(&bus, &keys::sim_state(&p), &tasks, move || {
         let mut snapshot = st.lock().map(|g| g.clone()).ok()?;
         snapshot.dropped_torques = dr.count();
+        snapshot.stray = stray.total();
         Some(snapshot)
     })
     .await?;
@@ -230,6 +233,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
             "max": out.publish.max(),
         },
         "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
+        "run_id": bus.run_id(),
+        "stray": bus.stray().per_key(),
     });
     if !out.plant_links.is_empty() {
         metrics["plant_links"] = serde_json::to_value(&out.plant_links)?;
@@ -258,6 +263,12 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         }
         Err(e) => tracing::warn!(err = %e, "reading agent states for metrics.json"),
     }
+    // Stray samples (another run's id, or none) dropped by every process that answered.
+    let stray_of = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let agents_stray: u64 =
+        metrics["agents"].as_array().map(|a| a.iter().map(|x| stray_of(&x["counters"]["stray"])).sum()).unwrap_or(0);
+    metrics["fleet"]["stray_total"] =
+        (bus.stray().total() + stray_of(&metrics["chaos"]["stray"]) + agents_stray).into();
     tracing::info!(
         formation_error_final = out.rec.formation_error_final,
         misses = out.misses,

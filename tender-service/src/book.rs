@@ -107,6 +107,7 @@ impl TenderBook {
             b,
             j,
             refused_progress: self.refused_progress,
+            stray: 0,
         }
     }
 }

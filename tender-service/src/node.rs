@@ -11,7 +11,7 @@ use formation_bus::{
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::keys;
 use formation_core::messages::state::SimProgress;
-use formation_core::messages::tender::{AwardReply, AwardRequest};
+use formation_core::messages::tender::{AwardReply, AwardRequest, TenderState};
 use std::path::PathBuf;
 
 /// Flags of the `tender-service` process.
@@ -93,6 +93,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let ignored = std::sync::Arc::new(Throttle::new());
     let _aq = serve_command(&bus, &keys::tender_award(&p), &tasks, ignored, forward(tx.clone(), Input::Award)).await?;
     let _sq = serve(&bus, &keys::tender_state(&p), &tasks, forward(tx, Input::State)).await?;
+    let stray = bus.stray();
     let _token = bus.token(&keys::alive(&p, keys::role::TENDER, 0)).await?;
     tracing::info!(tracking = s.tracking.is_some(), "tender-service ready");
     loop {
@@ -103,7 +104,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         match input {
             Input::Time(t) => book.observe_time(t),
             Input::State(q) => {
-                if let Err(e) = q.reply_json(&book.state()).await {
+                let st = TenderState { stray: stray.total(), ..book.state() };
+                if let Err(e) = q.reply_json(&st).await {
                     tracing::warn!(err = %e, "replying to a tender/state query");
                 }
             }

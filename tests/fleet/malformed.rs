@@ -14,6 +14,7 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
     let o = Command::new("python3")
         .arg(root().join("tests/python/garbage.py"))
         .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--robots", "8", "--rounds", "5"])
+        .args(["--run-id", &f.run_id()]) // past the run-id filter, into the decoders
         .output()
         .expect("python3 with eclipse-zenoh");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -59,13 +60,50 @@ fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     let ticks = "6000";
     let mut f = Fleet::start("forged", scenario, &["--horizon", horizon, "--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.2));
-    let o = Command::new("python3")
-        .arg(root().join("tests/python/forged.py"))
-        .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--ticks", ticks, "--rounds", "5"])
-        .output()
-        .expect("python3 with eclipse-zenoh");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    println!("forged messages sent: {}", String::from_utf8_lossy(&o.stdout).trim());
+    let forge = |run_id: Option<&str>| {
+        let mut cmd = Command::new("python3");
+        cmd.arg(root().join("tests/python/forged.py")).args([
+            "--connect",
+            &f.endpoint,
+            "--prefix",
+            &f.prefix,
+            "--ticks",
+            ticks,
+            "--rounds",
+            "5",
+        ]);
+        if let Some(id) = run_id {
+            cmd.args(["--run-id", id]);
+        }
+        let o = cmd.output().expect("python3 with eclipse-zenoh");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        println!("forged messages sent (run id {run_id:?}): {}", String::from_utf8_lossy(&o.stdout).trim());
+    };
+    // First without the run's id (a client of no run, as the unmodified tools put) and with
+    // another run's: every message is stray, dropped before it is decoded, and counted where
+    // it landed.
+    forge(None);
+    forge(Some("another-run"));
+    let stray_agents = f.get("agent/*/state");
+    let stray_tender = f.get("tender/state");
+    let stray_chaos = f.get("chaos/state");
+    if let Some(a3) = stray_agents.iter().find(|a| a["id"] == 3) {
+        assert!(a3["counters"]["stray"].as_u64().unwrap() >= 10, "{a3}");
+        assert_eq!(a3["counters"]["implausible_sensor"], 0, "a stray sample reached the decoder: {a3}");
+    }
+    if let Some(a4) = stray_agents.iter().find(|a| a["id"] == 4) {
+        assert!(a4["counters"]["stray"].as_u64().unwrap() >= 40, "{a4}");
+        assert_eq!(a4["counters"]["implausible_bundles"], 0, "{a4}");
+    }
+    if let Some(t) = stray_tender.first() {
+        assert!(t["stray"].as_u64().unwrap() >= 10, "{t}");
+        assert_eq!(t["refused_progress"], 0, "{t}");
+    }
+    if let Some(c) = stray_chaos.first() {
+        assert!(c["stray"].as_u64().unwrap() >= 10, "{c}");
+    }
+    // Then with it (an attacker who read OUT/run_id): the plausibility checks refuse them.
+    forge(Some(&f.run_id()));
     let agents = f.get("agent/*/state");
     let tender = f.get("tender/state");
     let chaos = f.get("chaos/state");
@@ -73,6 +111,10 @@ fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     assert!(st.success(), "the fleet did not survive forged traffic: {}", f.stderr());
     let m = f.metrics();
     assert_eq!(m["fleet"]["deadline_misses"], 0, "a forged sample stalled the lockstep run");
+    assert_eq!(m["fleet"]["run_id"].as_str(), Some(f.run_id().as_str()));
+    if !stray_agents.is_empty() {
+        assert!(m["fleet"]["stray_total"].as_u64().unwrap() >= 60, "{}", m["fleet"]);
+    }
 
     // Each attack was refused where it landed, and counted (if the run was still going when
     // we asked; it may finish first on a fast machine).

@@ -5,6 +5,17 @@ import json
 import zenoh
 
 
+def putter(session, run_id):
+    """session.put with the run's id as the attachment (what fleet processes require of a
+    sample), or with none when run_id is None (what a stray client sends)."""
+    attachment = run_id.encode() if run_id else None
+
+    def put(key, payload):
+        session.put(key, payload, attachment=attachment)
+
+    return put
+
+
 def open_client(endpoint):
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Sends well-formed but forged messages to a running fleet, with the unmodified Python client.
 
-Usage: forged.py --connect tcp/127.0.0.1:7447 --prefix fleet --ticks 8000 [--rounds 5]
+Usage: forged.py --connect tcp/127.0.0.1:7447 --prefix fleet --ticks 8000 [--rounds 5] [--run-id ID]
 
 Each of them decodes, and each was once accepted and poisoned a run for good:
   - a sensor sample for robot 3 with tick = the horizon (froze the agent: every genuine
@@ -16,7 +16,7 @@ import argparse
 import json
 import struct
 
-from fleet_client import open_client
+from fleet_client import open_client, putter
 
 HEADER = lambda kind: struct.pack("<4B", 0xF0, 1, kind, 0)
 
@@ -42,12 +42,14 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--connect", required=True)
     ap.add_argument("--prefix", default="fleet")
+    ap.add_argument("--run-id", default=None, help="attach the run's id (default: none, i.e. stray traffic)")
     ap.add_argument("--ticks", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=5)
     a = ap.parse_args()
     p = a.prefix
     sent = {"sensor": 0, "shared": 0, "bundle": 0, "progress": 0}
     with open_client(a.connect) as s:
+        put = putter(s, a.run_id)
         # Robot 4's real in-neighbour table, from the proxy.
         table = []
         for r in s.get(f"{p}/chaos/topology/4", timeout=3.0):
@@ -56,17 +58,17 @@ def main():
             now = 0
             for r in s.get(f"{p}/sim/state", timeout=3.0):
                 now = json.loads(r.ok.payload.to_string())["tick"]
-            s.put(f"{p}/agent/3/sensor", sensor(3, a.ticks))
+            put(f"{p}/agent/3/sensor", sensor(3, a.ticks))
             sent["sensor"] += 1
-            s.put(f"{p}/agent/2/shared", shared(2, 10**12, 2**62))
+            put(f"{p}/agent/2/shared", shared(2, 10**12, 2**62))
             sent["shared"] += 1
             heavy = [(j, 1000.0) for j, _ in table]
             for tick in range(now + 2, now + 6):
-                s.put(f"{p}/agent/4/inbox", bundle(4, tick, 2**62, heavy, []))
-                s.put(f"{p}/agent/4/inbox", bundle(4, tick, 1, table, [(table[0][0], 10**12, 10**12)]))
+                put(f"{p}/agent/4/inbox", bundle(4, tick, 2**62, heavy, []))
+                put(f"{p}/agent/4/inbox", bundle(4, tick, 1, table, [(table[0][0], 10**12, 10**12)]))
                 sent["bundle"] += 2
             progress = {"tick": 0, "t_s": 1e300, "horizon_s": 1e300, "done": False, "seq": 2**40}
-            s.put(f"{p}/sim/progress", json.dumps(progress).encode())
+            put(f"{p}/sim/progress", json.dumps(progress).encode())
             sent["progress"] += 1
     print(json.dumps(sent))
     return 0

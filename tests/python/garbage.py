@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Sends malformed traffic on every key the fleet uses, with the unmodified Python client.
 
-Usage: garbage.py --connect tcp/127.0.0.1:7447 --prefix fleet --robots 8 [--rounds 20]
+Usage: garbage.py --connect tcp/127.0.0.1:7447 --prefix fleet --robots 8 [--rounds 20] [--run-id ID]
 
 Puts, on every per-robot key (sensor, torque, shared, inbox) and every fleet key
 (tender/schedule, sim/progress): an empty payload, one byte, random bytes of each binary
@@ -13,7 +13,7 @@ import json
 import os
 import struct
 
-from fleet_client import open_client
+from fleet_client import open_client, putter
 
 # (size, kind); the inbox bundle is 40 + 12 e + 68 m bytes: one edge and one item here.
 SIZES = {"sensor": (64, 1), "torque": (56, 2), "shared": (72, 3), "inbox": (120, 5)}
@@ -38,6 +38,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--connect", required=True)
     ap.add_argument("--prefix", default="fleet")
+    ap.add_argument("--run-id", default=None, help="attach the run's id (default: none, i.e. stray traffic)")
     ap.add_argument("--robots", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=20)
     a = ap.parse_args()
@@ -52,10 +53,11 @@ def main():
     sent = 0
     queried = 0
     with open_client(a.connect) as s:
+        put = putter(s, a.run_id)
         for _ in range(a.rounds):
             for key in keys:
                 for body in payloads(key):
-                    s.put(key, body)
+                    put(key, body)
                     sent += 1
         for q in queryables:
             bodies = (b"", b"\xff\xfe", b"{", b'{"robots": [1], "from_s": "soon"}', b'{"robots": [1], "from_s": 1e308}',

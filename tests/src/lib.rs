@@ -188,6 +188,14 @@ impl Fleet {
         self.get("sim/state").first().and_then(|v| v["t"].as_f64())
     }
 
+    /// The run id `fleet up` made (OUT/run_id), waiting up to 30 s for the file.
+    pub fn run_id(&self) -> String {
+        let path = self.out.join("run_id");
+        wait_until(Duration::from_secs(30), "OUT/run_id", || {
+            std::fs::read_to_string(&path).ok().map(|s| s.trim().to_string()).filter(|s| !s.is_empty())
+        })
+    }
+
     /// The metrics.json the simulator wrote.
     pub fn metrics(&self) -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(self.out.join("metrics.json")).unwrap()).unwrap()

@@ -79,6 +79,10 @@ pub struct Counters {
     /// or in-neighbour table that is not the scenario's, or data from after the bundle's tick.
     #[serde(default)]
     pub implausible_bundles: u64,
+    /// Samples dropped because they carried another run's id as their attachment, or none
+    /// (traffic of another run, or of a process started without `--run-id`).
+    #[serde(default)]
+    pub stray: u64,
 }
 
 /// `{p}/agent/{i}/state`.
@@ -141,6 +145,13 @@ pub struct SimState {
     pub dropped_torques: u64,
     /// True once the horizon is reached.
     pub done: bool,
+    /// Samples dropped because they carried another run's id as their attachment, or none
+    /// (traffic of another run, or of a process started without `--run-id`).
+    #[serde(default)]
+    pub stray: u64,
+    /// The run id (`--run-id`), if the simulator has one.
+    #[serde(default)]
+    pub run_id: Option<String>,
 }
 
 /// `{p}/sim/progress`, put by the simulator a few times per wall second.
@@ -240,4 +251,8 @@ pub struct RelayState {
     pub forced_ticks: u64,
     /// Shared-data messages from a robot that is nobody's in-neighbour then.
     pub unrouted: u64,
+    /// Samples dropped because they carried another run's id as their attachment, or none
+    /// (traffic of another run, or of a process started without `--run-id`).
+    #[serde(default)]
+    pub stray: u64,
 }

@@ -28,6 +28,10 @@ pub struct TenderState {
     /// finite): taken, one would make every later award "too early".
     #[serde(default)]
     pub refused_progress: u64,
+    /// Samples dropped because they carried another run's id as their attachment, or none
+    /// (traffic of another run, or of a process started without `--run-id`).
+    #[serde(default)]
+    pub stray: u64,
 }
 
 /// `{p}/tender/award` query payload: robots that track J from `from_s` until `until_s`
