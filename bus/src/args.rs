@@ -4,6 +4,19 @@ use clap::{Args, ValueEnum};
 pub use formation_core::messages::state::Mode;
 use std::path::PathBuf;
 
+/// Where to find the fleet (endpoints, comma-separated): read by every process and tool.
+pub const ENV_CONNECT: &str = "FLEET_CONNECT";
+/// The fleet's key prefix.
+pub const ENV_PREFIX: &str = "FLEET_PREFIX";
+/// The run id (see [`BusArgs::run_id`]).
+pub const ENV_RUN_ID: &str = "FLEET_RUN_ID";
+/// A Zenoh configuration file, as every Zenoh tool reads it.
+pub const ENV_ZENOH_CONFIG: &str = "ZENOH_CONFIG";
+/// The variables above: `fleet up` removes them from its children's environment, since it
+/// gives every child its session on the command line (a `ZENOH_CONFIG` meant for a tool must
+/// not turn a fleet child into a peer that bypasses the relay).
+pub const SESSION_ENV: [&str; 4] = [ENV_CONNECT, ENV_PREFIX, ENV_RUN_ID, ENV_ZENOH_CONFIG];
+
 /// How a process joins the Zenoh network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum SessionMode {
@@ -29,26 +42,28 @@ impl SessionMode {
 /// Zenoh connection flags.
 #[derive(Debug, Clone, PartialEq, Args)]
 pub struct BusArgs {
-    /// Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable).
-    #[arg(long = "connect", value_name = "ENDPOINT")]
+    /// Zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable, or comma-separated
+    /// in FLEET_CONNECT, which `fleet up` prints ready to export).
+    #[arg(long = "connect", value_name = "ENDPOINT", env = ENV_CONNECT, value_delimiter = ',')]
     pub connect: Vec<String>,
     /// Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; routers).
     #[arg(long = "listen", value_name = "ENDPOINT")]
     pub listen: Vec<String>,
-    /// A Zenoh configuration file (JSON5); --connect, --listen and --session-mode override it.
-    #[arg(long = "zenoh-config", value_name = "FILE")]
+    /// A Zenoh configuration file (JSON5), or ZENOH_CONFIG as every Zenoh tool reads it;
+    /// --connect, --listen and --session-mode override it.
+    #[arg(long = "zenoh-config", value_name = "FILE", env = ENV_ZENOH_CONFIG)]
     pub zenoh_config: Option<PathBuf>,
     /// Session mode (default: client, or router for `fleet router`).
     #[arg(long = "session-mode", value_enum)]
     pub session_mode: Option<SessionMode>,
     /// Key prefix of this fleet, so several fleets can share one router.
-    #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
+    #[arg(long, env = ENV_PREFIX, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
     /// The id of the run this process belongs to (`fleet up` makes one per run and writes it to
     /// OUT/run_id). Every sample this process puts carries it as its Zenoh attachment, and
     /// samples that carry another id, or none, are dropped and counted as stray (`stray` in
     /// the process's state). Without it the process puts no attachment and takes every sample.
-    #[arg(long = "run-id", env = "FLEET_RUN_ID", value_name = "ID", value_parser = run_id)]
+    #[arg(long = "run-id", env = ENV_RUN_ID, value_name = "ID", value_parser = run_id)]
     pub run_id: Option<String>,
 }
 

@@ -225,7 +225,8 @@ pub struct Bus {
 
 impl Bus {
     /// Opens a session: the config file (if any), then mode, endpoints, and multicast scouting
-    /// off (explicit endpoints only, zenoh issue #1890).
+    /// off (explicit endpoints only, zenoh issue #1890); a router without a config file also
+    /// gets the admin space, read-only.
     pub async fn open(args: &BusArgs, default_mode: SessionMode) -> Result<Self, BusError> {
         formation_core::messages::keys::check_prefix(&args.prefix)
             .map_err(|e| BusError::Config(format!("--prefix: {e}")))?;
@@ -250,6 +251,14 @@ impl Bus {
         }
         if args.zenoh_config.is_none() {
             set(&mut config, "scouting/multicast/enabled", "false".into())?;
+            if mode == SessionMode::Router {
+                // The admin space (`@/<zid>/router/**`), read-only: standard tools such as
+                // `zenoh get -s '@/*/router'` see the router, its sessions and the keys in use,
+                // and nobody can change its configuration at runtime.
+                set(&mut config, "adminspace/enabled", "true".into())?;
+                set(&mut config, "adminspace/permissions/read", "true".into())?;
+                set(&mut config, "adminspace/permissions/write", "false".into())?;
+            }
 
             if mode == SessionMode::Client && args.connect.is_empty() {
                 return Err(BusError::Config(

@@ -21,20 +21,26 @@ use std::time::{Duration, Instant};
 pub async fn run(a: ChaosArgs) -> Result<()> {
     match a.action {
         ChaosAction::Apply(a) => apply(a).await,
-        ChaosAction::Clear(b) => query_print(&b, keys::chaos_clear, None, "clear").await,
-        ChaosAction::State(b) => query_print(&b, keys::chaos_state, None, "state").await,
+        ChaosAction::Clear(b) => query_print(&b, keys::chaos_clear, None, "clear", false).await,
+        ChaosAction::State(st) => query_print(&st.bus, keys::chaos_state, None, "state", st.json).await,
         ChaosAction::Probe(a) => probe(a).await,
         ChaosAction::Sweep(a) => sweep(a),
     }
 }
 
-async fn query_print(b: &ToolBus, key: fn(&str) -> String, payload: Option<Vec<u8>>, what: &str) -> Result<()> {
+async fn query_print(
+    b: &ToolBus,
+    key: fn(&str) -> String,
+    payload: Option<Vec<u8>>,
+    what: &str,
+    json: bool,
+) -> Result<()> {
     let bus = Bus::open(&b.bus_args(), SessionMode::Client).await?;
     let key = key(bus.prefix());
     let replies = bus.get(&key, payload, Duration::from_secs(5)).await?;
     bus.close().await;
     let Some(r) = replies.into_iter().next() else {
-        bail!("no reply on {key}: is the chaos proxy running (fleet up) with prefix {}?", b.prefix);
+        bail!("no reply on {key}: is the chaos proxy running (fleet up) on {}?", b.describe());
     };
     let body: serde_json::Value = serde_json::from_slice(&r.payload)
         .unwrap_or_else(|_| serde_json::Value::String(String::from_utf8_lossy(&r.payload).into_owned()));
@@ -42,8 +48,7 @@ async fn query_print(b: &ToolBus, key: fn(&str) -> String, payload: Option<Vec<u
         let reason = body.get("error").and_then(|e| e.as_str()).map(String::from).unwrap_or_else(|| body.to_string());
         bail!("{what} refused: {reason}");
     }
-    println!("{}", serde_json::to_string_pretty(&body)?);
-    Ok(())
+    crate::tools::print_state(&body, json)
 }
 
 async fn apply(a: ChaosApplyArgs) -> Result<()> {
@@ -51,7 +56,7 @@ async fn apply(a: ChaosApplyArgs) -> Result<()> {
     // Parse here too, so a typo is reported without a fleet; the proxy checks it again
     // against the fleet's size.
     toml::from_str::<ChaosFile>(&text).with_context(|| format!("invalid fault plan {}", a.plan.display()))?;
-    query_print(&a.bus, keys::chaos_plan, Some(text.into_bytes()), "plan").await
+    query_print(&a.bus, keys::chaos_plan, Some(text.into_bytes()), "plan", false).await
 }
 
 /// What `fleet chaos probe` measured.

@@ -62,11 +62,16 @@ impl Supervisor {
         self.spawn_env(name, program, args, None)
     }
 
-    /// Starts a child with one more environment variable.
+    /// Starts a child with one more environment variable (and without the session variables
+    /// of the caller's shell, `formation_bus::SESSION_ENV`).
     pub fn spawn_env(&mut self, name: &str, program: &Path, args: &[String], env: Option<(&str, &str)>) -> Result<()> {
         let mut cmd = Command::new(program);
         cmd.args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
         cmd.env("NO_COLOR", "1").env(formation_bus::WATCH_PARENT_ENV, "1");
+        // Every child's session is on its command line, nothing from the caller's shell.
+        for var in formation_bus::SESSION_ENV {
+            cmd.env_remove(var);
+        }
         if let Some((k, v)) = env {
             cmd.env(k, v);
         }

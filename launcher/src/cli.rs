@@ -36,8 +36,14 @@ pub enum Command {
     Router(RouterArgs),
     /// Query a key expression and pretty-print every reply (like z_get).
     Get(GetArgs),
-    /// Subscribe to a key expression and print a line per sample (like z_sub).
+    /// Subscribe to a key expression and print a line per sample (like z_sub), or rates and
+    /// bandwidths per key (--stats).
     Sub(SubArgs),
+    /// List the keys in use under the prefix, with who publishes, subscribes, answers queries
+    /// and holds liveliness tokens there (from the router's admin space).
+    Keys(KeysArgs),
+    /// Print shell completions for fleet (bash, zsh, fish, elvish, powershell).
+    Completions(CompletionsArgs),
     /// Talk to the tender-service.
     Tender(TenderArgs),
     /// The chaos proxy: apply or clear a fault plan at runtime, read its state, check its
@@ -52,29 +58,70 @@ pub enum Command {
     Hiccup(HiccupArgs),
 }
 
-/// Connection flags of the inspection tools.
+/// Connection flags of the inspection tools. `fleet up` prints the line that sets the
+/// environment for them (`export FLEET_CONNECT=... FLEET_PREFIX=... FLEET_RUN_ID=...`) and
+/// writes the endpoint to OUT/endpoint.
 #[derive(Debug, Clone, Args)]
 pub struct ToolBus {
-    /// Router endpoint.
-    #[arg(long, default_value = "tcp/127.0.0.1:7447")]
-    pub connect: String,
+    /// Router endpoint (repeatable, or comma-separated in FLEET_CONNECT; default
+    /// tcp/127.0.0.1:7447 unless --zenoh-config names one).
+    #[arg(long, value_name = "ENDPOINT", env = formation_bus::ENV_CONNECT, value_delimiter = ',')]
+    pub connect: Vec<String>,
     /// Key prefix of the fleet.
-    #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
+    #[arg(long, env = formation_bus::ENV_PREFIX, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
-    /// The run's id (OUT/run_id of `fleet up`): needed only by tools that put samples into a
-    /// run (`fleet chaos probe`, `fleet sub` of data keys sees only that run's samples).
-    #[arg(long = "run-id", env = "FLEET_RUN_ID", value_name = "ID", value_parser = formation_bus::run_id)]
+    /// The run's id (OUT/run_id of `fleet up`). With it, `fleet sub` shows only that run's
+    /// samples; without it, every sample.
+    #[arg(long = "run-id", env = formation_bus::ENV_RUN_ID, value_name = "ID", value_parser = formation_bus::run_id)]
     pub run_id: Option<String>,
+    /// A Zenoh configuration file (JSON5), e.g. for TLS; --connect still wins.
+    #[arg(long = "zenoh-config", value_name = "FILE", env = formation_bus::ENV_ZENOH_CONFIG)]
+    pub zenoh_config: Option<PathBuf>,
 }
 
 impl ToolBus {
+    /// The router a tool connects to when nothing else says.
+    pub const DEFAULT_CONNECT: &str = "tcp/127.0.0.1:7447";
+
+    /// The endpoints: --connect / FLEET_CONNECT, else the config file's, else the default.
+    fn endpoints(&self) -> Vec<String> {
+        match (self.connect.is_empty(), &self.zenoh_config) {
+            (false, _) => self.connect.clone(),
+            (true, Some(_)) => Vec::new(),
+            (true, None) => vec![Self::DEFAULT_CONNECT.to_string()],
+        }
+    }
+
     /// The session flags of a tool.
     pub fn bus_args(&self) -> formation_bus::BusArgs {
         formation_bus::BusArgs {
+            connect: self.endpoints(),
+            prefix: self.prefix.clone(),
             run_id: self.run_id.clone(),
-            ..formation_bus::BusArgs::client(&self.connect, &self.prefix)
+            zenoh_config: self.zenoh_config.clone(),
+            ..Default::default()
         }
     }
+
+    /// Where the tool looked, for error messages.
+    pub fn describe(&self) -> String {
+        let at = match (&self.zenoh_config, self.connect.is_empty()) {
+            (Some(f), true) => format!("the endpoints of {}", f.display()),
+            _ => self.endpoints().join(","),
+        };
+        format!("{at} with prefix `{}`", self.prefix)
+    }
+}
+
+/// A state query: `fleet tender state`, `fleet chaos state`.
+#[derive(Debug, Clone, Args)]
+pub struct StateArgs {
+    /// One JSON object on one line instead of pretty JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
 }
 
 /// Changes to a scenario for one run, shared by `fleet up` and `fleet sim` (applied to the
@@ -178,6 +225,10 @@ pub struct UpArgs {
     /// No progress bar (for logs and CI).
     #[arg(long)]
     pub quiet: bool,
+    /// Print one JSON line at the end (outcome, exit code, out dir, endpoint, run id, final
+    /// formation error, wall time) and nothing else on stdout; implies --quiet.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// `fleet router`.
@@ -219,6 +270,10 @@ pub struct GetArgs {
     /// Query timeout (s).
     #[arg(long, default_value_t = 5.0, value_parser = formation_bus::positive)]
     pub timeout: f64,
+    /// JSON Lines: one object per reply, `{"key", "ok", "encoding", "value"}` (binary messages
+    /// decoded into objects, README "Looking inside").
+    #[arg(long)]
+    pub json: bool,
     /// Connection.
     #[command(flatten)]
     pub bus: ToolBus,
@@ -235,9 +290,38 @@ pub struct SubArgs {
     /// Stop after this many seconds.
     #[arg(long, value_parser = formation_bus::positive)]
     pub duration: Option<f64>,
+    /// JSON Lines: one object per sample, `{"key", "kind", "encoding", "bytes", "value"}`.
+    #[arg(long)]
+    pub json: bool,
+    /// Instead of the samples, print every second each key's rate (messages/s) and bandwidth
+    /// (bytes/s), like `ros2 topic hz` and `bw`, and a total at the end.
+    #[arg(long)]
+    pub stats: bool,
     /// Connection.
     #[command(flatten)]
     pub bus: ToolBus,
+}
+
+/// `fleet keys`.
+#[derive(Debug, Args)]
+pub struct KeysArgs {
+    /// How long to wait for the router's admin space and the liveliness tokens (s).
+    #[arg(long, default_value_t = 3.0, value_parser = formation_bus::positive)]
+    pub timeout: f64,
+    /// JSON Lines: one object per key, `{"key", "publishers", "subscribers", "queryables", "tokens"}`.
+    #[arg(long)]
+    pub json: bool,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
+}
+
+/// `fleet completions`.
+#[derive(Debug, Args)]
+pub struct CompletionsArgs {
+    /// The shell, e.g. `fleet completions bash > /etc/bash_completion.d/fleet`, or
+    /// `source <(fleet completions bash)`.
+    pub shell: clap_complete::Shell,
 }
 
 /// `fleet tender`.
@@ -254,7 +338,7 @@ pub enum TenderAction {
     /// Award tracking to robots from a sim time (refused with a reason when invalid).
     Award(AwardArgs),
     /// Print the tender-service's state (schedule, B and J now).
-    State(ToolBus),
+    State(StateArgs),
 }
 
 /// `fleet tender award`.
@@ -418,7 +502,7 @@ pub enum ChaosAction {
     /// Remove every fault: the proxy becomes transparent.
     Clear(ToolBus),
     /// Print the proxy's state: plan, active faults, topology, per-link counters.
-    State(ToolBus),
+    State(StateArgs),
     /// Check the proxy itself: start a router and a realtime proxy with a plan, send shared
     /// data through it and measure delay, loss and the per-message overhead against a direct
     /// path through the same router.

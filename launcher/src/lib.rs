@@ -11,6 +11,7 @@ mod reproduce;
 mod sim;
 mod tools;
 pub mod up;
+mod view;
 
 pub use cli::{Cli, Command, UpArgs};
 
@@ -36,6 +37,11 @@ impl ExitWith {
     }
 }
 
+/// The exit code of a failed command (README "Exit codes").
+pub fn exit_code(err: &anyhow::Error) -> u8 {
+    err.downcast_ref::<ExitWith>().map_or(1, |e| e.code)
+}
+
 /// Logs to stderr (`RUST_LOG` overrides the default `info`, Zenoh at `warn`).
 pub fn init_tracing() {
     formation_bus::init_tracing("fleet");
@@ -49,10 +55,19 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::Generate(a) => sim::generate(a),
         Command::Check(a) => sim::check(a),
         Command::Bench(a) => bench::run(a),
-        Command::Up(a) => up::run(a).await.map(|_| ()),
+        Command::Up(a) => {
+            let (json, out) = (a.json, a.out.clone());
+            let result = up::run(a).await;
+            if json {
+                println!("{}", up::summary(&out, result.as_ref().err()));
+            }
+            result.map(|_| ())
+        }
         Command::Router(a) => tools::router(a).await,
         Command::Get(a) => tools::get(a).await,
         Command::Sub(a) => tools::sub(a).await,
+        Command::Keys(a) => tools::keys_in_use(a).await,
+        Command::Completions(a) => tools::completions(a),
         Command::Tender(a) => tools::tender(a).await,
         Command::Chaos(a) => chaos::run(a).await,
         Command::NetBench(a) => netbench::run(a).await,

@@ -11,10 +11,7 @@ async fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("error: {err:#}");
-            match err.downcast_ref::<launcher::ExitWith>() {
-                Some(e) => ExitCode::from(e.code),
-                None => ExitCode::FAILURE,
-            }
+            ExitCode::from(launcher::exit_code(&err))
         }
     }
 }

@@ -68,6 +68,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             lockstep_deadline_ms: 2000.0,
             bin_dir: None,
             quiet: true,
+            json: false,
         };
         crate::up::run(up).await.with_context(|| format!("{mode} fleet run"))?;
         let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json"))?)?;

@@ -1,13 +1,14 @@
-//! `fleet router`, `fleet get`, `fleet sub`, `fleet tender ...`: looking inside a running fleet.
+//! `fleet router`, `fleet get`, `fleet sub`, `fleet keys`, `fleet tender ...`, `fleet completions`:
+//! looking inside a running fleet.
 
-use crate::cli::{AwardArgs, GetArgs, RouterArgs, SubArgs, TenderAction, TenderArgs};
+use crate::cli::{AwardArgs, CompletionsArgs, GetArgs, KeysArgs, RouterArgs, SubArgs, TenderAction, TenderArgs};
+use crate::view;
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, SessionMode};
-use formation_core::messages::agent_to_agent::{Bundle, MAX_BUNDLE_ENTRIES, SharedData};
-use formation_core::messages::agent_to_sim::TorqueCommand;
-use formation_core::messages::sim_to_agent::SensorSample;
+use formation_core::messages::keys;
 use formation_core::messages::tender::{AwardReply, AwardRequest};
-use formation_core::messages::{WireMessage, keys};
+use std::collections::BTreeMap;
+use std::io::Write;
 use std::time::Duration;
 
 /// `fleet router`: a Zenoh router on explicit endpoints, multicast scouting off.
@@ -26,71 +27,6 @@ pub async fn router(a: RouterArgs) -> Result<()> {
     Ok(())
 }
 
-/// Renders a payload for humans: JSON as is, the fleet's binary messages decoded, else hex.
-pub fn render(encoding: &str, payload: &[u8]) -> String {
-    fn v(x: &nalgebra::Vector2<f64>) -> String {
-        format!("[{}, {}]", x[0], x[1])
-    }
-    let binary = if encoding.contains(SensorSample::SCHEMA) {
-        SensorSample::decode(payload).ok().map(|m| {
-            format!("sensor robot={} tick={} seq={} t={} q={} dq={}", m.robot, m.tick, m.seq, m.t, v(&m.q), v(&m.dq))
-        })
-    } else if encoding.contains(TorqueCommand::SCHEMA) {
-        TorqueCommand::decode(payload).ok().map(|m| {
-            format!(
-                "torque robot={} tick={} seq={} tau={} |theta_hat|={} b={}",
-                m.robot,
-                m.tick,
-                m.seq,
-                v(&m.tau),
-                m.theta_hat_norm,
-                m.b
-            )
-        })
-    } else if encoding.contains(SharedData::SCHEMA) {
-        SharedData::decode(payload).ok().map(|m| {
-            format!(
-                "shared robot={} tick={} seq={} r_bar={} dr_bar={} s_bar={}",
-                m.robot,
-                m.tick,
-                m.seq,
-                v(&m.data.r_bar),
-                v(&m.data.dr_bar),
-                v(&m.data.s_bar)
-            )
-        })
-    } else if encoding.contains(Bundle::SCHEMA) {
-        Bundle::decode(payload, MAX_BUNDLE_ENTRIES).ok().map(|m| {
-            let items: Vec<String> = m.items.iter().map(|it| format!("{}@{}", it.from, it.tick)).collect();
-            let edges: Vec<String> = m.edges.iter().map(|e| format!("{}:{}", e.from, e.weight)).collect();
-            format!(
-                "bundle to={} tick={} seq={} topology_version={} in=[{}] items=[{}]",
-                m.to,
-                m.tick,
-                m.seq,
-                m.topology_version,
-                edges.join(" "),
-                items.join(" ")
-            )
-        })
-    } else {
-        None
-    };
-    if let Some(text) = binary {
-        return text;
-    }
-    if let Ok(j) = serde_json::from_slice::<serde_json::Value>(payload) {
-        return j.to_string();
-    }
-    match std::str::from_utf8(payload) {
-        Ok(s) if !s.chars().any(char::is_control) => s.to_string(),
-        _ => {
-            let hex: Vec<String> = payload.iter().take(64).map(|b| format!("{b:02x}")).collect();
-            format!("<{} bytes> {}{}", payload.len(), hex.join(""), if payload.len() > 64 { "…" } else { "" })
-        }
-    }
-}
-
 /// `fleet get`.
 pub async fn get(a: GetArgs) -> Result<()> {
     let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
@@ -104,24 +40,26 @@ pub async fn get(a: GetArgs) -> Result<()> {
     let replies = bus.get(&a.key_expr, payload, Duration::from_secs_f64(a.timeout)).await?;
     bus.close().await;
     if replies.is_empty() {
-        bail!(
-            "no reply on {} within {} s (is the fleet running on {} with prefix `{}`?)",
-            a.key_expr,
-            a.timeout,
-            a.bus.connect,
-            a.bus.prefix
-        );
+        bail!("no reply on {} within {} s (is the fleet running on {}?)", a.key_expr, a.timeout, a.bus.describe());
     }
     let mut errors = 0;
+    let mut out = std::io::stdout().lock();
     for r in &replies {
+        errors += usize::from(!r.ok);
+        if a.json {
+            let line = serde_json::json!({
+                "key": r.key, "ok": r.ok, "encoding": r.encoding, "value": view::to_json(&r.payload),
+            });
+            writeln!(out, "{line}")?;
+            continue;
+        }
         let body = match serde_json::from_slice::<serde_json::Value>(&r.payload) {
             Ok(j) => serde_json::to_string_pretty(&j)?,
-            Err(_) => render(&r.encoding, &r.payload),
+            Err(_) => view::render(&r.payload),
         };
         if r.ok {
-            println!("{}:\n{body}", r.key.as_deref().unwrap_or("?"));
+            writeln!(out, "{}:\n{body}", r.key.as_deref().unwrap_or("?"))?;
         } else {
-            errors += 1;
             eprintln!("error reply:\n{body}");
         }
     }
@@ -131,26 +69,172 @@ pub async fn get(a: GetArgs) -> Result<()> {
     Ok(())
 }
 
+/// Messages and bytes seen on one key.
+#[derive(Default, Clone, Copy)]
+struct Tally {
+    messages: u64,
+    bytes: u64,
+}
+
+fn print_stats(window: &BTreeMap<String, Tally>, secs: f64, json: bool, label: &str) -> std::io::Result<()> {
+    let mut out = std::io::stdout().lock();
+    let (mut m, mut b) = (0u64, 0u64);
+    for (key, t) in window {
+        m += t.messages;
+        b += t.bytes;
+        let (rate, bw) = (t.messages as f64 / secs, t.bytes as f64 / secs);
+        if json {
+            let line = serde_json::json!({
+                "window": label, "key": key, "messages": t.messages, "bytes": t.bytes, "seconds": secs,
+                "rate_hz": rate, "bandwidth_bps": bw,
+            });
+            writeln!(out, "{line}")?;
+        } else {
+            writeln!(out, "{label:>6} {rate:>10.1} msg/s {:>10.1} kB/s  {key}", bw / 1e3)?;
+        }
+    }
+    if !json {
+        writeln!(
+            out,
+            "{label:>6} {:>10.1} msg/s {:>10.1} kB/s  (all {} keys)\n",
+            m as f64 / secs,
+            b as f64 / secs / 1e3,
+            window.len()
+        )?;
+    }
+    Ok(())
+}
+
 /// `fleet sub`.
 pub async fn sub(a: SubArgs) -> Result<()> {
     let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
     let (_sub, mut rx) = bus.subscribe_channel(&a.key_expr).await?;
     let shutdown = formation_bus::cancel_on_signals();
-    let until = a.duration.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
+    let started = tokio::time::Instant::now();
+    let until = a.duration.map(|d| started + Duration::from_secs_f64(d));
+    let mut tick = tokio::time::interval_at(started + Duration::from_secs(1), Duration::from_secs(1));
+    let (mut window, mut total) = (BTreeMap::<String, Tally>::new(), BTreeMap::<String, Tally>::new());
+    let mut window_start = started;
     let mut seen = 0u64;
     loop {
         let sample = tokio::select! {
             _ = shutdown.cancelled() => break,
             _ = async { match until { Some(u) => tokio::time::sleep_until(u).await, None => std::future::pending().await } } => break,
+            _ = tick.tick(), if a.stats => {
+                print_stats(&window, window_start.elapsed().as_secs_f64(), a.json, "1s")?;
+                window.clear();
+                window_start = tokio::time::Instant::now();
+                continue;
+            }
             s = rx.recv() => match s { Some(s) => s, None => break },
         };
-        println!("{} {}", sample.key, render(&sample.encoding, &sample.payload));
         seen += 1;
+        if a.stats {
+            for book in [&mut window, &mut total] {
+                let t = book.entry(sample.key.clone()).or_default();
+                t.messages += 1;
+                t.bytes += sample.payload.len() as u64;
+            }
+        } else if a.json {
+            let line = serde_json::json!({
+                "key": sample.key, "kind": if sample.put { "put" } else { "delete" }, "encoding": sample.encoding,
+                "bytes": sample.payload.len(), "value": view::to_json(&sample.payload),
+            });
+            println!("{line}");
+        } else {
+            println!("{} {}", sample.key, view::render(&sample.payload));
+        }
         if a.count.is_some_and(|c| seen >= c) {
             break;
         }
     }
+    if a.stats {
+        print_stats(&total, started.elapsed().as_secs_f64(), a.json, "total")?;
+    }
     bus.close().await;
+    Ok(())
+}
+
+/// Who is declared on one key, from the router's admin space.
+#[derive(Default, serde::Serialize)]
+struct KeyUse {
+    key: String,
+    publishers: usize,
+    subscribers: usize,
+    queryables: usize,
+    tokens: usize,
+}
+
+/// `fleet keys`: the keys in use under the prefix, from the admin space of the router(s)
+/// (`@/<zid>/router/{publisher,subscriber,queryable,token}/<key>`), and the liveliness tokens.
+pub async fn keys_in_use(a: KeysArgs) -> Result<()> {
+    let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
+    let p = bus.prefix().to_string();
+    let wait = Duration::from_secs_f64(a.timeout);
+    let mut uses = BTreeMap::<String, KeyUse>::new();
+    let mut admin_replies = 0;
+    for kind in ["publisher", "subscriber", "queryable", "token"] {
+        let selector = format!("@/*/router/{kind}/{p}/**");
+        for r in bus.get(&selector, None, wait).await? {
+            let Some(key) = r.key.as_deref().filter(|_| r.ok) else { continue };
+            // @/<zid>/router/<kind>/<the key>
+            let Some(k) = key.splitn(5, '/').nth(4) else { continue };
+            admin_replies += 1;
+            let u = uses.entry(k.to_string()).or_insert_with(|| KeyUse { key: k.to_string(), ..Default::default() });
+            match kind {
+                "publisher" => u.publishers += 1,
+                "subscriber" => u.subscribers += 1,
+                "queryable" => u.queryables += 1,
+                _ => u.tokens += 1,
+            }
+        }
+    }
+    // Without the admin space (e.g. a zenohd started without it), the liveliness tokens still
+    // say who is alive.
+    if admin_replies == 0 {
+        for k in bus.alive_tokens(&keys::all_alive(&p), wait).await? {
+            uses.entry(k.clone()).or_insert_with(|| KeyUse { key: k, tokens: 1, ..Default::default() });
+        }
+    }
+    bus.close().await;
+    if uses.is_empty() {
+        bail!("no keys in use under `{p}` on {} (is the fleet running?)", a.bus.describe());
+    }
+    let mut out = std::io::stdout().lock();
+    if !a.json {
+        writeln!(
+            out,
+            "{:>4} {:>4} {:>4} {:>4}  key   (publishers, subscribers, queryables, liveliness tokens)",
+            "pub", "sub", "qry", "tok"
+        )?;
+    }
+    for u in uses.values() {
+        if a.json {
+            writeln!(out, "{}", serde_json::to_string(u)?)?;
+        } else {
+            writeln!(out, "{:>4} {:>4} {:>4} {:>4}  {}", u.publishers, u.subscribers, u.queryables, u.tokens, u.key)?;
+        }
+    }
+    if admin_replies == 0 && !a.json {
+        writeln!(out, "(the router's admin space did not answer: only liveliness tokens are listed)")?;
+    }
+    Ok(())
+}
+
+/// `fleet completions SHELL`.
+pub fn completions(a: CompletionsArgs) -> Result<()> {
+    let mut cmd = <crate::Cli as clap::CommandFactory>::command();
+    clap_complete::generate(a.shell, &mut cmd, "fleet", &mut std::io::stdout());
+    Ok(())
+}
+
+/// Prints the one reply of a state query: pretty JSON, or one line with `--json`.
+pub fn print_state(body: &serde_json::Value, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(body)?);
+    } else {
+        println!("{}", serde_json::to_string_pretty(body)?);
+    }
     Ok(())
 }
 
@@ -158,14 +242,16 @@ pub async fn sub(a: SubArgs) -> Result<()> {
 pub async fn tender(a: TenderArgs) -> Result<()> {
     match a.action {
         TenderAction::Award(w) => award(w).await,
-        TenderAction::State(b) => {
-            let bus = Bus::open(&b.bus_args(), SessionMode::Client).await?;
+        TenderAction::State(st) => {
+            let bus = Bus::open(&st.bus.bus_args(), SessionMode::Client).await?;
             let key = keys::tender_state(bus.prefix());
             let replies = bus.get(&key, None, Duration::from_secs(5)).await?;
             bus.close().await;
-            let r = replies.into_iter().find(|r| r.ok).with_context(|| format!("no reply on {key}"))?;
-            println!("{}", serde_json::to_string_pretty(&serde_json::from_slice::<serde_json::Value>(&r.payload)?)?);
-            Ok(())
+            let r = replies
+                .into_iter()
+                .find(|r| r.ok)
+                .with_context(|| format!("no reply on {key} (is the fleet running on {}?)", st.bus.describe()))?;
+            print_state(&serde_json::from_slice::<serde_json::Value>(&r.payload)?, st.json)
         }
     }
 }

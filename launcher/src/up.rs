@@ -22,8 +22,10 @@ use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// The paper's tender-tracking experiment, the default of `fleet up`.
+/// The paper's tender-tracking experiment, the default of `fleet up`: compiled into the
+/// binary, so `fleet up` works from any directory.
 pub const DEFAULT_SCENARIO: &str = "scenarios/paper/h4-g2-b2.toml";
+const DEFAULT_SCENARIO_TEXT: &str = include_str!("../../scenarios/paper/h4-g2-b2.toml");
 
 /// Most robots `fleet up` starts: one agent process each, ~12 MB resident per agent
 /// (measured with `ps` on the paper fleet), so 256 agents are ~3 GB; past that, use fewer
@@ -66,12 +68,11 @@ pub(crate) fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
 /// `fleet up` (also used by tests and `fleet net-bench`).
 pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let path = a.scenario.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
-    if a.scenario.is_none() && !path.exists() {
-        bail!(
-            "no scenario given and {DEFAULT_SCENARIO} not found: run from the repository root or pass a scenario file"
-        );
-    }
-    let file = a.overrides.apply(crate::sim::read_file(&path)?)?;
+    let file = match &a.scenario {
+        Some(p) => crate::sim::read_file(p)?,
+        None => toml::from_str(DEFAULT_SCENARIO_TEXT).context("the built-in default scenario")?,
+    };
+    let file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
     if s.len() > MAX_FLEET_ROBOTS {
         bail!(
@@ -99,7 +100,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         .map(|n| sibling_binary(&bin_dir, n).map(|p| (*n, p)))
         .collect::<Result<std::collections::HashMap<_, _>>>()?;
 
-    let bar = if a.quiet {
+    let bar = if a.quiet || a.json {
         ProgressBar::with_draw_target(Some(s.sim.ticks as u64), ProgressDrawTarget::hidden())
     } else {
         let b = ProgressBar::new(s.sim.ticks as u64);
@@ -113,7 +114,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     bar.set_prefix("fleet");
     bar.set_message("starting");
     let started = Instant::now();
-    let mut sup = Supervisor::new(&a.out.join("logs"), bar.clone(), a.quiet)?;
+    let mut sup = Supervisor::new(&a.out.join("logs"), bar.clone(), a.quiet || a.json)?;
     let endpoint = match (&a.connect, &a.listen) {
         (Some(c), _) => c.clone(),
         (None, Some(l)) => l.clone(),
@@ -124,6 +125,9 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let run_file = a.out.join("run_id");
     std::fs::write(&run_file, format!("{run_id}\n")).with_context(|| format!("writing {}", run_file.display()))?;
     let bus = BusArgs { run_id: Some(run_id.clone()), ..BusArgs::client(&endpoint, &a.prefix) };
+    let endpoint_file = a.out.join("endpoint");
+    std::fs::write(&endpoint_file, format!("{endpoint}\n"))
+        .with_context(|| format!("writing {}", endpoint_file.display()))?;
     if a.proxy_hosts_router {
         // The chaos proxy is the router: it listens, everybody else connects to it.
         let listen = BusArgs {
@@ -160,6 +164,19 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         }
     }
     tracing::info!(%endpoint, %run_id, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
+    // Ready to paste into another shell: every tool (fleet get/sub/keys, agent, ...) reads it.
+    let export = format!(
+        "export {}={endpoint} {}={} {}={run_id}",
+        formation_bus::ENV_CONNECT,
+        formation_bus::ENV_PREFIX,
+        a.prefix,
+        formation_bus::ENV_RUN_ID
+    );
+    if a.json {
+        eprintln!("{export}");
+    } else {
+        bar.suspend(|| println!("{export}"));
+    }
     if !a.proxy_hosts_router {
         let proxy = chaos::relay::Args::new(bus.clone(), resolved.clone(), a.mode);
         sup.spawn("chaos", &programs["chaos"], &proxy.to_args())?;
@@ -197,8 +214,36 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     drop(sup);
     result?;
     let wall_s = started.elapsed().as_secs_f64();
-    println!("fleet finished in {wall_s:.1} s: outputs in {}", a.out.display());
+    if !a.json {
+        println!("fleet finished in {wall_s:.1} s: outputs in {}", a.out.display());
+    }
     Ok(UpOutcome { out: a.out.clone(), pids, wall_s })
+}
+
+/// The one-line JSON summary of `fleet up --json`, from what the run left in `out` (so it is
+/// the same whether the run finished, diverged or was stopped).
+pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
+    let read = |name: &str| std::fs::read_to_string(out.join(name)).ok().map(|s| s.trim().to_string());
+    let metrics: serde_json::Value =
+        read("metrics.json").and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
+    let outcome = match (metrics.get("outcome").and_then(|o| o.as_str()), err) {
+        (Some(o), _) => o.to_string(),
+        (None, None) => "completed".into(),
+        (None, Some(_)) => "failed".into(),
+    };
+    serde_json::json!({
+        "outcome": outcome,
+        "exit_code": err.map_or(0, crate::exit_code),
+        "error": err.map(|e| format!("{e:#}")),
+        "out": out.display().to_string(),
+        "endpoint": read("endpoint"),
+        "run_id": read("run_id"),
+        "scenario": metrics.get("scenario"),
+        "formation_error_final": metrics.get("formation_error_final"),
+        "deadline_misses": metrics.pointer("/fleet/deadline_misses"),
+        "ticks_per_wall_second": metrics.pointer("/fleet/ticks_per_wall_second"),
+        "wall_time_s": metrics.get("wall_time_s"),
+    })
 }
 
 pub(crate) fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Supervisor) -> Result<()> {

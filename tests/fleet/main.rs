@@ -13,3 +13,4 @@ mod python;
 mod realtime;
 mod supervision;
 mod tender;
+mod tools;

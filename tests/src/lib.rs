@@ -118,6 +118,12 @@ pub struct Fleet {
 impl Fleet {
     /// Starts `fleet up <scenario> --out <out> --listen <free port> --prefix <unique> ...extra`.
     pub fn start(name: &str, scenario: &str, extra: &[&str]) -> Self {
+        Self::spawn(name, Some(scenario), &root(), extra)
+    }
+
+    /// Starts `fleet up` in the directory `cwd`, with `scenario` (relative to the repository)
+    /// or with none (the built-in default).
+    pub fn spawn(name: &str, scenario: Option<&str>, cwd: &Path, extra: &[&str]) -> Self {
         let bins = ensure_binaries();
         let out = out_dir(name);
         let port = free_port();
@@ -125,11 +131,12 @@ impl Fleet {
         let prefix = format!("t{}x{}", std::process::id(), name.replace(['-', '_'], ""));
         let stdout = out.join("fleet-up.stdout");
         let stderr = out.join("fleet-up.stderr");
-        let scenario_path = root().join(scenario);
         let mut cmd = Command::new(bins.join("fleet"));
-        cmd.arg("up")
-            .arg(&scenario_path)
-            .args(["--out", out.to_str().unwrap(), "--listen", &endpoint, "--prefix", &prefix, "--quiet"])
+        cmd.arg("up").current_dir(cwd);
+        if let Some(s) = scenario {
+            cmd.arg(root().join(s));
+        }
+        cmd.args(["--out", out.to_str().unwrap(), "--listen", &endpoint, "--prefix", &prefix, "--quiet"])
             .args(extra)
             .stdin(Stdio::null())
             .stdout(std::fs::File::create(&stdout).unwrap())
@@ -161,6 +168,13 @@ impl Fleet {
         let st = wait_until(timeout, "fleet up to end", || child.try_wait().unwrap());
         self.status = Some(st);
         st
+    }
+
+    /// `fleet up`'s stdout so far.
+    pub fn stdout(&self) -> String {
+        let mut s = String::new();
+        let _ = std::fs::File::open(&self.stdout).and_then(|mut f| f.read_to_string(&mut s));
+        s
     }
 
     /// `fleet up`'s stderr so far.
