@@ -12,10 +12,14 @@ pub const ENV_PREFIX: &str = "FLEET_PREFIX";
 pub const ENV_RUN_ID: &str = "FLEET_RUN_ID";
 /// A Zenoh configuration file, as every Zenoh tool reads it.
 pub const ENV_ZENOH_CONFIG: &str = "ZENOH_CONFIG";
+/// The certificate directory (see [`BusArgs::certs`]).
+pub const ENV_CERTS: &str = "FLEET_CERTS";
+/// The identity (see [`BusArgs::identity`]).
+pub const ENV_IDENTITY: &str = "FLEET_IDENTITY";
 /// The variables above: `fleet up` removes them from its children's environment, since it
 /// gives every child its session on the command line (a `ZENOH_CONFIG` meant for a tool must
 /// not turn a fleet child into a peer that bypasses the relay).
-pub const SESSION_ENV: [&str; 4] = [ENV_CONNECT, ENV_PREFIX, ENV_RUN_ID, ENV_ZENOH_CONFIG];
+pub const SESSION_ENV: [&str; 6] = [ENV_CONNECT, ENV_PREFIX, ENV_RUN_ID, ENV_ZENOH_CONFIG, ENV_CERTS, ENV_IDENTITY];
 
 /// How a process joins the Zenoh network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -65,6 +69,36 @@ pub struct BusArgs {
     /// the process's state). Without it the process puts no attachment and takes every sample.
     #[arg(long = "run-id", env = ENV_RUN_ID, value_name = "ID", value_parser = run_id)]
     pub run_id: Option<String>,
+    /// Mutual TLS: the directory `fleet certs` wrote (`ca.pem`, `<identity>.pem`, `<identity>.key`).
+    /// The session then trusts only that CA and proves `--identity` with its certificate; the
+    /// endpoints must be `tls/HOST:PORT`. The router's access control decides by that identity.
+    #[arg(long, value_name = "DIR", env = ENV_CERTS, requires = "identity")]
+    pub certs: Option<PathBuf>,
+    /// Who this process is, with --certs: router, simulator, chaos, tender, operator, observer or
+    /// `agent-<i>` (the common name of its certificate).
+    #[arg(long, value_name = "NAME", env = ENV_IDENTITY, requires = "certs", value_parser = identity)]
+    pub identity: Option<String>,
+}
+
+/// True when a Zenoh endpoint (`tcp/HOST:PORT`, `tls/[::1]:PORT#...`) listens or connects on
+/// a loopback address only (127.0.0.0/8, ::1, localhost).
+pub fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let addr = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
+    let addr = addr.split(['#', '?']).next().unwrap_or(addr);
+    let host = match addr.rsplit_once(':') {
+        Some((h, _)) => h.trim_start_matches('[').trim_end_matches(']'),
+        None => addr,
+    };
+    host == "localhost" || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
+}
+
+/// Command-line value parser for `--identity`.
+pub fn identity(s: &str) -> Result<String, String> {
+    if crate::acl::is_identity(s) {
+        Ok(s.to_string())
+    } else {
+        Err(format!("{s:?}: an identity is router, simulator, chaos, tender, operator, observer or agent-<i>"))
+    }
 }
 
 /// Command-line value parser for a run id: 1 to 64 characters from `A-Z a-z 0-9 . _ -`.
@@ -93,6 +127,8 @@ impl Default for BusArgs {
             session_mode: None,
             prefix: formation_core::messages::keys::DEFAULT_PREFIX.into(),
             run_id: None,
+            certs: None,
+            identity: None,
         }
     }
 }
@@ -120,6 +156,8 @@ impl BusArgs {
         }
         a.extend(["--prefix".into(), self.prefix.clone()]);
         push_opt(&mut a, "run-id", self.run_id.as_deref());
+        push_opt(&mut a, "certs", self.certs.as_ref().map(|d| d.display()));
+        push_opt(&mut a, "identity", self.identity.as_deref());
         a
     }
 }
@@ -225,6 +263,16 @@ fn number(s: &str) -> Result<f64, String> {
 #[cfg(test)]
 mod value_tests {
     use super::*;
+
+    #[test]
+    fn loopback_endpoints_are_told_from_the_others() {
+        for ep in ["tcp/127.0.0.1:7447", "tls/localhost:1", "tcp/[::1]:7447", "tls/127.0.0.2:9#iface=lo"] {
+            assert!(is_loopback_endpoint(ep), "{ep}");
+        }
+        for ep in ["tcp/0.0.0.0:7447", "tcp/[::]:7447", "tls/10.0.0.1:7447", "tcp/robot.example:7447"] {
+            assert!(!is_loopback_endpoint(ep), "{ep}");
+        }
+    }
 
     #[test]
     fn run_ids_are_checked_and_fresh_ones_differ() {

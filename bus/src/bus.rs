@@ -228,6 +228,16 @@ impl Bus {
     /// off (explicit endpoints only, zenoh issue #1890); a router without a config file also
     /// gets the admin space, read-only.
     pub async fn open(args: &BusArgs, default_mode: SessionMode) -> Result<Self, BusError> {
+        Self::open_with(args, default_mode, &[]).await
+    }
+
+    /// [`Bus::open`] with more configuration: `(key, JSON5 value)` pairs inserted last (the
+    /// router's `access_control`).
+    pub async fn open_with(
+        args: &BusArgs,
+        default_mode: SessionMode,
+        extra: &[(&str, String)],
+    ) -> Result<Self, BusError> {
         formation_core::messages::keys::check_prefix(&args.prefix)
             .map_err(|e| BusError::Config(format!("--prefix: {e}")))?;
         let mut config = match &args.zenoh_config {
@@ -265,6 +275,12 @@ impl Bus {
                     "a client needs --connect tcp/HOST:PORT (or --zenoh-config): multicast scouting is off".into(),
                 ));
             }
+        }
+        if let (Some(dir), Some(id)) = (&args.certs, &args.identity) {
+            tls(&mut config, dir, id)?;
+        }
+        for (key, value) in extra {
+            set(&mut config, key, value.clone())?;
         }
         let session = zenoh::open(config).await.map_err(|e| BusError::Open {
             mode: mode.as_str(),
@@ -545,6 +561,36 @@ impl Bus {
     pub fn close_blocking(self) {
         let _ = self.session.close().wait();
     }
+}
+
+/// Mutual TLS from a `fleet certs` directory: trust only its CA, prove `identity` with its
+/// certificate (as a client and, for a router, as a server), and require the peer's.
+pub fn tls(config: &mut zenoh::Config, dir: &std::path::Path, identity: &str) -> Result<(), BusError> {
+    let file = |name: String| -> Result<String, BusError> {
+        let p = dir.join(&name);
+        if p.is_file() {
+            Ok(serde_json::to_string(&p.display().to_string()).unwrap_or_default())
+        } else {
+            Err(BusError::Config(format!(
+                "--certs {}: no {name} (make the directory with `fleet certs --out {} --robots N`)",
+                dir.display(),
+                dir.display()
+            )))
+        }
+    };
+    let (ca, cert, key) = (file("ca.pem".into())?, file(format!("{identity}.pem"))?, file(format!("{identity}.key"))?);
+    for (k, v) in [
+        ("transport/link/tls/root_ca_certificate", ca),
+        ("transport/link/tls/listen_certificate", cert.clone()),
+        ("transport/link/tls/listen_private_key", key.clone()),
+        ("transport/link/tls/connect_certificate", cert),
+        ("transport/link/tls/connect_private_key", key),
+        ("transport/link/tls/enable_mtls", "true".into()),
+        ("transport/link/tls/verify_name_on_connect", "true".into()),
+    ] {
+        config.insert_json5(k, &v).map_err(|e| BusError::Config(format!("{k} = {v}: {e}")))?;
+    }
+    Ok(())
 }
 
 fn describe(missing: &HashSet<&str>) -> String {

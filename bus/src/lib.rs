@@ -11,6 +11,7 @@
 //! - [`cancel_on_signals`] and [`init_tracing`]: one cancellation token per process, logs to
 //!   stderr.
 
+pub mod acl;
 mod args;
 mod bus;
 mod process;
@@ -18,8 +19,9 @@ pub mod runtime;
 mod shutdown;
 
 pub use args::{
-    BusArgs, ENV_CONNECT, ENV_PREFIX, ENV_RUN_ID, ENV_ZENOH_CONFIG, Mode, ModeArgs, SESSION_ENV, ScenarioLoadError,
-    SessionMode, ToArgs, load_scenario, new_run_id, non_negative, positive, push_flag, push_opt, push_switch, run_id,
+    BusArgs, ENV_CERTS, ENV_CONNECT, ENV_IDENTITY, ENV_PREFIX, ENV_RUN_ID, ENV_ZENOH_CONFIG, Mode, ModeArgs,
+    SESSION_ENV, ScenarioLoadError, SessionMode, ToArgs, identity, is_loopback_endpoint, load_scenario, new_run_id,
+    non_negative, positive, push_flag, push_opt, push_switch, run_id,
 };
 pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, StrayCounts, Token, WatchedSub};
 pub use process::{Tasks, Throttle, serve, serve_command, serve_json};

@@ -34,6 +34,12 @@ pub enum Command {
     Up(UpArgs),
     /// Run a Zenoh router (the fleet's own; `fleet up` starts one).
     Router(RouterArgs),
+    /// Make a certificate authority and a certificate per identity (router, simulator, chaos,
+    /// tender, operator, observer, agent-1..N) for mutual TLS (README "Security").
+    Certs(CertsArgs),
+    /// Print the router's access control for a scenario (JSON; what `fleet up --secure` writes
+    /// to OUT/access_control.json5), to run a secure fleet by hand.
+    Acl(AclArgs),
     /// Query a key expression and pretty-print every reply (like z_get).
     Get(GetArgs),
     /// Subscribe to a key expression and print a line per sample (like z_sub), or rates and
@@ -74,9 +80,15 @@ pub struct ToolBus {
     /// samples; without it, every sample.
     #[arg(long = "run-id", env = formation_bus::ENV_RUN_ID, value_name = "ID", value_parser = formation_bus::run_id)]
     pub run_id: Option<String>,
-    /// A Zenoh configuration file (JSON5), e.g. for TLS; --connect still wins.
+    /// A Zenoh configuration file (JSON5); --connect still wins.
     #[arg(long = "zenoh-config", value_name = "FILE", env = formation_bus::ENV_ZENOH_CONFIG)]
     pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS with a `fleet certs` directory (a secure fleet: `tls/` endpoints).
+    #[arg(long, value_name = "DIR", env = formation_bus::ENV_CERTS, requires = "identity")]
+    pub certs: Option<PathBuf>,
+    /// The identity to prove with --certs: `observer` reads, `operator` also commands.
+    #[arg(long, value_name = "NAME", env = formation_bus::ENV_IDENTITY, requires = "certs", value_parser = formation_bus::identity)]
+    pub identity: Option<String>,
 }
 
 impl ToolBus {
@@ -99,6 +111,8 @@ impl ToolBus {
             prefix: self.prefix.clone(),
             run_id: self.run_id.clone(),
             zenoh_config: self.zenoh_config.clone(),
+            certs: self.certs.clone(),
+            identity: self.identity.clone(),
             ..Default::default()
         }
     }
@@ -183,6 +197,17 @@ pub struct UpArgs {
     /// Use an existing router (e.g. zenohd) at this endpoint instead of starting one.
     #[arg(long)]
     pub connect: Option<String>,
+    /// Mutual TLS on every link and the router's access control (default deny, each process
+    /// only its job; README "Security"): certificates from --certs, or made into OUT/certs.
+    #[arg(long)]
+    pub secure: bool,
+    /// The `fleet certs` directory for --secure (default: new certificates in OUT/certs).
+    #[arg(long, value_name = "DIR", requires = "secure")]
+    pub certs: Option<PathBuf>,
+    /// Listen on a non-loopback address without --secure (refused otherwise: anybody who
+    /// reaches the port could command every robot).
+    #[arg(long, conflicts_with = "secure")]
+    pub insecure: bool,
     /// Key prefix, so several fleets can share one router.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
@@ -234,18 +259,30 @@ pub struct UpArgs {
 /// `fleet router`.
 #[derive(Debug, Clone, PartialEq, Args)]
 pub struct RouterArgs {
-    /// Endpoint to listen on.
+    /// Endpoint to listen on (`tls/HOST:PORT` with --certs).
     #[arg(long, default_value = "tcp/127.0.0.1:7447")]
     pub listen: Vec<String>,
     /// A Zenoh configuration file (JSON5) instead of the defaults.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// Mutual TLS with the `router` certificate of this `fleet certs` directory: only
+    /// processes with a certificate of its CA get a session.
+    #[arg(long, value_name = "DIR")]
+    pub certs: Option<PathBuf>,
+    /// Enforce this access control (the `access_control` object of a Zenoh configuration, as
+    /// `fleet acl` prints it and `fleet up --secure` writes to OUT/access_control.json5).
+    #[arg(long, value_name = "FILE", requires = "certs")]
+    pub access_control: Option<PathBuf>,
+    /// Listen on a non-loopback address without TLS and access control (refused otherwise:
+    /// anybody who reaches the port could command every robot).
+    #[arg(long)]
+    pub insecure: bool,
 }
 
 impl RouterArgs {
     /// A router listening on `endpoint`.
     pub fn on(endpoint: &str) -> Self {
-        Self { listen: vec![endpoint.into()], zenoh_config: None }
+        Self { listen: vec![endpoint.into()], zenoh_config: None, certs: None, access_control: None, insecure: false }
     }
 
     /// `router` and its flags, for starting `fleet router` as a child.
@@ -255,8 +292,42 @@ impl RouterArgs {
             formation_bus::push_flag(&mut a, "listen", l);
         }
         formation_bus::push_opt(&mut a, "zenoh-config", self.zenoh_config.as_ref().map(|p| p.display()));
+        formation_bus::push_opt(&mut a, "certs", self.certs.as_ref().map(|p| p.display()));
+        formation_bus::push_opt(&mut a, "access-control", self.access_control.as_ref().map(|p| p.display()));
+        formation_bus::push_switch(&mut a, "insecure", self.insecure);
         a
     }
+}
+
+/// `fleet certs`.
+#[derive(Debug, Clone, Args)]
+pub struct CertsArgs {
+    /// Directory to write ca.pem, ca.key and <identity>.pem / .key into.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Agents to make identities for (agent-1..agent-N).
+    #[arg(long, default_value_t = 8)]
+    pub robots: usize,
+    /// Host names or addresses the router is reached at from other machines (repeatable or
+    /// comma-separated), besides localhost, 127.0.0.1 and ::1.
+    #[arg(long, value_delimiter = ',')]
+    pub hosts: Vec<String>,
+    /// Validity (days).
+    #[arg(long, default_value_t = 365)]
+    pub days: u32,
+    /// Overwrite existing certificates and keys.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// `fleet acl`.
+#[derive(Debug, Clone, Args)]
+pub struct AclArgs {
+    /// Scenario file (its robot count); default: the built-in paper scenario.
+    pub scenario: Option<PathBuf>,
+    /// Key prefix of the fleet.
+    #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
+    pub prefix: String,
 }
 
 /// `fleet get`.

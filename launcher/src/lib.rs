@@ -2,6 +2,7 @@
 //! generates large scenarios and measures performance.
 
 mod bench;
+mod certs;
 mod chaos;
 pub mod children;
 mod cli;
@@ -64,6 +65,8 @@ pub async fn run(cli: Cli) -> Result<()> {
             result.map(|_| ())
         }
         Command::Router(a) => tools::router(a).await,
+        Command::Certs(a) => tools::certs(a),
+        Command::Acl(a) => tools::acl(a),
         Command::Get(a) => tools::get(a).await,
         Command::Sub(a) => tools::sub(a).await,
         Command::Keys(a) => tools::keys_in_use(a).await,

@@ -69,6 +69,9 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             bin_dir: None,
             quiet: true,
             json: false,
+            secure: false,
+            certs: None,
+            insecure: false,
         };
         crate::up::run(up).await.with_context(|| format!("{mode} fleet run"))?;
         let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json"))?)?;

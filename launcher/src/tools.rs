@@ -11,19 +11,66 @@ use std::collections::BTreeMap;
 use std::io::Write;
 use std::time::Duration;
 
-/// `fleet router`: a Zenoh router on explicit endpoints, multicast scouting off.
+/// `fleet router`: a Zenoh router on explicit endpoints, multicast scouting off; with
+/// `--certs`, mutual TLS, and with `--access-control`, Zenoh's access control.
 pub async fn router(a: RouterArgs) -> Result<()> {
+    if a.certs.is_none() && a.zenoh_config.is_none() && !a.insecure {
+        refuse_open_listen(&a.listen, "fleet router", "--certs DIR --access-control FILE with a quic/ endpoint")?;
+    }
     let args = BusArgs {
         listen: a.listen.clone(),
         zenoh_config: a.zenoh_config.clone(),
         session_mode: Some(SessionMode::Router),
+        identity: a.certs.as_ref().map(|_| "router".to_string()),
+        certs: a.certs.clone(),
         ..Default::default()
     };
-    let bus = Bus::open(&args, SessionMode::Router).await?;
-    tracing::info!(listen = ?a.listen, "router up");
+    let mut extra = Vec::new();
+    if let Some(f) = &a.access_control {
+        let text = std::fs::read_to_string(f).with_context(|| format!("reading --access-control {}", f.display()))?;
+        extra.push(("access_control", text));
+    }
+    let bus = Bus::open_with(&args, SessionMode::Router, &extra).await?;
+    tracing::info!(listen = ?a.listen, tls = a.certs.is_some(), access_control = ?a.access_control, "router up");
     let shutdown = formation_bus::cancel_on_signals();
     shutdown.cancelled().await;
     bus.close().await;
+    Ok(())
+}
+
+/// Refuses to listen beyond loopback without TLS and access control; `secure` says how to
+/// make it secure.
+pub fn refuse_open_listen(endpoints: &[String], who: &str, secure: &str) -> Result<()> {
+    if let Some(ep) = endpoints.iter().find(|e| !formation_bus::is_loopback_endpoint(e)) {
+        bail!(
+            "{who} would listen on {ep} without TLS or access control: anybody who reaches that port could \
+             put torques for every robot and command the fleet. Use {secure} (mutual TLS + access control, \
+             README \"Security\"), listen on 127.0.0.1, or pass --insecure on a network you trust"
+        );
+    }
+    Ok(())
+}
+
+/// `fleet certs`.
+pub fn certs(a: crate::cli::CertsArgs) -> Result<()> {
+    let spec =
+        crate::certs::CertSpec { out: a.out.clone(), robots: a.robots, hosts: a.hosts, force: a.force, days: a.days };
+    let ids = crate::certs::make(&spec)?;
+    println!(
+        "wrote a CA and {} identities to {} ({}): give each machine ca.pem and only its own <identity>.pem/.key; \
+         keep ca.key off the fleet",
+        ids.len(),
+        a.out.display(),
+        ids.join(", ")
+    );
+    Ok(())
+}
+
+/// `fleet acl`.
+pub fn acl(a: crate::cli::AclArgs) -> Result<()> {
+    keys::check_prefix(&a.prefix).map_err(|e| anyhow::anyhow!("--prefix: {e}"))?;
+    let robots = crate::up::scenario_robots(a.scenario.as_deref())?;
+    println!("{}", serde_json::to_string_pretty(&formation_bus::acl::access_control(&a.prefix, robots))?);
     Ok(())
 }
 

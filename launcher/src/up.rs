@@ -43,6 +43,19 @@ pub struct UpOutcome {
     pub wall_s: f64,
 }
 
+/// Why a secure fleet runs over QUIC (TLS 1.3 inside, mutual authentication, certificate
+/// common names for the access control, like `tls/`) and refuses `tls/` endpoints.
+pub const TLS_OVER_TCP_UNSOUND: &str = " (Zenoh 1.10's tls/ link reads and writes one rustls stream from two \
+     tasks through an UnsafeCell, which rustls does not support: eclipse-zenoh/zenoh#2557; here the chaos proxy \
+     aborted within a second of a real-time run with a corrupted allocation of 140 TB. QUIC links keep their \
+     send and receive streams apart)";
+
+/// A free UDP port on 127.0.0.1 (for a QUIC listener).
+pub fn free_udp_port() -> Result<u16> {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port on 127.0.0.1")?;
+    Ok(s.local_addr()?.port())
+}
+
 /// A free TCP port on 127.0.0.1.
 pub fn free_port() -> Result<u16> {
     let l = TcpListener::bind("127.0.0.1:0").context("finding a free port on 127.0.0.1")?;
@@ -50,7 +63,8 @@ pub fn free_port() -> Result<u16> {
 }
 
 pub(crate) fn tcp_addr(endpoint: &str) -> Option<SocketAddr> {
-    endpoint.strip_prefix("tcp/")?.split('#').next()?.parse().ok()
+    let addr = endpoint.strip_prefix("tcp/").or_else(|| endpoint.strip_prefix("tls/"))?;
+    addr.split('#').next()?.parse().ok()
 }
 
 pub(crate) fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
@@ -65,13 +79,24 @@ pub(crate) fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
     }
 }
 
+/// The scenario file `fleet up` (and `fleet acl`) runs: the given one, or the built-in default.
+fn scenario_file(path: Option<&Path>) -> Result<formation_core::scenario::ScenarioFile> {
+    match path {
+        Some(p) => crate::sim::read_file(p),
+        None => toml::from_str(DEFAULT_SCENARIO_TEXT).context("the built-in default scenario"),
+    }
+}
+
+/// The robot count of a scenario (validated), for `fleet acl`.
+pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
+    let shown = path.map_or_else(|| DEFAULT_SCENARIO.to_string(), |p| p.display().to_string());
+    Ok(validate(scenario_file(path)?).with_context(|| format!("invalid scenario {shown}"))?.len())
+}
+
 /// `fleet up` (also used by tests and `fleet net-bench`).
 pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let path = a.scenario.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
-    let file = match &a.scenario {
-        Some(p) => crate::sim::read_file(p)?,
-        None => toml::from_str(DEFAULT_SCENARIO_TEXT).context("the built-in default scenario")?,
-    };
+    let file = scenario_file(a.scenario.as_deref())?;
     let file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
     if s.len() > MAX_FLEET_ROBOTS {
@@ -87,6 +112,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         bail!("--rate {}: must be a positive number", a.rate);
     }
     keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
+    check_security_flags(&a)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let resolved = a.out.join("scenario.toml");
     std::fs::write(&resolved, toml::to_string(&file)?).with_context(|| format!("writing {}", resolved.display()))?;
@@ -118,13 +144,23 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let endpoint = match (&a.connect, &a.listen) {
         (Some(c), _) => c.clone(),
         (None, Some(l)) => l.clone(),
-        (None, None) => format!("tcp/127.0.0.1:{}", free_port()?),
+        (None, None) => match a.secure {
+            true => format!("quic/127.0.0.1:{}", free_udp_port()?),
+            false => format!("tcp/127.0.0.1:{}", free_port()?),
+        },
     };
     // Every child is started from its own typed flags (`ToArgs`), never from strings.
     let run_id = a.run_id.clone().unwrap_or_else(formation_bus::new_run_id);
     let run_file = a.out.join("run_id");
     std::fs::write(&run_file, format!("{run_id}\n")).with_context(|| format!("writing {}", run_file.display()))?;
-    let bus = BusArgs { run_id: Some(run_id.clone()), ..BusArgs::client(&endpoint, &a.prefix) };
+    let secure = if a.secure { Some(secure_setup(&a, s.len())?) } else { None };
+    let bus = BusArgs {
+        run_id: Some(run_id.clone()),
+        certs: secure.as_ref().map(|(dir, _)| dir.clone()),
+        ..BusArgs::client(&endpoint, &a.prefix)
+    };
+    // Each child proves its own identity (the launcher's own sessions are the operator's).
+    let as_id = |id: String| BusArgs { identity: bus.certs.as_ref().map(|_| id), ..bus.clone() };
     let endpoint_file = a.out.join("endpoint");
     std::fs::write(&endpoint_file, format!("{endpoint}\n"))
         .with_context(|| format!("writing {}", endpoint_file.display()))?;
@@ -139,17 +175,27 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         };
         sup.spawn("chaos", &programs["chaos"], &chaos::relay::Args::new(listen, resolved.clone(), a.mode).to_args())?;
     } else if a.connect.is_none() {
-        sup.spawn("router", &fleet, &crate::cli::RouterArgs::on(&endpoint).to_args())?;
+        let mut router = crate::cli::RouterArgs::on(&endpoint);
+        if let Some((certs, acl)) = &secure {
+            router.certs = Some(certs.clone());
+            router.access_control = Some(acl.clone());
+        }
+        router.insecure = a.insecure;
+        sup.spawn("router", &fleet, &router.to_args())?;
     }
-    if a.connect.is_none()
-        && let Some(addr) = tcp_addr(&endpoint)
-    {
-        wait_port(addr, Duration::from_secs(15), &mut sup)?;
+    if a.connect.is_none() {
+        match tcp_addr(&endpoint) {
+            Some(addr) => wait_port(addr, Duration::from_secs(15), &mut sup)?,
+            // QUIC (UDP): nothing to connect to without a handshake; the router says when it
+            // listens.
+            None if !a.proxy_hosts_router => wait_line(&mut sup, "router", "router up", Duration::from_secs(15))?,
+            None => {}
+        }
     }
     if a.connect.is_some() {
         // One run per prefix: on a shared router, a second fleet on the same prefix would
         // start on the first one's liveliness tokens and mix with its traffic.
-        let probe = Bus::open(&BusArgs::client(&endpoint, &a.prefix), SessionMode::Client).await?;
+        let probe = Bus::open(&as_id("operator".into()), SessionMode::Client).await?;
         let tokens = probe.alive_tokens(&keys::all_alive(&a.prefix), Duration::from_secs(2)).await;
         probe.close().await;
         let tokens = tokens?;
@@ -165,30 +211,44 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     tracing::info!(%endpoint, %run_id, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
     // Ready to paste into another shell: every tool (fleet get/sub/keys, agent, ...) reads it.
-    let export = format!(
+    let mut export = format!(
         "export {}={endpoint} {}={} {}={run_id}",
         formation_bus::ENV_CONNECT,
         formation_bus::ENV_PREFIX,
         a.prefix,
         formation_bus::ENV_RUN_ID
     );
+    if let Some((certs, _)) = &secure {
+        // The operator may command; use FLEET_IDENTITY=observer to only read.
+        export.push_str(&format!(
+            " {}={} {}=operator",
+            formation_bus::ENV_CERTS,
+            certs.display(),
+            formation_bus::ENV_IDENTITY
+        ));
+    }
     if a.json {
         eprintln!("{export}");
     } else {
         bar.suspend(|| println!("{export}"));
     }
     if !a.proxy_hosts_router {
-        let proxy = chaos::relay::Args::new(bus.clone(), resolved.clone(), a.mode);
+        let proxy = chaos::relay::Args::new(as_id("chaos".into()), resolved.clone(), a.mode);
         sup.spawn("chaos", &programs["chaos"], &proxy.to_args())?;
     }
     let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
-    let tender = tender_service::node::Args::new(bus.clone(), resolved.clone());
+    let tender = tender_service::node::Args::new(as_id("tender".into()), resolved.clone());
     sup.spawn_env("tender", &programs["tender-service"], &tender.to_args(), zrt)?;
     for id in formation_core::RobotId::all(s.len()) {
-        let agent = agent::node::Args::new(bus.clone(), resolved.clone(), id.get(), a.mode);
+        let agent = agent::node::Args::new(
+            as_id(formation_bus::acl::agent_identity(id.get())),
+            resolved.clone(),
+            id.get(),
+            a.mode,
+        );
         sup.spawn_env(&format!("agent-{id}"), &programs["agent"], &agent.to_args(), zrt)?;
     }
-    let mut plant = simulator::Args::new(bus.clone(), resolved.clone(), a.mode);
+    let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
     plant.rate = a.rate;
     plant.out = Some(a.out.clone());
     plant.lockstep_deadline_ms = a.lockstep_deadline_ms;
@@ -196,7 +256,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     plant.no_figures = a.no_figures;
     sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
 
-    let result = supervise(&a, &s, &bus, &mut sup, &bar).await;
+    let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &bar).await;
     if let Err(e) = &result
         && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
     {
@@ -218,6 +278,62 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         println!("fleet finished in {wall_s:.1} s: outputs in {}", a.out.display());
     }
     Ok(UpOutcome { out: a.out.clone(), pids, wall_s })
+}
+
+/// Refuses flag combinations that would start an open or a broken fleet, before anything runs.
+fn check_security_flags(a: &UpArgs) -> Result<()> {
+    if a.secure {
+        if a.proxy_hosts_router {
+            bail!(
+                "--secure with --proxy-hosts-router is not supported: the access control is enforced by `fleet router`; \
+                 drop --proxy-hosts-router"
+            );
+        }
+        if a.connect.is_some() && a.certs.is_none() {
+            bail!(
+                "--secure --connect needs --certs DIR: the existing router must trust the CA that signed the fleet's certificates"
+            );
+        }
+        if let Some(ep) = a.listen.as_ref().or(a.connect.as_ref()).filter(|e| !e.starts_with("quic/")) {
+            bail!("--secure needs a quic/HOST:PORT endpoint, not {ep}{}", TLS_OVER_TCP_UNSOUND);
+        }
+    } else if !a.insecure
+        && let Some(l) = &a.listen
+    {
+        crate::tools::refuse_open_listen(std::slice::from_ref(l), "fleet up", "--secure")?;
+    }
+    Ok(())
+}
+
+/// The certificates (given, or made into OUT/certs) and the access control file of a secure run.
+fn secure_setup(a: &UpArgs, robots: usize) -> Result<(PathBuf, PathBuf)> {
+    let certs = match &a.certs {
+        Some(d) => {
+            for id in formation_bus::acl::identities(robots) {
+                let f = d.join(format!("{id}.pem"));
+                if !f.is_file() {
+                    bail!(
+                        "--certs {}: no {} (make them with `fleet certs --out {} --robots {robots}`)",
+                        d.display(),
+                        f.display(),
+                        d.display()
+                    );
+                }
+            }
+            d.clone()
+        }
+        None => {
+            let d = a.out.join("certs");
+            let spec = crate::certs::CertSpec { out: d.clone(), robots, hosts: Vec::new(), force: true, days: 30 };
+            crate::certs::make(&spec).context("making certificates for --secure")?;
+            d
+        }
+    };
+    let acl = a.out.join("access_control.json5");
+    let text = serde_json::to_string_pretty(&formation_bus::acl::access_control(&a.prefix, robots))?;
+    std::fs::write(&acl, text).with_context(|| format!("writing {}", acl.display()))?;
+    tracing::info!(certs = %certs.display(), access_control = %acl.display(), "secure fleet: mutual TLS and access control");
+    Ok((certs, acl))
 }
 
 /// The one-line JSON summary of `fleet up --json`, from what the run left in `out` (so it is
@@ -244,6 +360,21 @@ pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
         "ticks_per_wall_second": metrics.pointer("/fleet/ticks_per_wall_second"),
         "wall_time_s": metrics.get("wall_time_s"),
     })
+}
+
+/// Waits until child `name` has printed a line containing `needle` (bounded; fails if it exits).
+fn wait_line(sup: &mut Supervisor, name: &str, needle: &str, timeout: Duration) -> Result<()> {
+    let deadline = Instant::now() + timeout;
+    while !sup.tail(name).iter().any(|l| l.contains(needle)) {
+        if let Some((who, st)) = sup.poll() {
+            bail!("{who} exited ({}) before the router listened:\n{}", describe(&st), sup.tail(&who).join("\n"));
+        }
+        if Instant::now() >= deadline {
+            bail!("{name} did not say `{needle}` within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(())
 }
 
 pub(crate) fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Supervisor) -> Result<()> {

@@ -11,6 +11,7 @@ mod malformed;
 mod outcome;
 mod python;
 mod realtime;
+mod security;
 mod supervision;
 mod tender;
 mod tools;

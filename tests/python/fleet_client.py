@@ -16,9 +16,18 @@ def putter(session, run_id):
     return put
 
 
-def open_client(endpoint):
+def open_client(endpoint, ca=None, cert=None, key=None):
+    """A client session; for a secure fleet (quic/ endpoint) with `ca` (the CA it trusts) and,
+    for mutual TLS, the certificate and key it presents."""
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    tls = "transport/link/tls/"
+    if ca:
+        conf.insert_json5(tls + "root_ca_certificate", json.dumps(str(ca)))
+    if cert:
+        conf.insert_json5(tls + "connect_certificate", json.dumps(str(cert)))
+        conf.insert_json5(tls + "connect_private_key", json.dumps(str(key)))
+        conf.insert_json5(tls + "enable_mtls", "true")
     return zenoh.open(conf)

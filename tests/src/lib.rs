@@ -56,6 +56,11 @@ pub fn ensure_binaries() -> PathBuf {
     dir
 }
 
+/// A free UDP port on 127.0.0.1 (QUIC listeners).
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
 /// A free TCP port on 127.0.0.1.
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
@@ -113,6 +118,8 @@ pub struct Fleet {
     stdout: PathBuf,
     stderr: PathBuf,
     status: Option<ExitStatus>,
+    /// The certificate directory of a `--secure` fleet.
+    pub certs: Option<PathBuf>,
 }
 
 impl Fleet {
@@ -126,8 +133,13 @@ impl Fleet {
     pub fn spawn(name: &str, scenario: Option<&str>, cwd: &Path, extra: &[&str]) -> Self {
         let bins = ensure_binaries();
         let out = out_dir(name);
-        let port = free_port();
-        let endpoint = format!("tcp/127.0.0.1:{port}");
+        // A secure fleet (`--secure`) runs over QUIC (UDP), with certificates in OUT/certs.
+        let secure = extra.contains(&"--secure");
+        let endpoint = match secure {
+            true => format!("quic/127.0.0.1:{}", free_udp_port()),
+            false => format!("tcp/127.0.0.1:{}", free_port()),
+        };
+        let certs = secure.then(|| out.join("certs"));
         let prefix = format!("t{}x{}", std::process::id(), name.replace(['-', '_'], ""));
         let stdout = out.join("fleet-up.stdout");
         let stderr = out.join("fleet-up.stderr");
@@ -143,7 +155,7 @@ impl Fleet {
             .stderr(std::fs::File::create(&stderr).unwrap());
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         let child = cmd.spawn().expect("starting fleet up");
-        Self { child: Some(child), endpoint, prefix, out, stdout, stderr, status: None }
+        Self { child: Some(child), endpoint, prefix, out, stdout, stderr, status: None, certs }
     }
 
     /// Runs `fleet up <scenario> --chaos <plan> --horizon 8 --record-every 0.001` to its end
@@ -184,10 +196,20 @@ impl Fleet {
         s
     }
 
-    /// Runs the `fleet` CLI against this fleet (`fleet get ...`, `fleet tender award ...`).
+    /// Runs the `fleet` CLI against this fleet (`fleet get ...`, `fleet tender award ...`); a
+    /// secure fleet as the operator (it may command, like the launcher).
     pub fn cli(&self, args: &[&str]) -> std::process::Output {
+        self.cli_as("operator", args)
+    }
+
+    /// Runs the `fleet` CLI with `identity`'s certificate (ignored for a fleet that is not
+    /// secure).
+    pub fn cli_as(&self, identity: &str, args: &[&str]) -> std::process::Output {
         let mut cmd = Command::new(bin_dir().join("fleet"));
         cmd.args(args).args(["--connect", &self.endpoint, "--prefix", &self.prefix]);
+        if let Some(c) = &self.certs {
+            cmd.arg("--certs").arg(c).args(["--identity", identity]);
+        }
         cmd.output().expect("running the fleet CLI")
     }
 
