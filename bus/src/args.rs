@@ -71,7 +71,8 @@ pub struct BusArgs {
     pub run_id: Option<String>,
     /// Mutual TLS: the directory `fleet certs` wrote (`ca.pem`, `<identity>.pem`, `<identity>.key`).
     /// The session then trusts only that CA and proves `--identity` with its certificate; the
-    /// endpoints must be `tls/HOST:PORT`. The router's access control decides by that identity.
+    /// endpoints must be `quic/HOST:PORT` (README "Security" says why not `tls/`). The router's
+    /// access control decides by that identity. Keys a --zenoh-config file sets win.
     #[arg(long, value_name = "DIR", env = ENV_CERTS, requires = "identity")]
     pub certs: Option<PathBuf>,
     /// Who this process is, with --certs: router, simulator, chaos, tender, operator, observer or
