@@ -8,6 +8,13 @@
 //! - settling time of q_ik: the earliest tick t after which |q_ik(τ) − q_ik(T)| < 2e-5 for every
 //!   recorded τ >= t (Remark 5), null when the coordinate is still outside that band at the
 //!   last tick before T; `settling_iterations_0_15` divides it by the paper's 0.15 s step;
+//! - the analytic end point q* ([`formation_core::graph::formation_end_point`]): for a fixed
+//!   balanced graph with a spanning tree, q_i* = h_i + φ_i z*, z* = −Σ_j π_j φ_j h_j, and with
+//!   tracking b_i(T) J(T) + h_i + φ_i z* (ERRATA 13); `distance_to_q_star_final` is
+//!   max_ik |q_ik(T) − q*_ik|, and (formation scenarios) the settling time against q* is the
+//!   earliest tick after which |q_ik − q*_ik| < 2e-5 for every recorded tick up to T, T
+//!   included (null when outside the band at T). Unlike settling against q(T), it does not
+//!   "settle" a slow run just before whatever horizon it is given;
 //! - tracking, per tender phase, over the last 20 % of the phase (ERRATA 13): the formation
 //!   error of r̄, the velocity error max_i ‖q̇_i − b_i J̇‖ and the literal max_i ‖r_i − b_i J‖.
 
@@ -73,6 +80,8 @@ pub struct Recorder {
     rows: Vec<RobotSample>,
     formation_error: Vec<f64>,
     settle: Option<Vec<[f64; 2]>>,
+    /// q* of a formation scenario (no tracking), when defined.
+    q_star: Option<Vec<Vector2<f64>>>,
     max_abs_torque: Vec<[f64; 2]>,
     phases: Vec<PhaseTracking>,
     r_bar: Vec<Vector2<f64>>,
@@ -120,6 +129,7 @@ impl Recorder {
             rows: Vec::with_capacity(rows_expected * n),
             formation_error: Vec::with_capacity(rows_expected),
             settle: keep_settling_history.then(|| Vec::with_capacity((s.sim.ticks + 1) * n)),
+            q_star: s.tracking.is_none().then(|| end_offsets(s).ok()).flatten(),
             max_abs_torque: vec![[0.0; 2]; n],
             phases,
             r_bar: vec![Vector2::zeros(); n],
@@ -210,6 +220,10 @@ impl Recorder {
         // Settling is measured against the state at T: meaningless for a run that ended early.
         let settling_time_s =
             self.settle.as_ref().filter(|_| self.end.is_none()).map(|h| settling_times(h, self.n, self.period));
+        let settling_time_q_star_s = match (&self.q_star, &self.settle, &self.end) {
+            (Some(q), Some(h), None) => Some(settling_times_to(h, self.n, self.period, q)),
+            _ => None,
+        };
         Recording {
             n: self.n,
             times: self.times,
@@ -218,6 +232,7 @@ impl Recorder {
             final_state,
             formation_error_final,
             settling_time_s,
+            settling_time_q_star_s,
             max_abs_torque: self.max_abs_torque,
             tracking: self.phases,
             steps,
@@ -240,6 +255,50 @@ pub enum End {
     Diverged(Divergence),
     /// Stopped early (signal, a dead process), with the reason.
     Aborted(String),
+}
+
+/// h_i + φ_i z* for every robot (see the module doc), or why it is not defined.
+pub fn end_offsets(s: &Scenario) -> Result<Vec<Vector2<f64>>, String> {
+    if s.topologies.len() > 1 {
+        return Err(format!("the graph switches ({} topologies): no fixed end point", s.topologies.len()));
+    }
+    let h: Vec<Vector2<f64>> = s.robots.iter().map(|r| r.h).collect();
+    formation_core::graph::formation_end_point(&s.graph, &s.gauge, &h)
+        .ok_or_else(|| "pi is not defined: the graph has no spanning tree (or more than 512 robots)".to_string())
+}
+
+/// q* at T: the end offsets, plus b_i(T) J(T) with tracking.
+pub fn q_star_at_end(s: &Scenario) -> Result<Vec<Vector2<f64>>, String> {
+    let mut q = end_offsets(s)?;
+    if let Some(tr) = &s.tracking {
+        let j = tr.signal.sample(s.sim.horizon).j;
+        for (i, qi) in q.iter_mut().enumerate() {
+            *qi += j * tr.tenders.b(i, s.sim.horizon);
+        }
+    }
+    Ok(q)
+}
+
+/// Settling time of every coordinate against a fixed target (q*), T included.
+fn settling_times_to(history: &[[f64; 2]], n: usize, period: f64, target: &[Vector2<f64>]) -> Vec<[Option<f64>; 2]> {
+    let ticks = history.len() / n;
+    let mut out = vec![[None; 2]; n];
+    if ticks == 0 {
+        return out;
+    }
+    for i in 0..n {
+        for k in 0..2 {
+            // A NaN is outside every band.
+            let inside = |m: usize| (history[m * n + i][k] - target[i][k]).abs() < SETTLING_BAND;
+            let outside = (0..ticks).rev().find(|&m| !inside(m));
+            out[i][k] = match outside {
+                Some(m) if m == ticks - 1 => None,
+                Some(m) => Some((m + 1) as f64 * period),
+                None => Some(0.0),
+            };
+        }
+    }
+    out
 }
 
 /// Settling time of every coordinate from q at every tick (see the module doc).
@@ -281,6 +340,9 @@ pub struct Recording {
     pub formation_error_final: f64,
     /// Settling times per robot and joint (None: history not kept).
     pub settling_time_s: Option<Vec<[Option<f64>; 2]>>,
+    /// Settling times against q* (None: not a formation scenario with a fixed end point, or no
+    /// history, or the run ended early).
+    pub settling_time_q_star_s: Option<Vec<[Option<f64>; 2]>>,
     /// max |τ_ik| over the run.
     pub max_abs_torque: Vec<[f64; 2]>,
     /// Per tender phase (empty without tracking).
@@ -319,6 +381,14 @@ impl Recording {
     pub fn metrics(&self, s: &Scenario) -> Metrics {
         let max_speed_final =
             self.final_state.iter().map(|r| (r.dq[0] * r.dq[0] + r.dq[1] * r.dq[1]).sqrt()).fold(0.0, nan_max);
+        let q_star = q_star_at_end(s);
+        let distance_to_q_star_final = q_star.as_ref().ok().map(|q| {
+            self.final_state
+                .iter()
+                .zip(q)
+                .flat_map(|(r, qs)| [(r.q[0] - qs[0]).abs(), (r.q[1] - qs[1]).abs()])
+                .fold(0.0, nan_max)
+        });
         let settling_iterations_0_15 = self
             .settling_time_s
             .as_ref()
@@ -350,6 +420,16 @@ impl Recording {
             max_speed_final,
             settling_time_s: self.settling_time_s.clone(),
             settling_iterations_0_15,
+            final_q_star: q_star.as_ref().ok().map(|q| q.iter().map(|v| [v[0], v[1]]).collect()),
+            q_star_note: match (&q_star, &s.tracking) {
+                (Err(why), _) => Some(why.clone()),
+                (Ok(_), Some(_)) => Some(
+                    "tracking: q*(T) = b_i(T) J(T) + h_i + phi_i z*; no settling against it (it moves with J)".into(),
+                ),
+                (Ok(_), None) => None,
+            },
+            distance_to_q_star_final,
+            settling_time_q_star_s: self.settling_time_q_star_s.clone(),
             final_q: self.final_state.iter().map(|r| r.q).collect(),
             max_abs_torque: self.max_abs_torque.clone(),
             tracking_error: self.tracking.clone(),
@@ -402,6 +482,14 @@ pub struct Metrics {
     pub settling_time_s: Option<Vec<[Option<f64>; 2]>>,
     /// The same in 0.15 s iterations.
     pub settling_iterations_0_15: Option<Vec<[Option<f64>; 2]>>,
+    /// q*: where the law ends (module doc), at T; null when not defined (see `q_star_note`).
+    pub final_q_star: Option<Vec<[f64; 2]>>,
+    /// Why q* is null, or how it was taken (tracking).
+    pub q_star_note: Option<String>,
+    /// max_ik |q_ik(T) − q*_ik|.
+    pub distance_to_q_star_final: Option<f64>,
+    /// `[robot][joint]` settling time against q* (s) or null.
+    pub settling_time_q_star_s: Option<Vec<[Option<f64>; 2]>>,
     /// q_i(T).
     pub final_q: Vec<[f64; 2]>,
     /// max |τ_ik|.
@@ -447,6 +535,23 @@ pub fn inputs_json(s: &Scenario) -> serde_json::Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn settling_against_q_star_is_never_before_the_last_time_outside_the_band() {
+        let target = [Vector2::new(1.0, -1.0)];
+        // Outside at ticks 0..=5 (a late excursion at 5), inside from 6 on: settled at 6 periods.
+        let mut h: Vec<[f64; 2]> = (0..10).map(|m| [1.0 + if m <= 3 || m == 5 { 0.1 } else { 1e-6 }, -1.0]).collect();
+        let st = settling_times_to(&h, 1, 0.1, &target);
+        assert!((st[0][0].unwrap() - 0.6).abs() < 1e-12, "{st:?}");
+        assert_eq!(st[0][1], Some(0.0), "always inside");
+        // Outside at T: not settled, even though q(T) itself is "stable".
+        h.push([1.5, -1.0]);
+        h.push([1.5, -1.0]);
+        assert_eq!(settling_times_to(&h, 1, 0.1, &target)[0][0], None);
+        // A NaN is outside every band.
+        let nan = [[1.0, f64::NAN], [1.0, -1.0]];
+        assert!((settling_times_to(&nan, 1, 0.1, &target)[0][1].unwrap() - 0.1).abs() < 1e-12);
+    }
 
     #[test]
     fn settling_finds_the_last_excursion() {

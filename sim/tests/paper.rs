@@ -208,3 +208,34 @@ fn settling_times_are_reported_for_every_coordinate() {
     assert_eq!(json["inputs"]["phi"].as_array().unwrap().len(), 8);
     assert_eq!(json["inputs"]["edges"].as_array().unwrap().len(), 18);
 }
+
+#[test]
+fn finite_time_formations_end_at_the_analytic_end_point_and_slow_ones_do_not_settle_to_it() {
+    // The sampled finite-time law on every G1 scenario (and H4 on G2) ends close to
+    // q* = h + φ z* (measured at T: h1 4.7e-6, h2 2.0e-5, h3 3.0e-6, h4-g1 5.3e-6, h4-g2 3.9e-6
+    // rad: the sampled law's floor; the continuous law is issue 14's), and settles to it.
+    for name in ["h1-g1-ft", "h2-g1-ft", "h3-g1-ft", "h4-g1-ft", "h4-g2-ft"] {
+        let s = scenario(name);
+        let m = simulate(&s).metrics(&s);
+        let d = m.distance_to_q_star_final.unwrap();
+        assert!(d < 3e-5, "{name}: {d:e} from q*");
+        // Settled against q* well before T, except where the floor sits at the 2e-5 band (h2:
+        // its second joints hover at 2.0e-5 and enter the band only near T).
+        let st = m.settling_time_q_star_s.as_ref().unwrap();
+        let by = if d < 1e-5 { 0.75 * s.sim.horizon } else { s.sim.horizon };
+        assert!(st.iter().flatten().all(|t| t.is_some_and(|t| t <= by)), "{name}: {st:?}");
+        assert!(m.q_star_note.is_none());
+    }
+    // The non-finite-time law is still 2.4e-4 rad from q* at T = 120 s: settling against q(T)
+    // says ~119 s, settling against q* says "not settled" (the issue's point).
+    let s = scenario("h1-g1-nft");
+    let m = simulate(&s).metrics(&s);
+    assert!(m.distance_to_q_star_final.unwrap() > 1e-4);
+    assert!(m.settling_time_q_star_s.as_ref().unwrap().iter().flatten().any(Option::is_none));
+    assert!(m.settling_time_s.as_ref().unwrap().iter().flatten().all(Option::is_some));
+    // Tracking: q*(T) includes b_i(T) J(T), and no settling against a moving point.
+    let s = scenario("h4-g2-b2");
+    let m = simulate(&s).metrics(&s);
+    assert!(m.final_q_star.is_some() && m.settling_time_q_star_s.is_none());
+    assert!(m.q_star_note.as_deref().unwrap().starts_with("tracking"));
+}

@@ -5,7 +5,7 @@
 //! to zero and, with a spanning tree, 0 is a simple eigenvalue with a positive left vector π.
 
 use super::{Digraph, Gauge};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Vector2};
 
 /// Dense signed Laplacian L of the graph (n x n).
 pub fn laplacian(graph: &Digraph) -> DMatrix<f64> {
@@ -48,6 +48,21 @@ pub fn left_null_vector(graph: &Digraph, gauge: &Gauge) -> Option<DVector<f64>> 
     pi.iter().all(|p| p.is_finite()).then_some(pi)
 }
 
+/// Where the formation law ends on a fixed structurally balanced graph with a spanning tree:
+/// q_i* = h_i + φ_i z* with z* = −Σ_j π_j φ_j h_j (at rest).
+///
+/// Why: ε = q + L s and π^T Φ L = 0 (π is the left null vector of ΦLΦ, Φ invertible), so
+/// Σ_i π_i φ_i ε_i = Σ_i π_i φ_i q_i at every time. At the end the formation holds (r_i = φ_i z,
+/// so L r = 0), the robots are at rest (q̇ = 0, so ξ = 0 and q_r = −L r − β sig^α(ε) = 0), hence
+/// ε = 0 and Σ π_i φ_i (h_i + φ_i z) = 0, i.e. z = −Σ π_j φ_j h_j (Σ π = 1, φ² = 1). With
+/// tracking the same holds for q̄ = q − b J: the offsets h_i + φ_i z* are where r̄ + h ends
+/// (ERRATA 13). `None` when π is not defined (no spanning tree, or n > 512).
+pub fn formation_end_point(graph: &Digraph, gauge: &Gauge, h: &[Vector2<f64>]) -> Option<Vec<Vector2<f64>>> {
+    let pi = left_null_vector(graph, gauge)?;
+    let z: Vector2<f64> = -(0..h.len()).map(|j| h[j] * (pi[j] * gauge.phi[j])).sum::<Vector2<f64>>();
+    Some((0..h.len()).map(|i| h[i] + z * gauge.phi[i]).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -59,6 +74,40 @@ mod tests {
         let e = |from, to, weight| Edge { from, to, weight };
         Digraph::new(4, vec![e(0, 1, 2.0), e(1, 0, 1.0), e(1, 2, -1.5), e(2, 3, 1.0), e(3, 0, -0.5), e(0, 3, -1.0)])
             .unwrap()
+    }
+
+    #[test]
+    fn the_end_point_of_a_signed_chain_is_fixed_by_its_root() {
+        // 1 -> 2 cooperative, 2 -> 3 competitive: φ = (1, 1, -1) and π = (1, 0, 0) (only the
+        // root counts). By hand: robot 1 has no in-neighbour, so ε_1 = q_1 -> 0 and z* = -h_1;
+        // q_2* = h_2 - h_1, q_3* = h_3 + h_1.
+        let e = |from, to, weight| Edge { from, to, weight };
+        let g = Digraph::new(3, vec![e(0, 1, 1.0), e(1, 2, -1.0)]).unwrap();
+        let gauge = structural_balance(&g).unwrap();
+        assert_eq!(gauge.phi, vec![1.0, 1.0, -1.0]);
+        let h = [Vector2::new(0.3, -0.1), Vector2::new(1.0, 2.0), Vector2::new(-0.5, 0.25)];
+        let q = formation_end_point(&g, &gauge, &h).unwrap();
+        assert_relative_eq!(q[0], Vector2::zeros(), epsilon = 1e-12);
+        assert_relative_eq!(q[1], Vector2::new(0.7, 2.1), epsilon = 1e-12);
+        assert_relative_eq!(q[2], Vector2::new(-0.2, 0.15), epsilon = 1e-12);
+    }
+
+    #[test]
+    fn the_end_point_of_a_balanced_pair_averages_in_the_gauge() {
+        // 1 <-> 2 competitive, equal weights: φ = (1, -1), π = (1/2, 1/2),
+        // z* = -(h_1 - h_2)/2, q_1* = (h_1 + h_2)/2, q_2* = h_2 + (h_1 - h_2)/2 = q_1*:
+        // the two end at the same point, mirrored formation of zero spread.
+        let e = |from, to, weight| Edge { from, to, weight };
+        let g = Digraph::new(2, vec![e(0, 1, -2.0), e(1, 0, -2.0)]).unwrap();
+        let gauge = structural_balance(&g).unwrap();
+        let h = [Vector2::new(1.0, 0.0), Vector2::new(0.0, 1.0)];
+        let q = formation_end_point(&g, &gauge, &h).unwrap();
+        assert_relative_eq!(q[0], Vector2::new(0.5, 0.5), epsilon = 1e-12);
+        assert_relative_eq!(q[1], Vector2::new(0.5, 0.5), epsilon = 1e-12);
+        // The defining property: Σ π φ q* = 0.
+        let pi = left_null_vector(&g, &gauge).unwrap();
+        let s: Vector2<f64> = (0..2).map(|i| q[i] * (pi[i] * gauge.phi[i])).sum();
+        assert_relative_eq!(s, Vector2::zeros(), epsilon = 1e-12);
     }
 
     #[test]

@@ -10,7 +10,7 @@ mod spanning;
 
 pub use balance::{Gauge, structural_balance};
 pub use digraph::{Digraph, Edge};
-pub use laplacian::{gauge_transformed, laplacian, left_null_vector};
+pub use laplacian::{formation_end_point, gauge_transformed, laplacian, left_null_vector};
 pub use spanning::spanning_tree_root;
 
 use crate::AgentIndex;
