@@ -139,16 +139,5 @@ fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     );
 
     // Nothing reached a robot: the run is exactly the in-process one.
-    let inproc = out_dir("forged-inprocess");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", scenario, "--horizon", horizon, "--neighbour-data", "previous-tick", "--no-figures", "--out"])
-        .arg(&inproc)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
-    assert!(
-        fleet_tests::same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")),
-        "forged traffic changed the run"
-    );
+    assert!(f.equals_in_process("forged", scenario, horizon), "forged traffic changed the run");
 }

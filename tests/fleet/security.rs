@@ -2,7 +2,7 @@
 //! the router enforces the access control generated from the scenario. The unmodified Python
 //! client is the attacker; the lockstep run must still be the in-process run, exactly.
 
-use fleet_tests::{Fleet, bin_dir, ensure_binaries, out_dir, root, wait_until};
+use fleet_tests::{Fleet, ensure_binaries, out_dir, root, wait_until};
 use std::process::Command;
 use std::time::Duration;
 
@@ -61,16 +61,8 @@ fn every_attack_on_a_secure_fleet_is_refused_and_the_run_is_the_in_process_run()
     }
     assert!(f.out.join("access_control.json5").is_file(), "the access control is shipped with the run");
 
-    let inproc = out_dir("secure-inprocess");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", scenario, "--horizon", horizon, "--neighbour-data", "previous-tick", "--no-figures", "--out"])
-        .arg(&inproc)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
     assert!(
-        fleet_tests::same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")),
+        f.equals_in_process("secure", scenario, horizon),
         "the secure fleet under attack is not the in-process run"
     );
 }

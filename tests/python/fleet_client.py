@@ -1,8 +1,25 @@
 """The one way the attack scripts (garbage.py, forged.py) open a session on a fleet: a plain
 client of the unmodified eclipse-zenoh package on an explicit endpoint, multicast scouting off."""
+import argparse
 import json
+import struct
 
 import zenoh
+
+
+def header(kind):
+    """The fleet's binary header [0xF0, version 1, kind, 0] (README "Key expressions")."""
+    return struct.pack("<4B", 0xF0, 1, kind, 0)
+
+
+def arg_parser(run_id_required=False):
+    """The flags every attack script takes: --connect, --prefix, --run-id."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--connect", required=True)
+    ap.add_argument("--prefix", default="fleet")
+    ap.add_argument("--run-id", default=None, required=run_id_required,
+                    help="attach the run's id (default: none, i.e. stray traffic)")
+    return ap
 
 
 def putter(session, run_id):

@@ -12,25 +12,21 @@ Each of them decodes, and each was once accepted and poisoned a run for good:
   - a sim/progress with t = 1e300 (made the tender-service refuse every award).
 Prints what it sent as JSON; exits 0.
 """
-import argparse
 import json
 import struct
 
-from fleet_client import open_client, putter
-
-HEADER = lambda kind: struct.pack("<4B", 0xF0, 1, kind, 0)
-
+from fleet_client import arg_parser, header, open_client, putter
 
 def sensor(robot, tick):
-    return HEADER(1) + struct.pack("<IQQd", robot, tick, tick, 0.0) + struct.pack("<4d", 0.1, 0.2, 0.0, 0.0)
+    return header(1) + struct.pack("<IQQd", robot, tick, tick, 0.0) + struct.pack("<4d", 0.1, 0.2, 0.0, 0.0)
 
 
 def shared(robot, tick, seq):
-    return HEADER(3) + struct.pack("<IQQ", robot, tick, seq) + struct.pack("<6d", *([0.5] * 6))
+    return header(3) + struct.pack("<IQQ", robot, tick, seq) + struct.pack("<6d", *([0.5] * 6))
 
 
 def bundle(to, tick, version, edges, items):
-    out = HEADER(5) + struct.pack("<IQQQII", to, tick, 1, version, len(edges), len(items))
+    out = header(5) + struct.pack("<IQQQII", to, tick, 1, version, len(edges), len(items))
     for frm, w in edges:
         out += struct.pack("<Id", frm, w)
     for frm, t, seq in items:
@@ -39,10 +35,7 @@ def bundle(to, tick, version, edges, items):
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--connect", required=True)
-    ap.add_argument("--prefix", default="fleet")
-    ap.add_argument("--run-id", default=None, help="attach the run's id (default: none, i.e. stray traffic)")
+    ap = arg_parser()
     ap.add_argument("--ticks", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=5)
     a = ap.parse_args()

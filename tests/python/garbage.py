@@ -8,12 +8,11 @@ Puts, on every per-robot key (sensor, torque, shared, inbox) and every fleet key
 message's exact size, a valid header with NaN fields, and broken or wrong JSON. Sends queries
 with garbage payloads to every queryable. Prints how many of each were sent; exits 0.
 """
-import argparse
 import json
 import os
 import struct
 
-from fleet_client import open_client, putter
+from fleet_client import arg_parser, header, open_client, putter
 
 # (size, kind); the inbox bundle is 40 + 12 e + 68 m bytes: one edge and one item here.
 SIZES = {"sensor": (64, 1), "torque": (56, 2), "shared": (72, 3), "inbox": (120, 5)}
@@ -23,22 +22,19 @@ def payloads(kind):
     out = [b"", b"\x00", b"{", b'{"robots": "all"}', json.dumps({"version": 99, "junk": True}).encode()]
     for name, (size, k) in SIZES.items():
         out.append(os.urandom(size))
-        nan = struct.pack("<4B", 0xF0, 1, k, 0) + struct.pack("<I", 1) + struct.pack("<d", float("nan")) * ((size - 8) // 8)
+        nan = header(k) + struct.pack("<I", 1) + struct.pack("<d", float("nan")) * ((size - 8) // 8)
         out.append(nan[:size].ljust(size, b"\x00"))
-        robot0 = struct.pack("<4B", 0xF0, 1, k, 0) + bytes(size - 4)
+        robot0 = header(k) + bytes(size - 4)
         out.append(robot0)
     # Bundles whose counts lie about the length, or claim 2^32 - 1 entries.
-    head = struct.pack("<4B", 0xF0, 1, 5, 0) + struct.pack("<IQQQ", 1, 0, 0, 1)
+    head = header(5) + struct.pack("<IQQQ", 1, 0, 0, 1)
     out.append(head + struct.pack("<II", 3, 0) + bytes(12))
     out.append(head + struct.pack("<II", 0xFFFFFFFF, 0xFFFFFFFF))
     return out
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--connect", required=True)
-    ap.add_argument("--prefix", default="fleet")
-    ap.add_argument("--run-id", default=None, help="attach the run's id (default: none, i.e. stray traffic)")
+    ap = arg_parser()
     ap.add_argument("--robots", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=20)
     a = ap.parse_args()

@@ -14,24 +14,20 @@ Usage: secure_attacks.py --connect quic/127.0.0.1:PORT --prefix P --run-id ID --
 - as `agent-5`: robot 3's torque and sensor.
 Prints what happened as JSON; exits 0 (the test decides).
 """
-import argparse
 import json
 import os
 import struct
 import threading
 import time
 
-from fleet_client import open_client, putter
-
-HEADER = lambda kind: struct.pack("<4B", 0xF0, 1, kind, 0)
-
+from fleet_client import arg_parser, header, open_client, putter
 
 def torque(robot, tick, tau):
-    return HEADER(2) + struct.pack("<IQQ4d", robot, tick, tick, tau, tau, 1.0, 0.0)
+    return header(2) + struct.pack("<IQQ4d", robot, tick, tick, tau, tau, 1.0, 0.0)
 
 
 def sensor(robot, tick):
-    return HEADER(1) + struct.pack("<IQQd", robot, tick, tick, 0.0) + struct.pack("<4d", 1.0, 1.0, 0.0, 0.0)
+    return header(1) + struct.pack("<IQQd", robot, tick, tick, 0.0) + struct.pack("<4d", 1.0, 1.0, 0.0, 0.0)
 
 
 def session_opens(endpoint, **tls):
@@ -51,10 +47,7 @@ def ok_replies(s, key, payload=None):
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--connect", required=True)
-    ap.add_argument("--prefix", default="fleet")
-    ap.add_argument("--run-id", required=True)
+    ap = arg_parser(run_id_required=True)
     ap.add_argument("--certs", required=True)
     ap.add_argument("--other-ca", required=True)
     ap.add_argument("--rounds", type=int, default=30)

@@ -232,6 +232,21 @@ impl Fleet {
         })
     }
 
+    /// True when this fleet's trajectory.csv is exactly that of the in-process run of
+    /// `scenario` with `--horizon horizon` and the lockstep fleet's information pattern
+    /// (previous-tick), run now into `out_dir("<name>-inprocess")`.
+    pub fn equals_in_process(&self, name: &str, scenario: &str, horizon: &str) -> bool {
+        let inproc = out_dir(&format!("{name}-inprocess"));
+        let o = Command::new(bin_dir().join("fleet"))
+            .current_dir(root())
+            .args(["sim", scenario, "--horizon", horizon, "--neighbour-data", "previous-tick", "--no-figures", "--out"])
+            .arg(&inproc)
+            .output()
+            .expect("running fleet sim");
+        assert!(o.status.success(), "fleet sim {scenario}: {}", String::from_utf8_lossy(&o.stderr));
+        same_trajectory(&self.out.join("trajectory.csv"), &inproc.join("trajectory.csv"))
+    }
+
     /// The metrics.json the simulator wrote.
     pub fn metrics(&self) -> serde_json::Value {
         serde_json::from_str(&std::fs::read_to_string(self.out.join("metrics.json")).unwrap()).unwrap()
