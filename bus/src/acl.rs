@@ -12,12 +12,14 @@
 use formation_core::messages::keys;
 use serde_json::{Value, json};
 
+/// The identities that are not agents.
+const ROLES: [&str; 6] = ["router", "simulator", "chaos", "tender", "operator", "observer"];
+
 /// The identities of a fleet (certificate common names): the router, the simulator, the chaos
 /// proxy, the tender-service, one per agent, the operator (the launcher, `fleet tender award`,
 /// `fleet chaos apply`) and the read-only observer.
 pub fn identities(robots: usize) -> Vec<String> {
-    let mut v: Vec<String> =
-        ["router", "simulator", "chaos", "tender", "operator", "observer"].map(String::from).into();
+    let mut v: Vec<String> = ROLES.map(String::from).into();
     v.extend((1..=robots).map(agent_identity));
     v
 }
@@ -29,8 +31,7 @@ pub fn agent_identity(i: usize) -> String {
 
 /// True for a well-formed identity name (what `--identity` accepts).
 pub fn is_identity(name: &str) -> bool {
-    matches!(name, "router" | "simulator" | "chaos" | "tender" | "operator" | "observer")
-        || name.strip_prefix("agent-").and_then(|n| n.parse::<usize>().ok()).is_some_and(|n| n >= 1)
+    ROLES.contains(&name) || name.strip_prefix("agent-").and_then(|n| n.parse::<usize>().ok()).is_some_and(|n| n >= 1)
 }
 
 struct Rules {
