@@ -31,7 +31,7 @@
 //! values and the caller holds the previous torque, so one bad sample can neither reach the arm
 //! as a non-finite torque nor poison the controller's state for the rest of the run.
 
-use super::{Gains, Protocol, sig, sig_derivative};
+use super::{Gains, Protocol, sig_banded, sig_derivative};
 use crate::dynamics::{Regressor, Theta, regressor};
 use nalgebra::Vector2;
 
@@ -88,6 +88,17 @@ pub struct ControlOutput {
     pub q_r: Vector2<f64>,
     /// q̇_ri, the reference acceleration (rad/s²).
     pub dq_r: Vector2<f64>,
+}
+
+/// What the law gives at one instant ([`AgentController::rates`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rates {
+    /// τ_i, ε_i, ξ_i, q_ri, q̇_ri.
+    pub out: ControlOutput,
+    /// d θ̂_i / dt = −Γ_i Y_iᵀ ξ_i (eq 13/34).
+    pub theta_hat: Theta,
+    /// d s̄_i / dt = r̄_i.
+    pub s_bar: Vector2<f64>,
 }
 
 /// [`AgentController::step`] refused a step: the law gave a non-finite value; nothing changed.
@@ -170,6 +181,25 @@ impl AgentController {
         neighbours: impl IntoIterator<Item = (f64, &'a NeighbourData)>,
         period: f64,
     ) -> ControlOutput {
+        let rates = self.rates(m, r, neighbours);
+        // Forward Euler over the control period (eq 13/34 and s̄ = ∫ r̄ dt).
+        self.theta_hat += rates.theta_hat * period;
+        self.s_bar += rates.s_bar * period;
+        rates.out
+    }
+
+    /// The law at one instant, changing nothing: its outputs and the time derivatives of the
+    /// controller's own states, d θ̂_i/dt = −Γ_i Y_iᵀ ξ_i (eq 13/34) and d s̄_i/dt = r̄_i. The
+    /// sampled controller ([`Self::step`]) advances θ̂ and s̄ with them by forward Euler over its
+    /// period; the continuous closed loop ([`crate::plant::closed_loop`]) integrates them with
+    /// the plant, as the paper writes the law.
+    #[inline]
+    pub fn rates<'a>(
+        &self,
+        m: &Measurement,
+        r: &Reference,
+        neighbours: impl IntoIterator<Item = (f64, &'a NeighbourData)>,
+    ) -> Rates {
         let own = self.share(m, r);
         let (mut lr, mut ldr, mut ls) = (Vector2::zeros(), Vector2::zeros(), Vector2::zeros());
         for (a, nb) in neighbours {
@@ -179,9 +209,8 @@ impl AgentController {
             ls += w * own.s_bar - a * nb.s_bar;
         }
         let (out, y) = self.evaluate(m, r, &own, &lr, &ldr, &ls);
-        self.adapt(&y, &out.xi, period);
-        self.s_bar += own.r_bar * period;
-        out
+        let grad = y.transpose() * out.xi;
+        Rates { out, theta_hat: -self.gains.gamma.component_mul(&grad), s_bar: own.r_bar }
     }
 
     /// The law itself, given the three Laplacian sums (L r̄)_i, (L dr̄)_i, (L s̄)_i; also returns
@@ -203,29 +232,23 @@ impl AgentController {
         };
         let epsilon = m.q - r.b * r.j + ls;
         let depsilon = own.dr_bar + lr;
-        let q_r = r.b * r.dj - lr - g.beta.component_mul(&sig(&epsilon, eps_alpha));
+        let q_r = r.b * r.dj - lr - g.beta.component_mul(&sig_banded(&epsilon, eps_alpha, g.sig_band));
         let dsig = sig_derivative(&epsilon, eps_alpha, g.sig_delta);
         let dq_r = r.b * r.ddj - ldr - g.beta.component_mul(&dsig.component_mul(&depsilon));
         let xi = m.dq - q_r;
         let y = regressor(&m.q, &m.dq, &dq_r, &q_r);
         let mut tau = y * self.theta_hat - g.k1.component_mul(&xi);
         if self.protocol == Protocol::FiniteTime {
-            tau -= g.k2.component_mul(&sig(&xi, g.alpha));
+            tau -= g.k2.component_mul(&sig_banded(&xi, g.alpha, g.sig_band));
         }
         (ControlOutput { tau, epsilon, xi, q_r, dq_r }, y)
-    }
-
-    /// θ̂ += -Γ Yᵀ ξ T (eq 13/34, forward Euler).
-    #[inline]
-    fn adapt(&mut self, y: &Regressor, xi: &Vector2<f64>, period: f64) {
-        let grad = y.transpose() * xi;
-        self.theta_hat -= self.gains.gamma.component_mul(&grad) * period;
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::control::sig;
     use crate::dynamics::{ArmParams, coriolis, gravity, mass};
     use approx::assert_relative_eq;
 

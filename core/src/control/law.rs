@@ -36,6 +36,9 @@ pub struct Gains {
     pub gamma: SVector<f64, 5>,
     /// δ of the regularised d/dt sig^α (ERRATA 6), in the units of ε (rad).
     pub sig_delta: f64,
+    /// Band of the Lipschitz sig^α ([`super::sig_banded`]); 0 (the exact sig^α) except in the
+    /// continuous closed loop.
+    pub sig_band: f64,
 }
 
 impl Gains {
@@ -51,6 +54,7 @@ impl Gains {
             k2: Vector2::new(k2, k2),
             gamma: SVector::<f64, 5>::repeat(3.0),
             sig_delta: Self::DEFAULT_SIG_DELTA,
+            sig_band: 0.0,
         }
     }
 

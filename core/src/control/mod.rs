@@ -5,6 +5,6 @@ mod controller;
 mod law;
 mod sig;
 
-pub use controller::{AgentController, ControlOutput, Measurement, NeighbourData, NonFiniteStep, Reference};
+pub use controller::{AgentController, ControlOutput, Measurement, NeighbourData, NonFiniteStep, Rates, Reference};
 pub use law::{Gains, Protocol};
-pub use sig::{sig, sig_derivative, sig_scalar};
+pub use sig::{sig, sig_banded, sig_derivative, sig_scalar};

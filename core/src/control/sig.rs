@@ -23,6 +23,20 @@ pub fn sig(x: &Vector2<f64>, alpha: f64) -> Vector2<f64> {
     Vector2::new(sig_scalar(x[0], alpha), sig_scalar(x[1], alpha))
 }
 
+/// sig^α(x) element-wise, or with `band` > 0 its Lipschitz version x (x² + band²)^((α−1)/2):
+/// sig^α to relative error O(band²/x²) for |x| ≫ band, slope band^(α−1) at 0 instead of ∞.
+/// The sampled controller uses `band` = 0 (the exact sig^α); the continuous closed loop uses
+/// `simulation.continuous_sig_band` (see [`crate::plant::closed_loop`] for why).
+#[inline]
+pub fn sig_banded(x: &Vector2<f64>, alpha: f64, band: f64) -> Vector2<f64> {
+    if band == 0.0 || alpha == 1.0 {
+        return sig(x, alpha);
+    }
+    let e = 0.5 * (alpha - 1.0);
+    let b2 = band * band;
+    Vector2::new(x[0] * (x[0] * x[0] + b2).powf(e), x[1] * (x[1] * x[1] + b2).powf(e))
+}
+
 /// Regularised element-wise derivative α (x² + δ²)^((α-1)/2) (see the module doc).
 #[inline]
 pub fn sig_derivative(x: &Vector2<f64>, alpha: f64, delta: f64) -> Vector2<f64> {
@@ -64,6 +78,26 @@ mod tests {
             assert_relative_eq!(truth, fd, max_relative = 1e-6);
             assert_relative_eq!(reg, truth, max_relative = 1e-4);
         }
+    }
+
+    #[test]
+    fn banded_sig_is_sig_away_from_the_band_and_lipschitz_inside() {
+        let (a, band) = (0.333, 1e-6);
+        for &x in &[1e-3, -0.5, 2.0, -7.0] {
+            let v = sig_banded(&Vector2::new(x, -x), a, band);
+            assert_relative_eq!(v[0], sig_scalar(x, a), max_relative = 1e-6);
+            assert_relative_eq!(v[1], -sig_scalar(x, a), max_relative = 1e-6);
+        }
+        // Odd, keeps the sign, and its slope at 0 is band^(α−1), not infinite.
+        let tiny = 1e-12;
+        let v = sig_banded(&Vector2::new(tiny, -tiny), a, band);
+        assert!(v[0] > 0.0 && v[1] < 0.0);
+        assert_relative_eq!(v[0] / tiny, band.powf(a - 1.0), max_relative = 1e-6);
+        assert!(sig_scalar(tiny, a) / tiny > 1e3 * band.powf(a - 1.0));
+        // band 0 and α = 1 are the exact sig^α, bit for bit.
+        let x = Vector2::new(0.3, -1e-9);
+        assert_eq!(sig_banded(&x, a, 0.0), sig(&x, a));
+        assert_eq!(sig_banded(&x, 1.0, band), x);
     }
 
     #[test]

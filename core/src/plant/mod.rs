@@ -1,11 +1,13 @@
 //! The plant: every arm with its true θ_i, integrated under held torques (sampled data).
 //! [`crate::protocol::PlantTick`] wraps it with the sensor/actuator links and the held torques.
 
+pub mod closed_loop;
 pub mod integrate;
 use crate::dynamics::{Theta, forward_dynamics};
 use crate::ids::RobotId;
 use crate::scenario::{Integrator, Scenario};
-pub use integrate::{AdaptiveStats, dopri5, rk4_step};
+pub use closed_loop::{ClosedLoop, Segment};
+pub use integrate::{AdaptiveStats, Dopri5, OdeState, dopri5, rk4_step};
 use nalgebra::{Vector2, Vector4};
 
 /// |q| (rad) and |q̇| (rad/s) past which an arm has left any plausible motion (a 2-link arm at
@@ -43,6 +45,19 @@ impl ArmState {
     }
 }
 
+/// The first arm whose state is non-finite or beyond [`STATE_BOUND`], as of sim time `t`.
+pub fn check_arms(arms: &[ArmState], t: f64) -> Option<Divergence> {
+    let ok = |x: &f64| x.abs() <= STATE_BOUND; // false for NaN
+    let i = arms.iter().position(|a| !(a.q.iter().all(ok) && a.dq.iter().all(ok)))?;
+    let a = &arms[i];
+    let named =
+        [("q[1]", a.q[0], "rad"), ("q[2]", a.q[1], "rad"), ("q̇[1]", a.dq[0], "rad/s"), ("q̇[2]", a.dq[1], "rad/s")];
+    let (name, v, unit) = named.into_iter().find(|(_, v, _)| !ok(v)).unwrap_or(named[0]);
+    let what =
+        if v.is_finite() { format!("{name} = {v:e} {unit} (bound {STATE_BOUND:e})") } else { format!("{name} = {v}") };
+    Some(Divergence { t_s: t, robot: RobotId::from_index(i), what })
+}
+
 /// All arms of the fleet with their true parameters.
 #[derive(Debug, Clone)]
 pub struct Plant {
@@ -76,18 +91,7 @@ impl Plant {
 
     /// The first arm whose state is non-finite or beyond [`STATE_BOUND`], as of sim time `t`.
     pub fn check(&self, t: f64) -> Option<Divergence> {
-        let ok = |x: &f64| x.abs() <= STATE_BOUND; // false for NaN
-        let i = self.arms.iter().position(|a| !(a.q.iter().all(ok) && a.dq.iter().all(ok)))?;
-        let a = &self.arms[i];
-        let named =
-            [("q[1]", a.q[0], "rad"), ("q[2]", a.q[1], "rad"), ("q̇[1]", a.dq[0], "rad/s"), ("q̇[2]", a.dq[1], "rad/s")];
-        let (name, v, unit) = named.into_iter().find(|(_, v, _)| !ok(v)).unwrap_or(named[0]);
-        let what = if v.is_finite() {
-            format!("{name} = {v:e} {unit} (bound {STATE_BOUND:e})")
-        } else {
-            format!("{name} = {v}")
-        };
-        Some(Divergence { t_s: t, robot: RobotId::from_index(i), what })
+        check_arms(&self.arms, t)
     }
 
     /// The torque the plant applies for a commanded τ: clamped per joint to the limit, if any.

@@ -73,7 +73,19 @@ pub struct SimulationFile {
     pub dt_s: f64,
     /// Controller period (s): a whole multiple of `dt_s`; torque is held in between.
     pub control_period_s: f64,
-    /// `"rk4"` (fixed step) or `"dopri5"` (adaptive Dormand-Prince, the accurate mode).
+    /// `"sampled"` (default: the law evaluated once per control period, its torque held, as on a
+    /// robot) or `"continuous"` (the paper's law inside the integrator's right-hand side, with
+    /// θ̂ and s̄ as states of the ODE; in process only).
+    #[serde(default = "default_controller")]
+    pub controller: String,
+    /// The continuous controller evaluates sig^α(x) as x (x² + b²)^((α−1)/2) with this b (the
+    /// units of ε and ξ): the exact sig^α for |x| ≫ b, Lipschitz at 0, so that the explicit
+    /// integrator is not held to nanosecond steps on the sliding surfaces; 0 = the exact sig^α.
+    /// The sampled controller always uses the exact sig^α.
+    #[serde(default = "default_continuous_sig_band")]
+    pub continuous_sig_band: f64,
+    /// `"rk4"` (fixed step) or `"dopri5"` (adaptive Dormand-Prince, the accurate mode); the
+    /// continuous controller always integrates with dopri5.
     #[serde(default = "default_integrator")]
     pub integrator: String,
     /// dopri5 relative tolerance.
@@ -98,6 +110,12 @@ pub struct SimulationFile {
     pub neighbour_timeout_s: f64,
 }
 
+fn default_controller() -> String {
+    "sampled".into()
+}
+fn default_continuous_sig_band() -> f64 {
+    crate::plant::closed_loop::DEFAULT_SIG_BAND
+}
 fn default_integrator() -> String {
     "rk4".into()
 }

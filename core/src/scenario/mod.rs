@@ -43,6 +43,28 @@ impl Integrator {
     }
 }
 
+/// How the law is evaluated in time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Controller {
+    /// Once per control period, the torque held over the period (a robot's controller; the
+    /// fleet's agents). θ̂ and s̄ advance by forward Euler.
+    Sampled,
+    /// Inside the integrator's right-hand side: the paper's continuous-time law, with θ̂ and s̄
+    /// states of one ODE for the whole fleet, integrated by Dormand-Prince
+    /// ([`crate::plant::closed_loop`]). In process only.
+    Continuous,
+}
+
+impl Controller {
+    /// Name used in files, on the command line and in metrics.json.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Sampled => "sampled",
+            Self::Continuous => "continuous",
+        }
+    }
+}
+
 /// Which neighbour data a controller uses at tick k.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NeighbourPattern {
@@ -73,6 +95,10 @@ pub struct SimSettings {
     pub dt: f64,
     /// Plant steps per control period.
     pub substeps: usize,
+    /// Sampled (default) or continuous-time law.
+    pub controller: Controller,
+    /// Band of the Lipschitz sig^α of the continuous controller (0 = the exact sig^α).
+    pub continuous_sig_band: f64,
     /// Control ticks in the horizon.
     pub ticks: usize,
     /// Integrator.
@@ -167,6 +193,22 @@ impl Scenario {
         }
         let file: ScenarioFile = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
         validate(file)
+    }
+
+    /// Refuses a scenario the networked fleet cannot run: the continuous-time controller exists
+    /// only in process (`who` names the process, for the message).
+    pub fn require_sampled(&self, who: &str) -> Result<(), ConfigError> {
+        match self.sim.controller {
+            Controller::Sampled => Ok(()),
+            Controller::Continuous => Err(ConfigError::Invalid {
+                field: "simulation.controller".into(),
+                reason: format!(
+                    "\"continuous\" evaluates the law inside the integrator, which only an in-process run can do \
+                     (`fleet sim`, `fleet reproduce`); {who} runs sampled-data controllers over the network: \
+                     use \"sampled\" (the default)"
+                ),
+            }),
+        }
     }
 
     /// Number of robots.

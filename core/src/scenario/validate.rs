@@ -4,8 +4,8 @@
 use super::bounds;
 use super::file::*;
 use super::{
-    Integrator, NeighbourPattern, Robot, Scenario, Signal, SimSettings, TenderPhase, TenderSchedule, TopologyPhase,
-    Tracking,
+    Controller, Integrator, NeighbourPattern, Robot, Scenario, Signal, SimSettings, TenderPhase, TenderSchedule,
+    TopologyPhase, Tracking,
 };
 use super::{formation, signal::DampedSine};
 use crate::control::{Gains, Protocol};
@@ -180,6 +180,13 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         None => crate::faults::ChaosPlan::default(),
         Some(c) => crate::faults::ChaosPlan::from_file(c, n, "chaos.")?,
     };
+    if sim.controller == Controller::Continuous && !chaos.is_transparent() {
+        return Err(invalid(
+            "simulation.controller",
+            "\"continuous\" has no messages for `[chaos]` to delay, drop or corrupt: network faults need the \
+             sampled controller",
+        ));
+    }
 
     Ok(Scenario {
         name: file.name.clone(),
@@ -299,6 +306,22 @@ fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
         },
         other => return Err(invalid("simulation.integrator", format!("\"{other}\" is not \"rk4\" or \"dopri5\""))),
     };
+    let controller = match s.controller.as_str() {
+        "sampled" => Controller::Sampled,
+        "continuous" => Controller::Continuous,
+        other => {
+            return Err(invalid("simulation.controller", format!("\"{other}\" is not \"sampled\" or \"continuous\"")));
+        }
+    };
+    let integrator = match controller {
+        // The continuous law is integrated by Dormand-Prince whatever `integrator` says (the
+        // fixed-step RK4 would sample it again, at dt).
+        Controller::Continuous => Integrator::Dopri5 {
+            rtol: positive("simulation.rtol", s.rtol)?,
+            atol: positive("simulation.atol", s.atol)?,
+        },
+        Controller::Sampled => integrator,
+    };
     let neighbour_pattern = match s.neighbour_data.as_str() {
         "same-tick" => NeighbourPattern::SameTick,
         "previous-tick" => NeighbourPattern::PreviousTick,
@@ -309,6 +332,17 @@ fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
             ));
         }
     };
+    if controller == Controller::Continuous && neighbour_pattern == NeighbourPattern::PreviousTick {
+        return Err(invalid(
+            "simulation.neighbour_data",
+            "\"previous-tick\" is a pattern of sampled data; the continuous controller sees its neighbours at the \
+             same instant (use \"same-tick\")",
+        ));
+    }
+    let band = finite("simulation.continuous_sig_band", s.continuous_sig_band)?;
+    if !(0.0..=1e-2).contains(&band) {
+        return Err(invalid("simulation.continuous_sig_band", format!("{band} must lie in [0, 0.01]")));
+    }
     let delta = positive("simulation.sig_derivative_delta", s.sig_derivative_delta)?;
     bounds::at_most("simulation.sig_derivative_delta", delta, 1.0)?;
     let neighbour_timeout = positive("simulation.neighbour_timeout_s", s.neighbour_timeout_s)?;
@@ -318,6 +352,8 @@ fn validate_sim(s: &SimulationFile) -> Result<SimSettings, ConfigError> {
         dt: period / substeps,
         substeps: substeps as usize,
         ticks: ticks as usize,
+        controller,
+        continuous_sig_band: band,
         integrator,
         record_every: record_every as usize,
         neighbour_pattern,
@@ -392,6 +428,7 @@ fn validate_gains(g: &GainsFile, n: usize, sig_delta: f64) -> Result<Vec<Gains>,
             k2: v2(*k2),
             gamma: SVector::<f64, 5>::from_column_slice(gamma),
             sig_delta,
+            sig_band: 0.0,
         })
     };
     let base = check("gains", g.alpha, &g.beta, &g.k1, &g.k2, &g.gamma)?;
