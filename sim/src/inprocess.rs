@@ -24,7 +24,7 @@ use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::state::Mode;
 use formation_core::network::{LockstepRelay, Timeline};
 use formation_core::protocol::{AgentMachine, AgentStep, MachineConfig, Output, PlantTick};
-use formation_core::scenario::{NeighbourPattern, Scenario, SignalSample};
+use formation_core::scenario::{Controller, NeighbourPattern, Scenario, SignalSample};
 use std::time::{Duration, Instant};
 
 /// Options of an in-process run.
@@ -44,8 +44,12 @@ impl Default for RunOptions<'_> {
 }
 
 /// Runs a scenario to its horizon. With faults in `[chaos]` the run goes through the same
-/// relay logic as the fleet ([`run_relayed`]).
+/// relay logic as the fleet ([`run_relayed`]); with `simulation.controller = "continuous"` it
+/// is [`crate::continuous::run_continuous`].
 pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
+    if s.sim.controller == Controller::Continuous {
+        return crate::continuous::run_continuous(s, opts);
+    }
     if !s.chaos.is_transparent() {
         return run_relayed(s, opts);
     }

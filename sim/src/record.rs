@@ -410,6 +410,7 @@ impl Recording {
             horizon_s: s.sim.horizon,
             dt_s: s.sim.dt,
             control_period_s: s.sim.control_period,
+            controller: s.sim.controller.as_str().into(),
             integrator: s.sim.integrator.as_str().into(),
             neighbour_data: s.sim.neighbour_pattern.as_str().into(),
             steps: self.steps,
@@ -462,6 +463,9 @@ pub struct Metrics {
     pub dt_s: f64,
     /// Control period (s).
     pub control_period_s: f64,
+    /// `sampled` (the law once per control period, torque held) or `continuous` (the law inside
+    /// the integrator; `steps` then counts accepted Dormand-Prince steps of the whole fleet's ODE).
+    pub controller: String,
     /// Integrator.
     pub integrator: String,
     /// Information pattern.

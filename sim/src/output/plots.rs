@@ -297,3 +297,51 @@ impl Figure for ErrorCurves<'_> {
         Ok(())
     }
 }
+
+/// Curves (t, y) of any quantity on one log-scale chart, e.g. the sampling study's
+/// max |q_sampled − q_continuous| per control period.
+pub struct LogCurves {
+    /// Chart title.
+    pub title: String,
+    /// The y axis.
+    pub y_desc: String,
+    /// (label, points).
+    pub curves: Vec<(String, Vec<(f64, f64)>)>,
+}
+
+impl Figure for LogCurves {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        root.fill(&WHITE)?;
+        let finite = || self.curves.iter().flat_map(|(_, c)| c.iter().copied()).filter(|(_, y)| y.is_finite());
+        let t1 = finite().map(|(t, _)| t).fold(1e-3, f64::max);
+        let hi = finite().map(|(_, y)| y).fold(1e-12, f64::max) * 2.0;
+        let floor = (finite().map(|(_, y)| y).filter(|&y| y > 0.0).fold(hi, f64::min) * 0.5).max(hi * 1e-12);
+        let mut chart = ChartBuilder::on(root)
+            .caption(&self.title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(65)
+            .build_cartesian_2d(0.0..t1, (floor..hi).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc("t (s)")
+            .y_desc(self.y_desc.as_str())
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .draw()?;
+        for (m, (label, pts)) in self.curves.iter().enumerate() {
+            let c = colour(m);
+            let pts = pts.iter().filter(|(_, y)| y.is_finite()).map(|&(t, y)| (t, y.max(floor)));
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+                .label(label.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()?;
+        Ok(())
+    }
+}
