@@ -234,8 +234,17 @@ pub enum ScenarioLoadError {
     },
 }
 
-/// Reads and validates the scenario file every fleet process takes with `--scenario`.
+/// Reads and validates the scenario file every fleet process takes with `--scenario` (a
+/// continuous-time controller is refused: the fleet's agents are sampled-data controllers).
 pub fn load_scenario(path: &std::path::Path) -> Result<formation_core::scenario::Scenario, ScenarioLoadError> {
+    let s = read_scenario(path)?;
+    s.require_sampled("the fleet")
+        .map_err(|reason| ScenarioLoadError::Invalid { path: path.display().to_string(), reason })?;
+    Ok(s)
+}
+
+/// Reads and validates a scenario file, for in-process runs (any controller).
+pub fn read_scenario(path: &std::path::Path) -> Result<formation_core::scenario::Scenario, ScenarioLoadError> {
     let shown = path.display().to_string();
     let text =
         std::fs::read_to_string(path).map_err(|reason| ScenarioLoadError::Read { path: shown.clone(), reason })?;

@@ -21,7 +21,7 @@ mod shutdown;
 pub use args::{
     BusArgs, ENV_CERTS, ENV_CONNECT, ENV_IDENTITY, ENV_PREFIX, ENV_RUN_ID, ENV_ZENOH_CONFIG, Mode, ModeArgs,
     SESSION_ENV, ScenarioLoadError, SessionMode, ToArgs, identity, is_loopback_endpoint, load_scenario, new_run_id,
-    non_negative, positive, push_flag, push_opt, push_switch, run_id,
+    non_negative, positive, push_flag, push_opt, push_switch, read_scenario, run_id,
 };
 pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, StrayCounts, Token, WatchedSub};
 pub use process::{Tasks, Throttle, serve, serve_command, serve_json};

@@ -486,9 +486,20 @@ pub struct SimArgs {
     /// Output directory (created if missing).
     #[arg(long, default_value = "out/sim")]
     pub out: PathBuf,
+    /// Override the controller: sampled (once per control period, torque held: a robot's
+    /// controller) or continuous (the paper's law inside the integrator, θ̂ and s̄ states of the
+    /// ODE, Dormand-Prince at the file's rtol/atol; in process only).
+    #[arg(long, value_parser = ["sampled", "continuous"])]
+    pub controller: Option<String>,
     /// Override the integrator: rk4 (fixed step) or dopri5 (adaptive, accurate mode).
     #[arg(long, value_parser = ["rk4", "dopri5"])]
     pub integrator: Option<String>,
+    /// Override dopri5's relative tolerance (`simulation.rtol`).
+    #[arg(long, value_parser = formation_bus::positive)]
+    pub rtol: Option<f64>,
+    /// Override dopri5's absolute tolerance (`simulation.atol`).
+    #[arg(long, value_parser = formation_bus::positive)]
+    pub atol: Option<f64>,
     /// Override the information pattern: same-tick or previous-tick (the lockstep fleet's).
     #[arg(long, value_parser = ["same-tick", "previous-tick"])]
     pub neighbour_data: Option<String>,
@@ -515,6 +526,30 @@ pub struct ReproduceArgs {
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
+    /// Which controllers to run: both (sampled and continuous side by side, plus the accurate
+    /// sampled mode and the sampling study: minutes), sampled (the paper's figures, seconds) or
+    /// continuous.
+    #[arg(long, default_value = "both", value_parser = ["both", "sampled", "continuous"])]
+    pub controller: String,
+    /// dopri5 relative tolerance of the continuous runs.
+    #[arg(long, default_value_t = 1e-8, value_parser = formation_bus::positive)]
+    pub continuous_rtol: f64,
+    /// dopri5 absolute tolerance of the continuous runs.
+    #[arg(long, default_value_t = 1e-10, value_parser = formation_bus::positive)]
+    pub continuous_atol: f64,
+    /// Skip the sampling study (control periods 1, 0.5, 0.1 ms against the continuous law).
+    #[arg(long)]
+    pub no_study: bool,
+    /// Window of the sampling study, from t = 0 (s).
+    #[arg(long, default_value_t = 5.0, value_parser = formation_bus::positive)]
+    pub study_window: f64,
+    /// Rewrite the agreement table of this README (between `<!-- agreement:begin -->` and
+    /// `<!-- agreement:end -->`) from this run; needs --controller both.
+    #[arg(long)]
+    pub readme: Option<PathBuf>,
+    /// Runs at a time (default: the machine's cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
 }
 
 /// `fleet generate`.

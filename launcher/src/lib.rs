@@ -80,5 +80,5 @@ pub async fn run(cli: Cli) -> Result<()> {
 
 /// Reads and validates a scenario file; the error names the file, the field and the reason.
 pub fn load_scenario(path: &Path) -> Result<Scenario> {
-    Ok(formation_bus::load_scenario(path)?)
+    Ok(formation_bus::read_scenario(path)?)
 }

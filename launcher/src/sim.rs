@@ -49,15 +49,27 @@ pub fn run_with_progress(s: &Scenario, label: &str) -> Recording {
 /// `fleet sim`.
 pub fn run(a: SimArgs) -> Result<()> {
     let mut file = read_file(&a.scenario)?;
+    if let Some(c) = &a.controller {
+        file.simulation.controller = c.clone();
+    }
     if let Some(i) = &a.integrator {
         file.simulation.integrator = i.clone();
+    }
+    if let Some(x) = a.rtol {
+        file.simulation.rtol = x;
+    }
+    if let Some(x) = a.atol {
+        file.simulation.atol = x;
     }
     if let Some(p) = &a.neighbour_data {
         file.simulation.neighbour_data = p.clone();
     }
     file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
-    tracing::info!(scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks, "running in process");
+    tracing::info!(
+        scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks,
+        controller = s.sim.controller.as_str(), "running in process"
+    );
     let rec = run_with_progress(&s, &s.name);
     let mut metrics = serde_json::to_value(rec.metrics(&s))?;
     if a.compare_accurate {
@@ -128,13 +140,14 @@ pub fn check(a: CheckArgs) -> Result<()> {
                 let root = formation_core::graph::spanning_tree_root(&s.graph).map(|r| r + 1).unwrap_or(0);
                 let phi: Vec<String> = s.gauge.phi.iter().map(|x| format!("{x:+}")).collect();
                 println!(
-                    "{}: ok — {} robots, {} edges, Φ = diag({}), spanning-tree root robot {root}, {} ticks of {} s, {}{}",
+                    "{}: ok — {} robots, {} edges, Φ = diag({}), spanning-tree root robot {root}, {} ticks of {} s, {} controller, {}{}",
                     p.display(),
                     s.len(),
                     s.graph.edges().len(),
                     phi.join(","),
                     s.sim.ticks,
                     s.sim.control_period,
+                    s.sim.controller.as_str(),
                     s.protocol.as_str(),
                     s.tracking
                         .as_ref()

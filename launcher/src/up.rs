@@ -99,6 +99,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let file = scenario_file(a.scenario.as_deref())?;
     let file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
+    s.require_sampled("fleet up").with_context(|| format!("invalid scenario {}", path.display()))?;
     if s.len() > MAX_FLEET_ROBOTS {
         bail!(
             "invalid scenario {}: robots: {} robots would start {} processes; fleet up starts at most {MAX_FLEET_ROBOTS} \

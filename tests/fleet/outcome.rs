@@ -168,3 +168,42 @@ fn fleet_up_refuses_more_robots_than_it_can_start_before_starting_anything() {
     assert!(err.contains("robots") && err.contains("at most 256"), "{err}");
     assert!(!dir.join("out/logs").exists(), "nothing may start");
 }
+
+#[test]
+fn the_fleet_refuses_the_continuous_time_controller_before_starting_anything() {
+    // `simulation.controller = "continuous"` exists in process only: `fleet up` and each fleet
+    // process refuse it naming the field, and `fleet sim` runs it.
+    fleet_tests::ensure_binaries();
+    let dir = out_dir("continuous");
+    let paper = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper/h1-g1-nft.toml");
+    let text = std::fs::read_to_string(paper).unwrap().replace("integrator = \"rk4\"", "controller = \"continuous\"");
+    let file = dir.join("continuous.toml");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(&file, text).unwrap();
+    let o =
+        Command::new(bin_dir().join("fleet")).arg("up").arg(&file).arg("--out").arg(dir.join("out")).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("simulation.controller") && err.contains("in process"), "{err}");
+    assert!(!dir.join("out/logs").exists(), "nothing may start");
+    for process in ["simulator", "agent"] {
+        let mut c = Command::new(bin_dir().join(process));
+        c.arg("--scenario").arg(&file);
+        if process == "agent" {
+            c.args(["--id", "1"]);
+        }
+        let o = c.output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains("simulation.controller"), "{process}: {err}");
+    }
+    let o = Command::new(bin_dir().join("fleet"))
+        .args(["sim", "--horizon", "0.5", "--no-figures", "--out"])
+        .arg(dir.join("sim"))
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let m = json(&dir.join("sim/metrics.json"));
+    assert_eq!(m["controller"], "continuous");
+    assert_eq!(m["integrator"], "dopri5");
+}
