@@ -167,10 +167,10 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
         for h in ["h1", "h2", "h3"] {
             let ft = find(&runs, &format!("{h}-g1-ft"));
             let nft = find(&runs, &format!("{h}-g1-nft"));
-            let fig = plots::ErrorCurves {
-                title: format!("Fig 5 ({}): formation error, finite-time vs non-finite-time", h.to_uppercase()),
-                curves: vec![("finite-time".into(), &ft.rec), ("non-finite-time".into(), &nft.rec)],
-            };
+            let fig = plots::error_curves(
+                format!("Fig 5 ({}): formation error, finite-time vs non-finite-time", h.to_uppercase()),
+                &[("finite-time".into(), &ft.rec), ("non-finite-time".into(), &nft.rec)],
+            );
             plots::save(&fig, &a.out, &format!("fig5_{h}"), (1000, 500))?;
         }
     }
@@ -200,6 +200,8 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
                         .iter()
                         .map(|r| (format!("T = {} ms", r.control_period_s * 1e3), r.curve.clone()))
                         .collect(),
+                    floor: None,
+                    reference: None,
                 };
                 plots::save(&fig, &a.out, &format!("sampling_{name}"), (1000, 500))?;
             }

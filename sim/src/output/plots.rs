@@ -75,7 +75,7 @@ pub fn draw_run(dir: &Path, s: &Scenario, rec: &Recording) -> Result<bool> {
     save(&TimeSeries { rec, title: &s.name, what: Quantity::Displacement }, dir, "displacements", (1100, 800))?;
     save(&TimeSeries { rec, title: &s.name, what: Quantity::Velocity }, dir, "velocities", (1100, 800))?;
     save(
-        &ErrorCurves { title: format!("{}: formation error", s.name), curves: vec![(s.name.clone(), rec)] },
+        &error_curves(format!("{}: formation error", s.name), &[(s.name.clone(), rec)]),
         dir,
         "formation_error",
         (1000, 500),
@@ -249,52 +249,18 @@ impl Figure for TimeSeries<'_> {
     }
 }
 
-/// Formation error curves of several runs on one log-scale chart (Fig 5 style).
-pub struct ErrorCurves<'a> {
-    /// Chart title.
-    pub title: String,
-    /// (label, run).
-    pub curves: Vec<(String, &'a Recording)>,
-}
-
-impl Figure for ErrorCurves<'_> {
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        root.fill(&WHITE)?;
-        let floor = 1e-9;
-        let t1 = self.curves.iter().filter_map(|(_, r)| r.times.last().copied()).fold(1.0, f64::max);
-        let hi =
-            self.curves.iter().flat_map(|(_, r)| r.formation_error.iter().copied()).fold(floor * 10.0, f64::max) * 2.0;
-        let mut chart = ChartBuilder::on(root)
-            .caption(&self.title, ("sans-serif", 20))
-            .margin(10)
-            .x_label_area_size(35)
-            .y_label_area_size(65)
-            .build_cartesian_2d(0.0..t1, (floor..hi).log_scale())?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("max over edges |phi_i r_i - phi_j r_j| (rad)")
-            .y_label_formatter(&|v| format!("{v:.0e}"))
-            .draw()?;
-        for (m, (label, rec)) in self.curves.iter().enumerate() {
-            let c = colour(m);
-            let pts = rec.times.iter().zip(&rec.formation_error).map(|(&t, &e)| (t, e.max(floor)));
-            chart
-                .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
-                .label(label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
-        }
-        chart
-            .draw_series(LineSeries::new([(0.0, 1e-3), (t1, 1e-3)], BLACK.mix(0.4).stroke_width(1)))?
-            .label("1e-3")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.4)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::UpperRight)
-            .draw()?;
-        Ok(())
+/// Formation error curves of several runs on one log-scale chart (Fig 5 style), with the 1e-3
+/// line.
+pub fn error_curves(title: String, runs: &[(String, &Recording)]) -> LogCurves {
+    LogCurves {
+        title,
+        y_desc: "max over edges |phi_i r_i - phi_j r_j| (rad)".into(),
+        curves: runs
+            .iter()
+            .map(|(label, r)| (label.clone(), r.times.iter().copied().zip(r.formation_error.iter().copied()).collect()))
+            .collect(),
+        floor: Some(1e-9),
+        reference: Some(1e-3),
     }
 }
 
@@ -307,6 +273,10 @@ pub struct LogCurves {
     pub y_desc: String,
     /// (label, points).
     pub curves: Vec<(String, Vec<(f64, f64)>)>,
+    /// Lowest y shown (values below are drawn on it); None: from the data.
+    pub floor: Option<f64>,
+    /// A horizontal reference line at this y, labelled with its value.
+    pub reference: Option<f64>,
 }
 
 impl Figure for LogCurves {
@@ -314,8 +284,11 @@ impl Figure for LogCurves {
         root.fill(&WHITE)?;
         let finite = || self.curves.iter().flat_map(|(_, c)| c.iter().copied()).filter(|(_, y)| y.is_finite());
         let t1 = finite().map(|(t, _)| t).fold(1e-3, f64::max);
-        let hi = finite().map(|(_, y)| y).fold(1e-12, f64::max) * 2.0;
-        let floor = (finite().map(|(_, y)| y).filter(|&y| y > 0.0).fold(hi, f64::min) * 0.5).max(hi * 1e-12);
+        let floor = self.floor.unwrap_or_else(|| {
+            let hi = finite().map(|(_, y)| y).fold(1e-12, f64::max);
+            (finite().map(|(_, y)| y).filter(|&y| y > 0.0).fold(hi, f64::min) * 0.5).max(hi * 1e-12)
+        });
+        let hi = finite().map(|(_, y)| y).fold(floor * 10.0, f64::max) * 2.0;
         let mut chart = ChartBuilder::on(root)
             .caption(&self.title, ("sans-serif", 20))
             .margin(10)
@@ -336,11 +309,17 @@ impl Figure for LogCurves {
                 .label(label.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
         }
+        if let Some(r) = self.reference {
+            chart
+                .draw_series(LineSeries::new([(0.0, r), (t1, r)], BLACK.mix(0.4).stroke_width(1)))?
+                .label(format!("{r:.0e}"))
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.4)));
+        }
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
-            .position(SeriesLabelPosition::LowerRight)
+            .position(SeriesLabelPosition::UpperRight)
             .draw()?;
         Ok(())
     }
