@@ -130,10 +130,7 @@ impl ClosedLoop {
         for (i, di) in dx.chunks_exact_mut(STATE_PER_ROBOT).enumerate() {
             let nbrs = graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &self.shared[jx]));
             let rates = self.controllers[i].rates(&self.meas[i], &reference(seg.b[i]), nbrs);
-            let tau = match &self.torque_limit {
-                Some(l) => Vector2::new(rates.out.tau[0].clamp(-l[0], l[0]), rates.out.tau[1].clamp(-l[1], l[1])),
-                None => rates.out.tau,
-            };
+            let tau = super::limited(&rates.out.tau, self.torque_limit.as_ref());
             self.tau[i] = tau;
             let m = &self.meas[i];
             let ddq = forward_dynamics(&self.theta[i], &m.q, &m.dq, &tau);

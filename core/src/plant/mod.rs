@@ -45,6 +45,15 @@ impl ArmState {
     }
 }
 
+/// The torque a plant applies for a commanded τ: clamped per joint to `limit`, if any.
+#[inline]
+pub fn limited(tau: &Vector2<f64>, limit: Option<&Vector2<f64>>) -> Vector2<f64> {
+    match limit {
+        Some(l) => Vector2::new(tau[0].clamp(-l[0], l[0]), tau[1].clamp(-l[1], l[1])),
+        None => *tau,
+    }
+}
+
 /// The first arm whose state is non-finite or beyond [`STATE_BOUND`], as of sim time `t`.
 pub fn check_arms(arms: &[ArmState], t: f64) -> Option<Divergence> {
     let ok = |x: &f64| x.abs() <= STATE_BOUND; // false for NaN
@@ -97,10 +106,7 @@ impl Plant {
     /// The torque the plant applies for a commanded τ: clamped per joint to the limit, if any.
     #[inline]
     pub fn applied(&self, tau: &Vector2<f64>) -> Vector2<f64> {
-        match &self.torque_limit {
-            Some(l) => Vector2::new(tau[0].clamp(-l[0], l[0]), tau[1].clamp(-l[1], l[1])),
-            None => *tau,
-        }
+        limited(tau, self.torque_limit.as_ref())
     }
 
     /// Advances arm `i` by `span` seconds (less than a control period: the real-time plant
