@@ -184,7 +184,7 @@ fn the_fleet_refuses_the_continuous_time_controller_before_starting_anything() {
         Command::new(bin_dir().join("fleet")).arg("up").arg(&file).arg("--out").arg(dir.join("out")).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("simulation.controller") && err.contains("in process"), "{err}");
+    assert!(err.contains("simulation.controller") && err.contains("in-process run"), "{err}");
     assert!(!dir.join("out/logs").exists(), "nothing may start");
     for process in ["simulator", "agent"] {
         let mut c = Command::new(bin_dir().join(process));

@@ -31,19 +31,26 @@ pub fn ensure_binaries() -> PathBuf {
         let release = dir.file_name().is_some_and(|n| n == "release");
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
         let mut cmd = Command::new(cargo);
-        cmd.current_dir(root()).args([
-            "build",
-            "-p",
-            "launcher",
-            "-p",
-            "agent",
-            "-p",
-            "simulator",
-            "-p",
-            "chaos",
-            "-p",
-            "tender-service",
-        ]);
+        // `--workspace --bins --tests` selects the same packages and dev-dependencies as
+        // `cargo nextest run --workspace`, so feature unification gives the same dependency
+        // builds and only our binaries are linked. `-p launcher -p agent ...` unified fewer
+        // features and rebuilt zenoh, rustls and clap (over 300 s on 2 cores, inside a test).
+        cmd.current_dir(root()).args(["build", "--workspace", "--bins", "--tests"]);
+        // The test runs with the variables cargo set for *this* crate (CARGO_MANIFEST_DIR,
+        // CARGO_PKG_NAME, ...). Build scripts watch some of them (ring's `rerun-if-env-changed=
+        // CARGO_PKG_NAME`), so inheriting them would re-run ring's build script and rebuild
+        // rustls and zenoh over it, and the next `cargo nextest run` would rebuild them back.
+        for (k, _) in std::env::vars_os() {
+            let k = k.to_string_lossy();
+            let set_by_cargo_for_this_crate =
+                ["CARGO_MANIFEST_", "CARGO_PKG_", "CARGO_CRATE_", "CARGO_BIN_", "CARGO_CFG_", "CARGO_FEATURE_"]
+                    .iter()
+                    .any(|p| k.starts_with(p))
+                    || ["CARGO_PRIMARY_PACKAGE", "CARGO_TARGET_TMPDIR", "OUT_DIR"].contains(&k.as_ref());
+            if set_by_cargo_for_this_crate {
+                cmd.env_remove(k.as_ref());
+            }
+        }
         if release {
             cmd.arg("--release");
         }
