@@ -59,6 +59,21 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
         lat["max"],
         fl["dropped_torques"]
     );
-    assert!(reference["formation_error_final"].as_f64().is_some_and(f64::is_finite));
     assert!(m["formation_error_final"].as_f64().is_some_and(f64::is_finite), "the real-time run stays finite");
+    // The scenario itself forms: in process over its full 60 s, below 1e-3.
+    let full = out_dir("realtime-inprocess-full");
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .args(["sim", scenario, "--no-figures", "--out"])
+        .arg(&full)
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let full: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("metrics.json")).unwrap()).unwrap();
+    assert!(
+        full["formation_error_final"].as_f64().unwrap() < 1e-3,
+        "in process at 60 s: {}",
+        full["formation_error_final"]
+    );
 }
