@@ -3,7 +3,8 @@
 //! falls below a bound within a stated time after the last fault clears), that no process died
 //! (`fleet up` exits 0 only then), and what the proxy and the agents counted; each prints its
 //! figures. The base is scenarios/chaos/base.toml (H4 on G1, finite-time, 1 kHz); the plans
-//! are scenarios/chaos/*.toml. Fault-free, the base run reaches 1e-3 rad at 29.5 s.
+//! are scenarios/chaos/*.toml. Fault-free, the base run reaches 1e-3 rad at 28.2 s. The base
+//! is sampled at 500 Hz (one tick = 2 ms): the counts below are in its ticks.
 
 use fleet_tests::{Fleet, bin_dir, out_dir, read_csv, root, wait_until};
 use std::path::{Path, PathBuf};
@@ -26,7 +27,9 @@ fn fleet_run(name: &str, plan: &str, horizon: f64, extra: &[&str]) -> Run {
     let mut args = vec!["--chaos", plan_path.to_str().unwrap(), "--horizon", &h, "--no-figures"];
     args.extend_from_slice(extra);
     let mut f = Fleet::start(name, BASE, &args);
-    let st = f.wait(Duration::from_secs(40 + 4 * horizon as u64));
+    // Not a timing check: bounds a hung run. Two of these share 2 cores (nextest.toml); on
+    // 2026-12-16 CI a 40 s run took over 200 s beside another.
+    let st = f.wait(Duration::from_secs(60 + 8 * horizon as u64));
     assert!(st.success(), "fleet up under {plan} failed (a process died?): {}", f.stderr());
     let (head, rows) = read_csv(&f.out.join("trajectory.csv"));
     let fe = head.len() - 1;
@@ -86,15 +89,23 @@ fn assert_rate(what: &str, count: u64, trials: u64, p: f64) {
     );
 }
 
+/// Ticks per second of the base scenario (control period 2 ms).
+const TICKS_PER_S: f64 = 500.0;
+
+/// Ticks of the base scenario in `seconds`.
+fn ticks(seconds: f64) -> u64 {
+    (seconds * TICKS_PER_S).round() as u64
+}
+
 /// Messages each link carries during [from, until) (one per tick of its sender).
 const G1_LINKS: u64 = 18;
 fn window_messages(from_s: f64, until_s: f64) -> u64 {
-    ((until_s - from_s) * 1000.0).round() as u64 * G1_LINKS
+    ticks(until_s - from_s) * G1_LINKS
 }
 
 #[test]
 fn delay_20ms_jitter_5ms_on_every_link() {
-    let r = fleet_run("chaos-delay", "scenarios/chaos/delay.toml", 40.0, &[]);
+    let r = fleet_run("chaos-delay", "scenarios/chaos/delay.toml", 35.0, &[]);
     assert_recovers("delay 20 ± 5 ms", &r, 20.0, 1e-3, 15.0);
     let l = links(&r);
     assert_eq!(sum(&l, "delayed"), window_messages(2.0, 20.0), "every message in the window is delayed");
@@ -103,21 +114,21 @@ fn delay_20ms_jitter_5ms_on_every_link() {
 
 #[test]
 fn ten_percent_independent_loss() {
-    let r = fleet_run("chaos-loss", "scenarios/chaos/loss.toml", 40.0, &[]);
+    let r = fleet_run("chaos-loss", "scenarios/chaos/loss.toml", 35.0, &[]);
     assert_recovers("10 % loss", &r, 20.0, 1e-3, 15.0);
     assert_rate("proxy loss", sum(&links(&r), "dropped"), window_messages(2.0, 20.0), 0.1);
 }
 
 #[test]
 fn thirty_percent_gilbert_elliott_loss_on_robot_4() {
-    let r = fleet_run("chaos-burst", "scenarios/chaos/burst.toml", 40.0, &[]);
+    let r = fleet_run("chaos-burst", "scenarios/chaos/burst.toml", 35.0, &[]);
     assert_recovers("Gilbert-Elliott 30 % on robot 4", &r, 20.0, 1e-3, 15.0);
     let l = links(&r);
     let on4: Vec<_> = l.iter().filter(|x| x["from"] == 4 || x["to"] == 4).cloned().collect();
     let others: Vec<_> = l.iter().filter(|x| x["from"] != 4 && x["to"] != 4).cloned().collect();
     assert_eq!(on4.len(), 4, "robot 4 has 2 in- and 2 out-links in G1");
     assert_eq!(sum(&others, "dropped"), 0, "only robot 4's links lose messages");
-    let trials = 18_000 * 4;
+    let trials = ticks(18.0) * 4;
     let dropped = sum(&on4, "dropped");
     // Bursty losses are correlated: allow 3x the binomial spread.
     let rate = dropped as f64 / trials as f64;
@@ -127,7 +138,7 @@ fn thirty_percent_gilbert_elliott_loss_on_robot_4() {
 
 #[test]
 fn duplication_and_reordering() {
-    let r = fleet_run("chaos-dup", "scenarios/chaos/dup-reorder.toml", 40.0, &[]);
+    let r = fleet_run("chaos-dup", "scenarios/chaos/dup-reorder.toml", 35.0, &[]);
     assert_recovers("20 % duplication + 20 % reordering", &r, 20.0, 1e-3, 15.0);
     let l = links(&r);
     let n = window_messages(2.0, 20.0);
@@ -141,24 +152,28 @@ fn duplication_and_reordering() {
 
 #[test]
 fn robot_4_isolated_for_5s_then_healed() {
-    let r = fleet_run("chaos-isolate", "scenarios/chaos/isolate.toml", 50.0, &[]);
+    let r = fleet_run("chaos-isolate", "scenarios/chaos/isolate.toml", 46.0, &[]);
     assert_recovers("robot 4 isolated 5-10 s", &r, 10.0, 1e-3, 35.0);
     // Silence rule: robot 4 holds its neighbours' last data for 0.5 s (the timeout), then
     // leaves them out: 4.5 s of ticks without neighbours, then fresh data after healing.
+    let expected = ticks(4.5);
+    let band = (expected - 25)..=(expected + 25);
     let silent = agent_counter(&r, 4, "silent_neighbours");
-    println!("robot 4 computed {silent} ticks without (some) neighbours: isolation 5 s - timeout 0.5 s = 4500");
-    assert!((4450..=4550).contains(&silent), "silent ticks of robot 4: {silent}");
+    println!(
+        "robot 4 computed {silent} ticks without (some) neighbours: isolation 5 s - timeout 0.5 s = {expected} ticks"
+    );
+    assert!(band.contains(&silent), "silent ticks of robot 4: {silent}");
     let silent3 = agent_counter(&r, 3, "silent_neighbours");
-    assert!((4450..=4550).contains(&silent3), "robot 3 listens to 4: {silent3}");
+    assert!(band.contains(&silent3), "robot 3 listens to 4: {silent3}");
     assert_eq!(agent_counter(&r, 1, "silent_neighbours"), 0, "robot 1 does not listen to robot 4");
     let dropped: u64 =
         links(&r).iter().filter(|x| x["from"] == 4 || x["to"] == 4).map(|x| x["dropped"].as_u64().unwrap()).sum();
-    assert_eq!(dropped, 5000 * 4, "every message on robot 4's 4 links for 5 s");
+    assert_eq!(dropped, ticks(5.0) * 4, "every message on robot 4's 4 links for 5 s");
 }
 
 #[test]
 fn spanning_tree_graph_changes_every_5s() {
-    let r = fleet_run("chaos-switches", "scenarios/chaos/spanning-switches.toml", 50.0, &[]);
+    let r = fleet_run("chaos-switches", "scenarios/chaos/spanning-switches.toml", 46.0, &[]);
     assert_recovers("a new spanning-tree graph every 5 s, 5-20 s", &r, 20.0, 1e-3, 25.0);
     for i in 1..=8 {
         let v =
@@ -170,7 +185,7 @@ fn spanning_tree_graph_changes_every_5s() {
 
 #[test]
 fn graph_without_spanning_tree_for_5s_and_back() {
-    let r = fleet_run("chaos-nospan", "scenarios/chaos/no-spanning-tree.toml", 50.0, &[]);
+    let r = fleet_run("chaos-nospan", "scenarios/chaos/no-spanning-tree.toml", 46.0, &[]);
     assert_recovers("two islands 5-10 s", &r, 10.0, 1e-3, 35.0);
 }
 
@@ -203,7 +218,7 @@ fn twin_run(name: &str, plan: &str) -> PathBuf {
     let twin = out_dir(name);
     let o = Command::new(bin_dir().join("fleet"))
         .current_dir(root())
-        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.001", "--no-figures", "--out"])
+        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.002", "--no-figures", "--out"])
         .arg(&twin)
         .output()
         .unwrap();
@@ -378,11 +393,11 @@ fn sensor_and_actuator_faults_replay_in_the_fleet_and_in_process() {
     assert_eq!(worst, 0.0, "the fleet must equal its in-process twin");
     assert_eq!(
         get(0, 2, "delayed") + get(0, 2, "dropped"),
-        8001,
-        "robot 2's every sample (ticks 0..=8000) is delayed, unless lost"
+        ticks(8.0) + 1,
+        "robot 2's every sample (ticks 0..=4000) is delayed, unless lost"
     );
-    assert_rate("sensor 0->1 loss", get(0, 1, "dropped"), 5000, 0.2);
-    assert!(get(5, 0, "dropped") >= 200, "robot 5's actuator cut for 0.2 s");
+    assert_rate("sensor 0->1 loss", get(0, 1, "dropped"), ticks(5.0), 0.2);
+    assert!(get(5, 0, "dropped") >= ticks(0.2), "robot 5's actuator cut for 0.2 s");
 
     let mut f =
         Fleet::start("chaos-plant-rt", BASE, &["--chaos", root().join(plan).to_str().unwrap(), "--mode", "realtime"]);

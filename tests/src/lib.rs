@@ -165,15 +165,15 @@ impl Fleet {
         Self { child: Some(child), endpoint, prefix, out, stdout, stderr, status: None, certs }
     }
 
-    /// Runs `fleet up <scenario> --chaos <plan> --horizon 8 --record-every 0.001` to its end
-    /// (it must succeed) and returns its output directory.
+    /// Runs `fleet up <scenario> --chaos <plan> --horizon 8 --record-every 0.002` (every tick of
+    /// the 500 Hz chaos base) to its end (it must succeed) and returns its output directory.
     pub fn run_to_end(name: &str, scenario: &str, plan: &str, extra: &[&str]) -> PathBuf {
         let plan = root().join(plan);
         let mut args =
-            vec!["--chaos", plan.to_str().unwrap(), "--horizon", "8", "--record-every", "0.001", "--no-figures"];
+            vec!["--chaos", plan.to_str().unwrap(), "--horizon", "8", "--record-every", "0.002", "--no-figures"];
         args.extend_from_slice(extra);
         let mut f = Self::start(name, scenario, &args);
-        let st = f.wait(Duration::from_secs(120));
+        let st = f.wait(Duration::from_secs(240));
         assert!(st.success(), "fleet up {name} failed: {}", f.stderr());
         f.out.clone()
     }
