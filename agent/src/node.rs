@@ -107,6 +107,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let mode = args.timing.mode();
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
+    bus.set_droppable(mode == formation_bus::Mode::Realtime);
     let p = bus.prefix().to_string();
     let cfg = MachineConfig { mode, wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3), timeout_s };
     let node = Arc::new(Node {

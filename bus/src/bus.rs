@@ -76,8 +76,9 @@ fn express_override() -> Option<bool> {
     }
 }
 
-/// A declared publisher (blocking congestion control: fleet traffic is never dropped by Zenoh
-/// itself; the chaos proxy decides what is lost).
+/// A declared publisher. Blocking congestion control by default (lockstep: fleet traffic is
+/// never dropped by Zenoh itself; the chaos proxy decides what is lost); dropping for the
+/// real-time control path ([`Bus::set_droppable`]).
 pub struct Publisher {
     inner: zenoh::pubsub::Publisher<'static>,
     key: String,
@@ -218,6 +219,7 @@ pub struct Bus {
     session: zenoh::Session,
     prefix: String,
     express: bool,
+    droppable: bool,
     /// The run id as the attachment every put carries and every subscription requires.
     run: Option<ZBytes>,
     stray: StrayCounts,
@@ -295,6 +297,7 @@ impl Bus {
             session,
             prefix: args.prefix.clone(),
             express: false,
+            droppable: false,
             run: args.run_id.as_ref().map(|id| ZBytes::from(id.as_bytes().to_vec())),
             stray: StrayCounts::default(),
         })
@@ -307,6 +310,16 @@ impl Bus {
     /// lower latency. `FLEET_EXPRESS` overrides the choice.
     pub fn set_express(&mut self, express: bool) {
         self.express = express_override().unwrap_or(express);
+    }
+
+    /// Chooses dropping congestion control for the publishers declared from now on: when a
+    /// queue towards a slow or paused peer is full, Zenoh drops the sample instead of
+    /// blocking the publisher (and, after its `wait_before_close`, closing the transport,
+    /// which a 5 s pause of one real-time process did to the others: issue 16). Right for the
+    /// real-time control path, where only the newest sample matters and a late one is refused
+    /// anyway; lockstep keeps blocking, since it loses nothing.
+    pub fn set_droppable(&mut self, droppable: bool) {
+        self.droppable = droppable;
     }
 
     /// The key prefix of this fleet.
@@ -324,7 +337,7 @@ impl Bus {
             .session
             .declare_publisher(key.to_string())
             .encoding(encoding)
-            .congestion_control(CongestionControl::Block)
+            .congestion_control(if self.droppable { CongestionControl::Drop } else { CongestionControl::Block })
             .express(self.express)
             .await
             .map_err(|e| op("declare publisher", key, e))?;

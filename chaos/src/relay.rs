@@ -363,6 +363,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let timeline = Timeline::new(&s);
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
+    bus.set_droppable(mode == formation_bus::Mode::Realtime);
     let p = bus.prefix().to_string();
     let mut inbox = Vec::with_capacity(n);
     for i in 1..=n {

@@ -394,3 +394,18 @@ fn too_many_robots_or_a_huge_file_are_refused_before_anything_is_built() {
             .unwrap();
     expect_field(Scenario::from_toml(&text), "robots", "at most 10000");
 }
+
+#[test]
+fn the_actuator_watchdog_is_refused_shorter_than_a_period_or_with_a_pushing_brake() {
+    let plant = |body: &str| with("[tracking]", &format!("[plant]\n{body}\n\n[tracking]"));
+    expect_field(plant("actuator_watchdog_s = 0.0005"), "plant.actuator_watchdog_s", "shorter than the control period");
+    expect_field(plant("actuator_watchdog_s = -1.0"), "plant.actuator_watchdog_s", "positive");
+    expect_field(plant("actuator_watchdog_s = nan"), "plant.actuator_watchdog_s", "finite");
+    expect_field(plant("brake_damping = [10.0, -1.0]"), "plant.brake_damping[1]", "cannot push");
+    expect_field(plant("brake_damping = [1e300, 1.0]"), "plant.brake_damping[0]", "1e6");
+    let s = plant("actuator_watchdog_s = 0.02\nbrake_damping = [5.0, 7.0]").unwrap();
+    assert_eq!((s.watchdog.after_s, s.watchdog.damping.as_slice()), (0.02, &[5.0, 7.0][..]));
+    let d = with("[tracking]", "[tracking]").unwrap();
+    assert_eq!(d.watchdog.after_s, 0.05, "default: 50 ms");
+    assert_eq!(d.watchdog.damping.as_slice(), &[50.0, 50.0]);
+}

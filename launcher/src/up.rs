@@ -359,6 +359,8 @@ pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
         "formation_error_final": metrics.get("formation_error_final"),
         "deadline_misses": metrics.pointer("/fleet/deadline_misses"),
         "ticks_per_wall_second": metrics.pointer("/fleet/ticks_per_wall_second"),
+        "stalls": metrics.pointer("/fleet/stalls/count"),
+        "watchdog_engaged": metrics.pointer("/fleet/watchdog/engaged"),
         "wall_time_s": metrics.get("wall_time_s"),
     })
 }

@@ -138,6 +138,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     let n = s.len();
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
+    bus.set_droppable(mode == formation_bus::Mode::Realtime);
     let p = bus.prefix().to_string();
     let mut sensors = Vec::with_capacity(n);
     for i in 1..=n {
@@ -175,6 +176,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         done: false,
         stray: 0,
         run_id: bus.run_id(),
+        braked: Vec::new(),
+        stalls: 0,
     }));
     let tasks = Tasks::new(shutdown.child_token());
     let (st, dr, stray) = (state.clone(), dropped.clone(), bus.stray());
@@ -233,6 +236,16 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
             "max": out.publish.max(),
         },
         "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
+        "ticks_per_running_second": s.sim.ticks as f64 / (out.rec.wall_time_s - out.stalled_s).max(1e-9),
+        "stalls": { "count": out.stalls, "wall_s": out.stalled_s },
+        "watchdog": out.watchdog.map(|w| serde_json::json!({
+            "after_s": s.watchdog.after_s,
+            "after_ticks": w.after_ticks,
+            "brake_damping": [s.watchdog.damping[0], s.watchdog.damping[1]],
+            "engaged": w.engaged,
+            "braked_ticks": w.braked_ticks,
+            "stale_torques": w.stale_torques,
+        })),
         "run_id": bus.run_id(),
         "stray": bus.stray().per_key(),
     });
@@ -319,7 +332,7 @@ impl LatencyBook {
     /// its latency; true when the plant now holds it.
     fn offer(&mut self, plant: &mut PlantTick, cmd: &TorqueCommand, at: Instant, before: u64) -> bool {
         let held = match plant.offer(cmd, before) {
-            Offered::Future => return false,
+            Offered::Future | Offered::Stale => return false,
             Offered::Late => {
                 self.late += 1;
                 false
@@ -354,6 +367,12 @@ struct LoopOut {
     publish: Histogram<u64>,
     /// Counters of the sensor (0 -> i) and actuator (i -> 0) links under chaos.
     plant_links: Vec<formation_core::messages::state::LinkCounters>,
+    /// Real time: stalls longer than the watchdog after which the loop resumed at the wall
+    /// clock, and the wall time they took.
+    stalls: u64,
+    stalled_s: f64,
+    /// Real time: what the actuator watchdog did.
+    watchdog: Option<formation_core::protocol::WatchdogCounts>,
 }
 
 /// Stopped early (a signal, or the launcher stopping the fleet): keep what the run has, up to
@@ -363,6 +382,27 @@ fn abort_at(rec: &mut Recorder, plant: &PlantTick, s: &Scenario, k: u64, b: &mut
     let j = s.reference_at(t, b);
     rec.aborted(format!("stopped by a shutdown signal at tick {k} of {} (t = {t} s)", s.sim.ticks));
     rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+}
+
+/// Logs the robots the actuator watchdog starts or stops braking at tick k (throttled).
+fn watch_brakes(plant: &PlantTick, was: &mut [bool], k: u64, log: &Throttle, after_s: f64) {
+    for (i, w) in was.iter_mut().enumerate() {
+        let now = plant.braked(i);
+        if now != *w && log.hit().is_some() {
+            let robot = i + 1;
+            if now {
+                tracing::warn!(
+                    tick = k,
+                    robot,
+                    after_s,
+                    "no torque for a recent measurement: the watchdog brakes robot"
+                );
+            } else {
+                tracing::info!(tick = k, robot, "a fresh torque arrived: brake released");
+            }
+        }
+        *w = now;
+    }
 }
 
 /// Drives the plant's tick ([`PlantTick`]): publish the sensor samples, collect torques until
@@ -381,6 +421,16 @@ fn run_loop(
     let clock = SimClock::new(s.sim.control_period);
     let wall_period = Duration::from_secs_f64(clock.period / timing.rate);
     let mut plant = PlantTick::new(s);
+    let realtime = timing.mode == Mode::Realtime;
+    if realtime {
+        plant.arm_watchdog(&s.watchdog);
+    }
+    // Real time: a loop this far behind the wall clock (a SIGSTOP, a starved process) resumes
+    // at the wall clock instead of running the missed ticks in a burst.
+    let stall_after = Duration::from_secs_f64(s.watchdog.after_s.max(clock.period) / timing.rate);
+    let (mut stalls, mut stalled) = (0u64, Duration::ZERO);
+    let mut braked = vec![false; n];
+    let brake_log = Throttle::new();
     let mut rec = Recorder::new(s, true);
     let mut fresh = vec![false; n];
     let mut done_frac = vec![0.0f64; n];
@@ -396,6 +446,8 @@ fn run_loop(
     let mut progress_seq = 0u64;
     let mut last_progress = Instant::now();
     let start = Instant::now();
+    // Tick k's wall slot starts at anchor + k periods; a stall moves the anchor.
+    let mut anchor = start;
     let ticks = s.sim.ticks as u64;
     for k in 0..=ticks {
         if shutdown.is_cancelled() {
@@ -403,17 +455,26 @@ fn run_loop(
             break;
         }
         let t = clock.time(k);
-        if timing.mode == Mode::Realtime {
-            let at = start + wall_period.mul_f64(k as f64);
+        if realtime {
+            let at = anchor + wall_period.mul_f64(k as f64);
             let now = Instant::now();
             if at > now {
                 std::thread::sleep(at - now);
+            } else if now - at > stall_after {
+                let behind = now - at;
+                anchor += behind;
+                stalls += 1;
+                stalled += behind;
+                tracing::warn!(
+                    tick = k,
+                    behind_ms = behind.as_secs_f64() * 1e3,
+                    stalls,
+                    "the plant loop stalled: resuming at the wall clock, the missed ticks are not run in a burst"
+                );
             }
         }
         let publish_start = Instant::now();
-        if timing.mode == Mode::Realtime
-            && publish_start > start + wall_period.mul_f64(k as f64 + timing.deadline_fraction)
-        {
+        if realtime && publish_start > anchor + wall_period.mul_f64(k as f64 + timing.deadline_fraction) {
             overruns += 1;
         }
         for (publisher, m) in sensors.iter().zip(plant.sense(k)) {
@@ -465,14 +526,17 @@ fn run_loop(
             break;
         }
         plant.actuate(k);
+        if realtime {
+            watch_brakes(&plant, &mut braked, k, &brake_log, s.watchdog.after_s);
+        }
         rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
         if timing.mode == Mode::Realtime {
             // Real time: like a real robot, the plant applies each torque from the moment it
             // arrives: arm i is integrated with its previous torque up to the arrival (as a
             // fraction of the wall period) and with the new one after it. A robot with no
             // torque for tick k by the end of the period holds its previous one (a miss).
-            let tick_start = start + wall_period.mul_f64(k as f64);
-            let tick_end = start + wall_period.mul_f64(k as f64 + 1.0);
+            let tick_start = anchor + wall_period.mul_f64(k as f64);
+            let tick_end = anchor + wall_period.mul_f64(k as f64 + 1.0);
             done_frac.iter_mut().for_each(|f| *f = 0.0);
             fresh.iter_mut().for_each(|f| *f = false);
             loop {
@@ -531,6 +595,11 @@ fn run_loop(
             st.tick = k;
             st.deadline_misses = misses;
             st.missing_torques = missing;
+            if realtime {
+                st.stalls = stalls;
+                st.braked.clear();
+                st.braked.extend((0..n).filter(|&i| plant.braked(i)).map(|i| i + 1));
+            }
         }
         if last_progress.elapsed() >= Duration::from_millis(100) {
             last_progress = Instant::now();
@@ -559,6 +628,9 @@ fn run_loop(
         missing,
         late: book.late,
         overruns,
+        stalls,
+        stalled_s: stalled.as_secs_f64(),
+        watchdog: plant.watchdog_counts(),
         latency: book.hist,
         publish,
         plant_links: plant.link_counters(),

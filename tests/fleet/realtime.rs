@@ -8,7 +8,7 @@
 //! (10 ms a tick) and asserts the timing model (pace, accounting, no non-finite torque reaching
 //! the plant, a finite run); the formation figure is printed for the record.
 
-use fleet_tests::{Fleet, bin_dir, out_dir, root};
+use fleet_tests::{Fleet, bin_dir, out_dir, root, wait_until};
 use std::process::Command;
 use std::time::Duration;
 
@@ -25,11 +25,14 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     let fl = &m["fleet"];
     assert_eq!(fl["mode"], "realtime");
     assert_eq!(fl["rate"], 1.0);
-    // Pace: 1200 ticks of 10 ms = 12 s; the plant keeps the wall clock within 3 %.
-    let tps = fl["ticks_per_wall_second"].as_f64().unwrap();
+    // Pace: 1200 ticks of 10 ms = 12 s; the plant keeps the wall clock within 3 % while it
+    // runs. A stall of the plant loop longer than the watchdog (50 ms: the machine starved
+    // it) is not caught up in a burst; its wall time is counted apart.
+    let tps = fl["ticks_per_running_second"].as_f64().unwrap();
     assert!((tps - 100.0).abs() < 3.0, "real-time pace {tps} ticks/s, expected 100");
+    let stalled = fl["stalls"]["wall_s"].as_f64().unwrap();
     let wall = m["wall_time_s"].as_f64().unwrap();
-    assert!((wall - 12.0).abs() < 0.4, "wall time {wall} s, expected 12 s");
+    assert!((wall - stalled - 12.0).abs() < 0.4, "wall time {wall} s with {stalled} s of stalls, expected 12 s");
     // Accounting: every robot-tick is either answered in time or counted missing.
     let lat = &fl["sensor_to_torque_latency_us"];
     assert!(lat["samples"].as_u64().unwrap() > 0 && lat["p50"].as_u64().unwrap() > 0);
@@ -49,7 +52,7 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
         serde_json::from_str(&std::fs::read_to_string(inproc.join("metrics.json")).unwrap()).unwrap();
     println!(
         "realtime x1 (100 Hz, 12 s): formation error at T {} (in-process {}); deadline misses {} of 1200 ticks, {} robot-ticks \
-         missing; latency p50 {} µs p99 {} µs max {} µs; dropped non-finite torques {}",
+         missing; latency p50 {} µs p99 {} µs max {} µs; dropped non-finite torques {}; stalls {}; watchdog {}",
         m["formation_error_final"],
         reference["formation_error_final"],
         fl["deadline_misses"],
@@ -57,7 +60,9 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
         lat["p50"],
         lat["p99"],
         lat["max"],
-        fl["dropped_torques"]
+        fl["dropped_torques"],
+        fl["stalls"],
+        fl["watchdog"]
     );
     assert!(m["formation_error_final"].as_f64().is_some_and(f64::is_finite), "the real-time run stays finite");
     // The scenario itself forms: in process over its full 60 s, below 1e-3.
@@ -76,4 +81,53 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
         "in process at 60 s: {}",
         full["formation_error_final"]
     );
+}
+
+/// Real time survives pauses of its own processes (issue 16, item 5): the simulator stopped
+/// for 1 s, agent 3 for 3 s, then the chaos proxy for 2 s (SIGSTOP / SIGCONT). Before the
+/// watchdog the plant held agent 3's torque through its pause and diverged (q = NaN at
+/// 17.6 s, 2026-12-16); now the run ends finite and `ok`, the simulator resumed at the wall
+/// clock (one stall of ~1 s, no burst), the watchdog braked robot 3 while its agent was
+/// stopped (the torques it sent for old measurements when it woke are refused: a unit test of
+/// `PlantTick`, and counted here as `stale_torques`).
+#[test]
+fn realtime_fleet_survives_pauses_of_its_own_processes() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    let scenario = "scenarios/test/h1-100hz.toml";
+    let mut f =
+        Fleet::start("rt-pauses", scenario, &["--mode", "realtime", "--rate", "1", "--horizon", "20", "--no-figures"]);
+    let pause = |f: &Fleet, program: &str, id: Option<usize>, after_t: f64, secs: f64| {
+        wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
+        let pid = Pid::from_raw(f.child_pid(program, id));
+        kill(pid, Signal::SIGSTOP).unwrap();
+        std::thread::sleep(Duration::from_secs_f64(secs));
+        kill(pid, Signal::SIGCONT).unwrap();
+    };
+    pause(&f, "simulator", None, 3.0, 1.0);
+    pause(&f, "agent", Some(3), 7.0, 3.0);
+    pause(&f, "chaos", None, 12.0, 2.0);
+    let st = f.wait(Duration::from_secs(120));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    let (wd, stalls) = (&fl["watchdog"], &fl["stalls"]);
+    println!(
+        "pauses (sim 1 s, agent 3 3 s, proxy 2 s): outcome {}, formation error at T {} (initial {}); stalls {stalls}; \
+         watchdog {wd}; deadline misses {}",
+        m["outcome"], m["formation_error_final"], m["formation_error_initial"], fl["deadline_misses"]
+    );
+    assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
+    let (fin, init) = (m["formation_error_final"].as_f64().unwrap(), m["formation_error_initial"].as_f64().unwrap());
+    assert!(fin.is_finite() && fin < init / 10.0, "formation error {fin} at T against {init} at 0");
+    // The 1 s stop of the simulator: one stall of about 1 s, resumed, not caught up.
+    assert!(stalls["count"].as_u64().unwrap() >= 1, "{stalls}");
+    let stalled = stalls["wall_s"].as_f64().unwrap();
+    assert!(stalled > 0.8, "the simulator's 1 s stop: {stalled} s of stalls");
+    // Agent 3's 3 s stop: robot 3 braked for about 300 ticks of 10 ms (less the 5-tick
+    // watchdog), then released; its backlog of torques for old measurements refused.
+    assert_eq!(wd["after_ticks"], 5);
+    let braked3 = wd["braked_ticks"][2].as_u64().unwrap();
+    assert!((250..=400).contains(&braked3), "robot 3 braked {braked3} ticks");
+    assert!(wd["engaged"][2].as_u64().unwrap() >= 1);
 }

@@ -178,6 +178,20 @@ impl Fleet {
         f.out.clone()
     }
 
+    /// The pid of this fleet's child running `program` (agent, simulator, chaos,
+    /// tender-service), for an agent the one with `--id id`; waits for it at most 10 s.
+    pub fn child_pid(&self, program: &str, id: Option<usize>) -> i32 {
+        let needle = format!("--prefix {}", self.prefix);
+        let id = id.map(|i| format!("--id {i} "));
+        wait_until(Duration::from_secs(10), &format!("the fleet's {program} process"), || {
+            processes_with(&needle).into_iter().find_map(|(pid, cmd)| {
+                let exe = cmd.split(' ').next().unwrap_or_default();
+                let is = exe.rsplit('/').next() == Some(program);
+                (is && id.as_ref().is_none_or(|i| cmd.contains(i.as_str()))).then_some(pid)
+            })
+        })
+    }
+
     /// Waits for `fleet up` to end, at most `timeout`.
     pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
         if let Some(st) = self.status {

@@ -152,6 +152,14 @@ pub struct SimState {
     /// The run id (`--run-id`), if the simulator has one.
     #[serde(default)]
     pub run_id: Option<String>,
+    /// Real time: robots (1-based) the actuator watchdog brakes now (their newest torque
+    /// answers a measurement older than `plant.actuator_watchdog_s`).
+    #[serde(default)]
+    pub braked: Vec<usize>,
+    /// Real time: times the plant loop stalled (the process paused or starved) for longer
+    /// than the watchdog and resumed at the wall clock instead of running the missed ticks.
+    #[serde(default)]
+    pub stalls: u64,
 }
 
 /// `{p}/sim/progress`, put by the simulator a few times per wall second.

@@ -112,27 +112,47 @@ impl Plant {
     /// Advances arm `i` by `span` seconds (less than a control period: the real-time plant
     /// applies a torque from the moment it arrives), with RK4 steps of at most `dt`.
     pub fn advance_arm_span(&mut self, i: usize, tau: &Vector2<f64>, span: f64) {
+        match self.integrator {
+            Integrator::Rk4 => self.rk4_span(i, span, |_| *tau),
+            Integrator::Dopri5 { .. } if span > 0.0 => self.advance_arm(i, tau, span),
+            Integrator::Dopri5 { .. } => {}
+        }
+    }
+
+    /// Advances arm `i` by `span` seconds under a viscous brake, τ = -D q̇ per joint (then the
+    /// torque limit), evaluated inside every RK4 step of at most `dt` (so a stiff brake stays
+    /// stable where a torque sampled once per control period would not). The actuator
+    /// watchdog's brake (real time, [`crate::scenario::ActuatorWatchdog`]).
+    pub fn advance_arm_braked(&mut self, i: usize, damping: &Vector2<f64>, span: f64) {
+        let limit = self.torque_limit;
+        self.rk4_span(i, span, |dq| limited(&-damping.component_mul(dq), limit.as_ref()));
+    }
+
+    /// The viscous brake's torque on arm `i` now (what [`Self::advance_arm_braked`] applies at
+    /// the start of a span).
+    pub fn brake_torque(&self, i: usize, damping: &Vector2<f64>) -> Vector2<f64> {
+        limited(&-damping.component_mul(&self.arms[i].dq), self.torque_limit.as_ref())
+    }
+
+    /// RK4 steps of at most `dt` over `span`, the torque a function of q̇.
+    fn rk4_span(&mut self, i: usize, span: f64, tau: impl Fn(&Vector2<f64>) -> Vector2<f64>) {
         if span <= 0.0 {
             return;
         }
-        match self.integrator {
-            Integrator::Rk4 => {
-                let steps = ((span / self.dt) - 1e-9).ceil().max(1.0) as usize;
-                let theta = self.theta[i];
-                let f = |x: &Vector4<f64>| {
-                    let ddq = forward_dynamics(&theta, &Vector2::new(x[0], x[1]), &Vector2::new(x[2], x[3]), tau);
-                    Vector4::new(x[2], x[3], ddq[0], ddq[1])
-                };
-                let mut x = self.arms[i].pack();
-                let h = span / steps as f64;
-                for _ in 0..steps {
-                    x = rk4_step(&f, &x, h);
-                }
-                self.steps += steps as u64;
-                self.arms[i] = ArmState::unpack(&x);
-            }
-            Integrator::Dopri5 { .. } => self.advance_arm(i, tau, span),
+        let steps = ((span / self.dt) - 1e-9).ceil().max(1.0) as usize;
+        let theta = self.theta[i];
+        let f = |x: &Vector4<f64>| {
+            let dq = Vector2::new(x[2], x[3]);
+            let ddq = forward_dynamics(&theta, &Vector2::new(x[0], x[1]), &dq, &tau(&dq));
+            Vector4::new(x[2], x[3], ddq[0], ddq[1])
+        };
+        let mut x = self.arms[i].pack();
+        let h = span / steps as f64;
+        for _ in 0..steps {
+            x = rk4_step(&f, &x, h);
         }
+        self.steps += steps as u64;
+        self.arms[i] = ArmState::unpack(&x);
     }
 
     /// Advances arm `i` by one control period under the (already limited) torque `tau`.

@@ -13,6 +13,12 @@
 //!    link (an older torque, or the last one) and the torque limit;
 //! 4. [`PlantTick::advance`]: one control period of every arm (or, in real time, spans of it
 //!    with [`PlantTick::advance_span`] as torques arrive).
+//!
+//! In real time the simulator arms the actuator watchdog ([`PlantTick::arm_watchdog`],
+//! [`ActuatorWatchdog`]): at step 3 a robot whose held torque answers a measurement older than
+//! the watchdog's ticks is braked (τ = -D q̇ inside the integration) instead of holding it,
+//! and a torque that old is refused at step 2 ([`Offered::Stale`]); the first torque for a
+//! recent measurement releases the brake. Lockstep and the in-process runs never arm it.
 
 use crate::control::Measurement;
 use crate::faults::PlantLinks;
@@ -21,7 +27,7 @@ use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_sim::TorqueCommand;
 use crate::messages::sim_to_agent::SensorSample;
 use crate::plant::{ArmState, Divergence, Plant};
-use crate::scenario::Scenario;
+use crate::scenario::{ActuatorWatchdog, Scenario};
 use nalgebra::Vector2;
 
 /// What [`PlantTick::offer`] did with a torque message.
@@ -33,6 +39,37 @@ pub enum Offered {
     Late,
     /// Answers a tick that was not sensed yet: impossible unless forged; ignored.
     Future,
+    /// Answers a measurement older than the armed watchdog allows: ignored (the robot stays
+    /// braked, or keeps its newer torque).
+    Stale,
+}
+
+/// The armed watchdog, in ticks, and what it did.
+#[derive(Debug, Clone)]
+struct Watchdog {
+    /// A held torque answering tick h is stale at tick k when k - h > after.
+    after: u64,
+    damping: Vector2<f64>,
+    /// Robots braked over the current tick.
+    braked: Vec<bool>,
+    /// Per robot: times the brake engaged, ticks braked.
+    engaged: Vec<u64>,
+    ticks: Vec<u64>,
+    /// Torques refused as stale.
+    stale: u64,
+}
+
+/// What the actuator watchdog did over a run, per robot (index i = robot i + 1).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WatchdogCounts {
+    /// Watchdog period in ticks.
+    pub after_ticks: u64,
+    /// Times each robot's brake engaged.
+    pub engaged: Vec<u64>,
+    /// Ticks each robot spent braked (or part of, until its torque came).
+    pub braked_ticks: Vec<u64>,
+    /// Torques refused because their measurement was older than the watchdog.
+    pub stale_torques: u64,
 }
 
 /// The plant, its links and the torques it holds.
@@ -48,6 +85,7 @@ pub struct PlantTick {
     held_theta_norm: Vec<f64>,
     applied: Vec<Vector2<f64>>,
     samples: Vec<SensorSample>,
+    watchdog: Option<Watchdog>,
 }
 
 impl PlantTick {
@@ -65,7 +103,38 @@ impl PlantTick {
             held_theta_norm: s.robots.iter().map(|r| r.theta_hat0.norm()).collect(),
             applied: vec![Vector2::zeros(); n],
             samples: Vec::with_capacity(n),
+            watchdog: None,
         }
+    }
+
+    /// Real time: arms the actuator watchdog `w` (its age rounded up to whole ticks, at least
+    /// one: a torque for the previous tick is never stale).
+    pub fn arm_watchdog(&mut self, w: &ActuatorWatchdog) {
+        let n = self.held_tau.len();
+        let after = ((w.after_s / self.clock.period) - 1e-9).ceil().max(1.0) as u64;
+        self.watchdog = Some(Watchdog {
+            after,
+            damping: w.damping,
+            braked: vec![false; n],
+            engaged: vec![0; n],
+            ticks: vec![0; n],
+            stale: 0,
+        });
+    }
+
+    /// What the watchdog did (None unless armed).
+    pub fn watchdog_counts(&self) -> Option<WatchdogCounts> {
+        self.watchdog.as_ref().map(|w| WatchdogCounts {
+            after_ticks: w.after,
+            engaged: w.engaged.clone(),
+            braked_ticks: w.ticks.clone(),
+            stale_torques: w.stale,
+        })
+    }
+
+    /// Whether robot `i` (0-based) is braked over the current tick.
+    pub fn braked(&self, i: usize) -> bool {
+        self.watchdog.as_ref().is_some_and(|w| w.braked[i])
     }
 
     /// Every arm's true state now.
@@ -119,6 +188,12 @@ impl PlantTick {
         if cmd.tick >= before {
             return Offered::Future;
         }
+        if let Some(w) = &mut self.watchdog
+            && before - 1 - cmd.tick > w.after
+        {
+            w.stale += 1;
+            return Offered::Stale;
+        }
         let i = cmd.robot.index();
         if self.held_tick[i].is_some_and(|h| cmd.tick <= h) {
             return Offered::Late;
@@ -136,7 +211,8 @@ impl PlantTick {
         self.held_tau[i] = tau;
     }
 
-    /// Step 3: the torque each arm gets over tick k (actuator links, then the torque limit).
+    /// Step 3: the torque each arm gets over tick k (actuator links, then the torque limit;
+    /// with the watchdog armed, the brake for a robot whose torque is stale).
     pub fn actuate(&mut self, k: u64) -> &[Vector2<f64>] {
         for (i, (a, t)) in self.applied.iter_mut().zip(&self.held_tau).enumerate() {
             let t = match &mut self.links {
@@ -145,13 +221,28 @@ impl PlantTick {
             };
             *a = self.plant.applied(&t);
         }
+        if let Some(w) = &mut self.watchdog {
+            for i in 0..self.applied.len() {
+                // Before any torque a robot has answered nothing: as if it answered tick -1.
+                let age = self.held_tick[i].map_or(k + 1, |h| k - h);
+                let stale = age > w.after;
+                if stale {
+                    if !w.braked[i] {
+                        w.engaged[i] += 1;
+                    }
+                    w.ticks[i] += 1;
+                    self.applied[i] = self.plant.brake_torque(i, &w.damping);
+                }
+                w.braked[i] = stale;
+            }
+        }
         &self.applied
     }
 
     /// Step 4: one control period of every arm under its applied torque.
     pub fn advance(&mut self) {
-        for (i, a) in self.applied.iter().enumerate() {
-            self.plant.advance_arm(i, a, self.clock.period);
+        for i in 0..self.applied.len() {
+            self.advance_span(i, 1.0);
         }
     }
 
@@ -161,16 +252,31 @@ impl PlantTick {
         self.plant.check(self.clock.time(k))
     }
 
-    /// Real time: `fraction` of a control period of arm `i` under its applied torque.
+    /// Real time: `fraction` of a control period of arm `i` under its applied torque (or its
+    /// brake). A whole period (`fraction` 1, unbraked) is exactly [`Self::advance`]'s step.
     pub fn advance_span(&mut self, i: usize, fraction: f64) {
-        let a = self.applied[i];
-        self.plant.advance_arm_span(i, &a, fraction * self.clock.period);
+        if let Some(w) = &self.watchdog
+            && w.braked[i]
+        {
+            let d = w.damping;
+            self.plant.advance_arm_braked(i, &d, fraction * self.clock.period);
+        } else if fraction == 1.0 {
+            let a = self.applied[i];
+            self.plant.advance_arm(i, &a, self.clock.period);
+        } else {
+            let a = self.applied[i];
+            self.plant.advance_arm_span(i, &a, fraction * self.clock.period);
+        }
     }
 
     /// Real time: arm `i` takes its newly held torque from now on (within the tick; the
-    /// actuator links are a lockstep feature, so only the torque limit applies).
+    /// actuator links are a lockstep feature, so only the torque limit applies). A fresh
+    /// torque releases the brake.
     pub fn reapply(&mut self, i: usize) {
         self.applied[i] = self.plant.applied(&self.held_tau[i]);
+        if let Some(w) = &mut self.watchdog {
+            w.braked[i] = false;
+        }
     }
 }
 
@@ -203,6 +309,93 @@ mod tests {
         assert_eq!(p.actuate(0)[0], Vector2::new(2.0, 0.0));
         // Robot 2 sent nothing: it holds its previous (zero) torque.
         assert_eq!(p.applied()[1], Vector2::zeros());
+    }
+
+    fn watchdog(after_s: f64) -> ActuatorWatchdog {
+        ActuatorWatchdog { after_s, damping: Vector2::new(50.0, 40.0) }
+    }
+
+    #[test]
+    fn the_watchdog_brakes_a_robot_whose_torque_is_stale_and_a_fresh_torque_releases_it() {
+        let s = scenario();
+        let mut p = PlantTick::new(&s);
+        // 1 kHz: 5 ms = 5 ticks.
+        p.arm_watchdog(&watchdog(0.005));
+        for k in 0..5 {
+            p.sense(k);
+            if k > 0 {
+                // Robot 1 answers every tick; robot 2 never.
+                assert_eq!(p.offer(&torque(1, k - 1, 2.0), k + 1), Offered::Held);
+            }
+            p.actuate(k);
+            assert!(!p.braked(1), "robot 2 is not braked within 5 ticks of its last possible torque (tick {k})");
+            p.advance();
+        }
+        // Tick 5: robot 2's newest (none, as if tick -1) is 6 ticks old: braked; robot 1 is fresh.
+        p.sense(5);
+        assert_eq!(p.offer(&torque(1, 4, 2.0), 6), Offered::Held);
+        let dq = p.arms()[1].dq;
+        assert!(dq.norm() > 0.0, "gravity moved robot 2");
+        p.actuate(5);
+        assert!(p.braked(1) && !p.braked(0));
+        let tau = p.applied()[1];
+        assert_eq!(tau, Vector2::new(-50.0 * dq[0], -40.0 * dq[1]), "the brake is -D q̇, per joint");
+        assert!(tau.dot(&dq) < 0.0, "the brake opposes the motion");
+        p.advance();
+        p.sense(6);
+        p.actuate(6);
+        assert!(p.braked(1));
+        // At tick 6 a torque for tick 0 (6 ticks old) is refused as stale; one for tick 4
+        // releases the brake.
+        assert_eq!(p.offer(&torque(2, 0, 1.0), 7), Offered::Stale);
+        assert_eq!(p.offer(&torque(2, 4, 1.0), 7), Offered::Held);
+        p.reapply(1);
+        assert!(!p.braked(1));
+        assert_eq!(p.applied()[1], Vector2::new(1.0, 0.0));
+        let c = p.watchdog_counts().unwrap();
+        assert_eq!((c.after_ticks, c.engaged[1], c.braked_ticks[1], c.stale_torques), (5, 1, 2, 1));
+        assert_eq!((c.engaged[0], c.braked_ticks[0]), (0, 0));
+    }
+
+    #[test]
+    fn a_braked_arm_slows_down_where_a_held_torque_or_none_would_not() {
+        let s = scenario();
+        let run = |brake: bool| {
+            let mut p = PlantTick::new(&s);
+            if brake {
+                p.arm_watchdog(&watchdog(0.001));
+            }
+            for k in 0..2000 {
+                p.sense(k);
+                p.actuate(k);
+                p.advance();
+            }
+            p.arms()[0].dq.norm()
+        };
+        let (braked, free) = (run(true), run(false));
+        println!("|q̇| of robot 1 after 2 s: braked {braked:.3} rad/s, zero torque {free:.3} rad/s");
+        assert!(braked < 0.5 * free, "braked {braked} against {free}");
+        assert!(braked.is_finite());
+    }
+
+    #[test]
+    fn an_unarmed_plant_steps_exactly_as_the_plain_integration() {
+        // Lockstep and the in-process runs never arm the watchdog: advance() is the plant's
+        // own step, bit for bit, whatever the held torques' age.
+        let s = scenario();
+        let mut p = PlantTick::new(&s);
+        let mut plain = crate::plant::Plant::new(&s);
+        for k in 0..50 {
+            p.sense(k);
+            p.command(0, Vector2::new(3.0, -1.0));
+            let tau: Vec<_> = p.actuate(k).to_vec();
+            p.advance();
+            for (i, t) in tau.iter().enumerate() {
+                plain.advance_arm(i, t, s.sim.control_period);
+            }
+        }
+        assert!(p.watchdog_counts().is_none());
+        assert_eq!(p.arms(), &plain.arms[..]);
     }
 
     #[test]

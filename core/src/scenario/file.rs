@@ -145,6 +145,15 @@ pub struct PlantFile {
     /// Per-joint torque limit (N·m) applied by the plant; absent = unlimited (the paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_limit: Option<[f64; 2]>,
+    /// Real-time fleet: the actuator watchdog brakes a robot whose newest torque answers a
+    /// measurement older than this (plant seconds); absent = 0.05 s
+    /// ([`crate::scenario::ActuatorWatchdog::DEFAULT_AFTER_S`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuator_watchdog_s: Option<f64>,
+    /// Viscous brake of a robot the watchdog stopped, per joint (N·m·s/rad: τ = -D q̇);
+    /// absent = 50 ([`crate::scenario::ActuatorWatchdog::DEFAULT_DAMPING`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub brake_damping: Option<[f64; 2]>,
 }
 
 /// `[gains]`: defaults for every robot.

@@ -173,12 +173,36 @@ pub struct Scenario {
     pub tracking: Option<Tracking>,
     /// Per-joint plant torque limit.
     pub torque_limit: Option<Vector2<f64>>,
+    /// The real-time plant's actuator watchdog (`[plant]`).
+    pub watchdog: ActuatorWatchdog,
     /// Time settings.
     pub sim: SimSettings,
     /// The network faults of `[chaos]` (transparent when absent).
     pub chaos: crate::faults::ChaosPlan,
     /// The file as read, echoed into metrics.json so a result carries what produced it.
     pub file: ScenarioFile,
+}
+
+/// The real-time plant's actuator watchdog: a robot whose newest torque answers a measurement
+/// older than `after_s` (a controller paused, dead or cut off; a torque delayed that long) is
+/// braked, τ = -D q̇ per joint inside the integration (a drive's dynamic brake), until a torque
+/// for a recent measurement arrives. Lockstep waits for every torque instead.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActuatorWatchdog {
+    /// Age of the newest torque's measurement (s) beyond which the robot is braked.
+    pub after_s: f64,
+    /// Brake damping per joint (N·m·s/rad).
+    pub damping: Vector2<f64>,
+}
+
+impl ActuatorWatchdog {
+    /// Default `plant.actuator_watchdog_s`: 50 control periods at 1 kHz, above the real-time
+    /// fleet's sensor-to-torque p99 on a busy 2-core machine (2-25 ms, BENCHMARKS.md) and
+    /// short against the arms' motion (from rest gravity moves a joint a few mrad in 50 ms).
+    pub const DEFAULT_AFTER_S: f64 = 0.05;
+    /// Default `plant.brake_damping` (N·m·s/rad per joint): the Table 1 arms' joint inertias
+    /// are ~2-40 kg·m², so a braked joint's speed decays in 0.04-0.8 s.
+    pub const DEFAULT_DAMPING: f64 = 50.0;
 }
 
 impl Scenario {

@@ -82,6 +82,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         }
         None => None,
     };
+    let watchdog = validate_watchdog(&file.plant, sim.control_period)?;
     let h = validate_formation(&file.formation, n)?;
     let gains = validate_gains(&file.gains, n, file.simulation.sig_derivative_delta)?;
 
@@ -198,10 +199,42 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         topologies,
         tracking,
         torque_limit,
+        watchdog,
         sim,
         chaos,
         file,
     })
+}
+
+/// `plant.actuator_watchdog_s` (at least one control period, at most an hour) and
+/// `plant.brake_damping` (non-negative, bounded like a gain).
+fn validate_watchdog(p: &super::file::PlantFile, period: f64) -> Result<super::ActuatorWatchdog, ConfigError> {
+    use super::ActuatorWatchdog as W;
+    let after_s = match p.actuator_watchdog_s {
+        Some(a) => {
+            let a = positive("plant.actuator_watchdog_s", a)?;
+            if a < period {
+                return Err(invalid(
+                    "plant.actuator_watchdog_s",
+                    format!("{a} s is shorter than the control period ({period} s): every torque would be late"),
+                ));
+            }
+            bounds::at_most("plant.actuator_watchdog_s", a, 3600.0)?
+        }
+        None => W::DEFAULT_AFTER_S.max(period),
+    };
+    let damping = match p.brake_damping {
+        Some(d) => {
+            finite_all("plant.brake_damping", &d)?;
+            if let Some(k) = d.iter().position(|&x| x < 0.0) {
+                return Err(invalid(format!("plant.brake_damping[{k}]"), "a brake cannot push: must be >= 0"));
+            }
+            bounds::all_at_most("plant.brake_damping", &d, bounds::MAX_TORQUE_NM)?;
+            v2(d)
+        }
+        None => Vector2::repeat(W::DEFAULT_DAMPING),
+    };
+    Ok(W { after_s, damping })
 }
 
 fn edges_to_graph(field: &str, edges: &[EdgeFile], n: usize) -> Result<Digraph, ConfigError> {
