@@ -6,7 +6,7 @@
 //! are scenarios/chaos/*.toml. Fault-free, the base run reaches 1e-3 rad at 28.2 s. The base
 //! is sampled at 500 Hz (one tick = 2 ms): the counts below are in its ticks.
 
-use fleet_tests::{Fleet, bin_dir, out_dir, read_csv, root, wait_until};
+use fleet_tests::{Fleet, bin_dir, fleet_sim_metrics, out_dir, read_csv, root, wait_until};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
@@ -215,15 +215,7 @@ fn switch_from_g1_to_g2_gives_the_mirrored_formation() {
 
 /// The in-process twin of `Fleet::run_to_end` (same plan, horizon and rows); its output dir.
 fn twin_run(name: &str, plan: &str) -> PathBuf {
-    let twin = out_dir(name);
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.002", "--no-figures", "--out"])
-        .arg(&twin)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    twin
+    fleet_sim_metrics(name, &[BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.002"]).1
 }
 
 /// Largest |difference| over every cell of two runs' trajectory.csv (same shape required).

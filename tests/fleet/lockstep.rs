@@ -1,8 +1,7 @@
 //! The lockstep fleet is the in-process simulator with the previous-tick pattern, exactly (a difference of 0) on
 //! every state of every tick, through tender switches and a topology switch that changes Φ.
 
-use fleet_tests::{Fleet, bin_dir, out_dir, processes_with, read_csv, root};
-use std::process::Command;
+use fleet_tests::{Fleet, fleet_sim_metrics, processes_with, read_csv};
 use std::time::Duration;
 
 #[test]
@@ -13,23 +12,8 @@ fn lockstep_fleet_equals_the_in_process_previous_tick_run() {
     assert!(st.success(), "fleet up failed: {}", f.stderr());
     assert!(processes_with(&format!("--prefix {}", f.prefix)).is_empty(), "children left after fleet up ended");
 
-    let inproc = out_dir("lockstep-inprocess");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args([
-            "sim",
-            scenario,
-            "--neighbour-data",
-            "previous-tick",
-            "--record-every",
-            "0.001",
-            "--no-figures",
-            "--out",
-        ])
-        .arg(&inproc)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let args = [scenario, "--neighbour-data", "previous-tick", "--record-every", "0.001"];
+    let (_, inproc) = fleet_sim_metrics("lockstep-inprocess", &args);
 
     let (ha, a) = read_csv(&f.out.join("trajectory.csv"));
     let (hb, b) = read_csv(&inproc.join("trajectory.csv"));

@@ -2,7 +2,7 @@
 //! lockstep fleet runs: nothing crashes, nothing reaches a robot, the drops are counted, and the
 //! run is still the in-process run.
 
-use fleet_tests::{Fleet, bin_dir, out_dir, read_csv, root, wait_until};
+use fleet_tests::{Fleet, fleet_sim_metrics, read_csv, root, wait_until};
 use std::process::Command;
 use std::time::Duration;
 
@@ -32,14 +32,7 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
     assert_eq!(m["fleet"]["deadline_misses"], 0);
 
     // And the run is still exactly the in-process one: nothing malformed reached a robot.
-    let inproc = out_dir("malformed-inprocess");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", scenario, "--neighbour-data", "previous-tick", "--no-figures", "--out"])
-        .arg(&inproc)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
+    let (_, inproc) = fleet_sim_metrics("malformed-inprocess", &[scenario, "--neighbour-data", "previous-tick"]);
     let (_, a) = read_csv(&f.out.join("trajectory.csv"));
     let (_, b) = read_csv(&inproc.join("trajectory.csv"));
     assert_eq!(a.len(), b.len());

@@ -3,7 +3,7 @@
 //! whole fleet with 128 + signal, the fleet dies with its launcher, and reading the key space
 //! never changes anything.
 
-use fleet_tests::{Fleet, bin_dir, out_dir, processes_with, read_csv, root, wait_until};
+use fleet_tests::{Fleet, bin_dir, fleet_sim, out_dir, processes_with, read_csv, root, wait_until};
 use nix::sys::signal::{Signal, kill};
 use nix::unistd::Pid;
 use std::process::Command;
@@ -17,13 +17,7 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 
 #[test]
 fn a_diverged_run_exits_3_and_says_when_which_robot_and_what_in_process_and_as_a_fleet() {
-    let inproc = out_dir("diverges-inprocess");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", DIVERGES, "--no-figures", "--out"])
-        .arg(&inproc)
-        .output()
-        .unwrap();
+    let (o, inproc) = fleet_sim("diverges-inprocess", &[DIVERGES]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(3), "fleet sim of a diverging run must exit 3: {err}");
     assert!(err.contains("DIVERGED"), "{err}");

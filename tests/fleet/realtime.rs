@@ -8,8 +8,7 @@
 //! (10 ms a tick) and asserts the timing model (pace, accounting, no non-finite torque reaching
 //! the plant, a finite run); the formation figure is printed for the record.
 
-use fleet_tests::{Fleet, bin_dir, out_dir, root, wait_until};
-use std::process::Command;
+use fleet_tests::{Fleet, fleet_sim_metrics, wait_until};
 use std::time::Duration;
 
 #[test]
@@ -40,16 +39,7 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     assert!(missing <= 8 * 1200);
     assert!(fl["deadline_misses"].as_u64().unwrap() <= 1200);
 
-    let inproc = out_dir("realtime-inprocess");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", scenario, "--horizon", "12", "--no-figures", "--out"])
-        .arg(&inproc)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
-    let reference: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(inproc.join("metrics.json")).unwrap()).unwrap();
+    let (reference, _) = fleet_sim_metrics("realtime-inprocess", &[scenario, "--horizon", "12"]);
     println!(
         "realtime x1 (100 Hz, 12 s): formation error at T {} (in-process {}); deadline misses {} of 1200 ticks, {} robot-ticks \
          missing; latency p50 {} µs p99 {} µs max {} µs; dropped non-finite torques {}; stalls {}; watchdog {}",
@@ -66,16 +56,7 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     );
     assert!(m["formation_error_final"].as_f64().is_some_and(f64::is_finite), "the real-time run stays finite");
     // The scenario itself forms: in process over its full 60 s, below 1e-3.
-    let full = out_dir("realtime-inprocess-full");
-    let o = Command::new(bin_dir().join("fleet"))
-        .current_dir(root())
-        .args(["sim", scenario, "--no-figures", "--out"])
-        .arg(&full)
-        .output()
-        .unwrap();
-    assert!(o.status.success());
-    let full: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(full.join("metrics.json")).unwrap()).unwrap();
+    let (full, _) = fleet_sim_metrics("realtime-inprocess-full", &[scenario]);
     assert!(
         full["formation_error_final"].as_f64().unwrap() < 1e-3,
         "in process at 60 s: {}",

@@ -112,6 +112,30 @@ pub fn processes_with(needle: &str) -> Vec<(i32, String)> {
     out
 }
 
+/// Runs `fleet sim ARGS --no-figures --out out_dir(name)` from the repository root (the
+/// in-process run a fleet test compares with); its output and output directory. The caller
+/// checks the exit status.
+pub fn fleet_sim(name: &str, args: &[&str]) -> (std::process::Output, PathBuf) {
+    let out = out_dir(name);
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(root())
+        .arg("sim")
+        .args(args)
+        .args(["--no-figures", "--out"])
+        .arg(&out)
+        .output()
+        .expect("running fleet sim");
+    (o, out)
+}
+
+/// Like [`fleet_sim`], which must succeed; its metrics.json.
+pub fn fleet_sim_metrics(name: &str, args: &[&str]) -> (serde_json::Value, PathBuf) {
+    let (o, out) = fleet_sim(name, args);
+    assert!(o.status.success(), "fleet sim {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+    let m = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    (m, out)
+}
+
 /// A `fleet up` run in its own process group, killed with its children when dropped.
 pub struct Fleet {
     /// The `fleet up` process.
@@ -257,14 +281,8 @@ impl Fleet {
     /// `scenario` with `--horizon horizon` and the lockstep fleet's information pattern
     /// (previous-tick), run now into `out_dir("<name>-inprocess")`.
     pub fn equals_in_process(&self, name: &str, scenario: &str, horizon: &str) -> bool {
-        let inproc = out_dir(&format!("{name}-inprocess"));
-        let o = Command::new(bin_dir().join("fleet"))
-            .current_dir(root())
-            .args(["sim", scenario, "--horizon", horizon, "--neighbour-data", "previous-tick", "--no-figures", "--out"])
-            .arg(&inproc)
-            .output()
-            .expect("running fleet sim");
-        assert!(o.status.success(), "fleet sim {scenario}: {}", String::from_utf8_lossy(&o.stderr));
+        let args = [scenario, "--horizon", horizon, "--neighbour-data", "previous-tick"];
+        let (_, inproc) = fleet_sim_metrics(&format!("{name}-inprocess"), &args);
         same_trajectory(&self.out.join("trajectory.csv"), &inproc.join("trajectory.csv"))
     }
 
