@@ -426,8 +426,8 @@ fn run_loop(
         plant.arm_watchdog(&s.watchdog);
     }
     // Real time: a loop this far behind the wall clock (a SIGSTOP, a starved process) resumes
-    // at the wall clock instead of running the missed ticks in a burst.
-    // (the watchdog is validated to be at least one control period).
+    // at the wall clock instead of running the missed ticks in a burst (the watchdog time is
+    // validated to be at least one control period).
     let stall_after = Duration::from_secs_f64(s.watchdog.after_s / timing.rate);
     let (mut stalls, mut stalled) = (0u64, Duration::ZERO);
     let mut braked = vec![false; n];
