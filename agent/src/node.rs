@@ -4,12 +4,18 @@
 //! what arrives (sensor samples, the relay's bundles, the tender schedule), feeds it to the
 //! machine inside the Zenoh callback (no thread hop), publishes what the machine emits, serves
 //! the state queryable and releases a lockstep tick whose bundle is late (a 10 ms watchdog).
+//!
+//! Liveliness: an agent started while the simulator is already alive (a restart, or one
+//! started by hand) joins the run under way ([`AgentMachine::rejoin`]); one whose session saw
+//! the simulator go and come back (its connection was lost) does the same. In lockstep it
+//! waits for its bundle as long as the relay is alive.
 
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
 use formation_core::RobotId;
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::tender::TenderState;
@@ -19,8 +25,9 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-/// Default of `--neighbour-wait-ms`.
-pub const NEIGHBOUR_WAIT_MS: f64 = 2000.0;
+/// Default of `--neighbour-wait-ms`: a minute (a hang guard: the relay waits for every live
+/// agent, so a bundle is late only when the relay is stuck).
+pub const NEIGHBOUR_WAIT_MS: f64 = 60_000.0;
 /// Default of `--wait-s`.
 pub const WAIT_S: f64 = 60.0;
 
@@ -45,7 +52,10 @@ pub struct Args {
     /// Timing mode.
     #[command(flatten)]
     pub timing: ModeArgs,
-    /// Lockstep: how long to wait for the in-neighbours' data of tick k-1 (ms).
+    /// Lockstep: how long to wait for the relay's bundle of a tick (the in-neighbours' data of
+    /// tick k-1) while the relay is alive (ms); then the tick runs with the data held. The
+    /// relay waits for every live agent, so this only ends the wait on a relay that is alive
+    /// but stuck; without a relay the tick runs at once.
     #[arg(long, default_value_t = NEIGHBOUR_WAIT_MS, value_parser = formation_bus::positive)]
     pub neighbour_wait_ms: f64,
     /// Stop using a neighbour whose newest data is older than this (sim seconds); default:
@@ -55,6 +65,28 @@ pub struct Args {
     /// How long to wait for the relay and the tender-service at start-up (s).
     #[arg(long, default_value_t = WAIT_S, value_parser = formation_bus::positive)]
     pub wait_s: f64,
+    /// Put the controller state (θ̂, s̄, torque) on `{p}/agent/{i}/checkpoint` after every
+    /// this many ticks (0: never). The simulator keeps the newest.
+    #[arg(long, default_value_t = CHECKPOINT_EVERY)]
+    pub checkpoint_every: u64,
+    /// Joining a run under way (a restart): `checkpoint` resumes θ̂, s̄ and the torque from
+    /// the newest checkpoint the simulator holds (cold if there is none); `cold` starts from
+    /// the scenario's θ̂(0) and s̄ = 0.
+    #[arg(long, value_enum, default_value_t = Recover::Checkpoint)]
+    pub recover: Recover,
+}
+
+/// Default of `--checkpoint-every`: 10 ticks (10 ms of plant time at 1 kHz; 8 robots add 0.8
+/// messages a tick to the 32 of the protocol).
+pub const CHECKPOINT_EVERY: u64 = 10;
+
+/// `--recover`: where a restarted agent's controller state comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Recover {
+    /// The newest checkpoint the simulator holds (cold if there is none).
+    Checkpoint,
+    /// θ̂(0) and s̄ = 0, as at the start of the run.
+    Cold,
 }
 
 impl Args {
@@ -68,6 +100,8 @@ impl Args {
             neighbour_wait_ms: NEIGHBOUR_WAIT_MS,
             neighbour_timeout_s: None,
             wait_s: WAIT_S,
+            checkpoint_every: CHECKPOINT_EVERY,
+            recover: Recover::Checkpoint,
         }
     }
 }
@@ -82,6 +116,8 @@ impl formation_bus::ToArgs for Args {
         push_flag(&mut a, "neighbour-wait-ms", self.neighbour_wait_ms);
         push_opt(&mut a, "neighbour-timeout-s", self.neighbour_timeout_s);
         push_flag(&mut a, "wait-s", self.wait_s);
+        push_flag(&mut a, "checkpoint-every", self.checkpoint_every);
+        push_flag(&mut a, "recover", if self.recover == Recover::Cold { "cold" } else { "checkpoint" });
         a
     }
 }
@@ -109,16 +145,56 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     bus.set_express(false);
     bus.set_droppable(mode == formation_bus::Mode::Realtime);
     let p = bus.prefix().to_string();
-    let cfg = MachineConfig { mode, wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3), timeout_s };
+    let cfg = MachineConfig {
+        mode,
+        wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3),
+        timeout_s,
+        checkpoint_every: args.checkpoint_every,
+    };
     let node = Arc::new(Node {
         machine: Mutex::new(AgentMachine::new(&s, robot, cfg)),
         torque: bus.publisher(&keys::torque(&p, id), Some(TorqueCommand::SCHEMA)).await?,
         shared: bus.publisher(&keys::shared(&p, id), Some(SharedData::SCHEMA)).await?,
+        checkpoint: bus.publisher(&keys::checkpoint(&p, id), None).await?,
         malformed: Throttle::new(),
         publish_errors: Throttle::new(),
         refused: Throttle::new(),
     });
 
+    // Joining a run under way: the simulator is alive already (it starts last and waits for
+    // every agent, so at a first start it is not, or it has not published tick 0 yet).
+    let sim_alive = bus
+        .alive_tokens(&keys::alive(&p, keys::role::SIMULATOR, 0), Duration::from_secs(2))
+        .await
+        .is_ok_and(|t| !t.is_empty());
+    if sim_alive {
+        node.lock().rejoin();
+        tracing::info!(robot = id, "the simulator is running: joining the run under way");
+        if args.recover == Recover::Checkpoint {
+            recover(&bus, &node, robot, s.sim.ticks as u64).await;
+        }
+    }
+    let (watch_node, pfx) = (node.clone(), p.clone());
+    let sim_gone = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let _services = bus
+        .watch_alive(&keys::alive_services(&p), move |s| {
+            use std::sync::atomic::Ordering::Relaxed;
+            if s.key == keys::alive(&pfx, keys::role::CHAOS, 0) {
+                if !s.put {
+                    tracing::warn!(robot = id, "the relay is gone: lockstep ticks run with the data held");
+                }
+                watch_node.lock().set_relay_alive(s.put);
+                watch_node.drive(Instant::now());
+            } else if s.key == keys::alive(&pfx, keys::role::SIMULATOR, 0) {
+                if !s.put {
+                    sim_gone.store(true, Relaxed);
+                } else if sim_gone.swap(false, Relaxed) {
+                    tracing::warn!(robot = id, "the simulator is back (the connection was lost): rejoining");
+                    watch_node.lock().rejoin();
+                }
+            }
+        })
+        .await?;
     let _sensor = subscribe(&bus, &keys::sensor(&p, id), node.clone(), move |b| {
         let m = SensorSample::decode(b)?;
         if m.robot != robot {
@@ -183,6 +259,7 @@ struct Node {
     machine: Mutex<AgentMachine>,
     torque: Publisher,
     shared: Publisher,
+    checkpoint: Publisher,
     malformed: Throttle,
     publish_errors: Throttle,
     refused: Throttle,
@@ -222,6 +299,10 @@ impl Node {
         m.poll(now, &mut |o| match o {
             Output::Shared(d) => self.publish(&self.shared, d.encode()),
             Output::Torque(c) => self.publish(&self.torque, c.encode()),
+            Output::Checkpoint(c) => match serde_json::to_vec(&c) {
+                Ok(bytes) => self.publish(&self.checkpoint, bytes),
+                Err(e) => tracing::warn!(err = %e, "encoding a checkpoint"),
+            },
             Output::LateBundle { tick } => {
                 tracing::warn!(robot, tick, "the relay's bundle for this tick missing at the deadline")
             }
@@ -239,6 +320,40 @@ impl Node {
         {
             tracing::warn!(key = to.key(), err = %e, errors = c, "publishing failed");
         }
+    }
+}
+
+/// Resumes the machine from the newest checkpoint of `robot` the simulator holds, if there is
+/// a valid one (else the agent starts cold, and says so).
+async fn recover(bus: &Bus, node: &Node, robot: RobotId, ticks: u64) {
+    let key = keys::checkpoint(bus.prefix(), robot.get());
+    let replies = match bus.get(&key, None, Duration::from_secs(2)).await {
+        Ok(r) => r,
+        Err(e) => {
+            tracing::warn!(err = %e, "asking for a checkpoint failed: starting cold");
+            return;
+        }
+    };
+    let found = replies.iter().filter(|r| r.ok).find_map(|r| {
+        match decode_json::<Checkpoint>(&r.payload).and_then(|c| c.check(robot, ticks).map(|()| c)) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                tracing::warn!(err = %e, "ignoring an invalid checkpoint");
+                None
+            }
+        }
+    });
+    match found {
+        Some(c) => {
+            node.lock().restore(&c);
+            tracing::info!(
+                robot = robot.get(),
+                tick = c.tick,
+                theta_hat_norm = c.theta_hat.iter().map(|x| x * x).sum::<f64>().sqrt(),
+                "resuming from the checkpoint"
+            );
+        }
+        None => tracing::warn!(robot = robot.get(), "no checkpoint held: starting cold (θ̂(0), s̄ = 0)"),
     }
 }
 
@@ -269,6 +384,7 @@ mod tests {
         let mut a =
             Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), 3, formation_bus::Mode::Realtime);
         a.neighbour_timeout_s = Some(0.25);
+        (a.checkpoint_every, a.recover) = (3, Recover::Cold);
         let argv = std::iter::once("agent".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["agent", "--id", "3", "--scenario", "s.toml"]).unwrap();

@@ -92,7 +92,13 @@ pub fn access_control(p: &str, robots: usize) -> Value {
         let name = agent_identity(i);
         let subs = vec![keys::sensor(p, i), keys::inbox(p, i), keys::tender_schedule(p)];
         let own = vec![
-            r.add(format!("{name} puts"), "allow", "ingress", &["put"], vec![keys::torque(p, i), keys::shared(p, i)]),
+            r.add(
+                format!("{name} puts"),
+                "allow",
+                "ingress",
+                &["put"],
+                vec![keys::torque(p, i), keys::shared(p, i), keys::checkpoint(p, i)],
+            ),
             r.add(format!("{name} subscribes"), "allow", "ingress", &["declare_subscriber"], subs.clone()),
             r.add(format!("{name} receives"), "allow", "egress", &["put"], subs),
             r.add(
@@ -102,7 +108,13 @@ pub fn access_control(p: &str, robots: usize) -> Value {
                 &["declare_queryable", "reply"],
                 vec![keys::agent_state(p, i)],
             ),
-            r.add(format!("{name} reads the schedule"), "allow", "ingress", &["query"], vec![keys::tender_state(p)]),
+            r.add(
+                format!("{name} reads the schedule and its checkpoint"),
+                "allow",
+                "ingress",
+                &["query"],
+                vec![keys::tender_state(p), keys::checkpoint(p, i)],
+            ),
             r.add(
                 format!("{name} is alive"),
                 "allow",
@@ -123,9 +135,21 @@ pub fn access_control(p: &str, robots: usize) -> Value {
             &["put"],
             vec![format!("{p}/agent/*/sensor"), keys::sim_progress(p)],
         ),
-        r.add("simulator subscribes".into(), "allow", "ingress", &["declare_subscriber"], vec![torques.clone()]),
-        r.add("simulator receives".into(), "allow", "egress", &["put"], vec![torques]),
-        r.add("simulator serves".into(), "allow", "ingress", &["declare_queryable", "reply"], vec![keys::sim_state(p)]),
+        r.add(
+            "simulator subscribes".into(),
+            "allow",
+            "ingress",
+            &["declare_subscriber"],
+            vec![torques.clone(), keys::all_checkpoints(p)],
+        ),
+        r.add("simulator receives".into(), "allow", "egress", &["put"], vec![torques, keys::all_checkpoints(p)]),
+        r.add(
+            "simulator serves".into(),
+            "allow",
+            "ingress",
+            &["declare_queryable", "reply"],
+            vec![keys::sim_state(p), keys::all_checkpoints(p)],
+        ),
         r.add(
             "simulator reads".into(),
             "allow",
@@ -240,7 +264,7 @@ mod tests {
     fn each_agent_puts_only_its_own_torque_and_shared_data() {
         let acl = access_control("p1", 8);
         assert_eq!(acl["default_permission"], "deny");
-        assert_eq!(puts(&policy(&acl, "agent-5")), ["p1/agent/5/torque", "p1/agent/5/shared"]);
+        assert_eq!(puts(&policy(&acl, "agent-5")), ["p1/agent/5/torque", "p1/agent/5/shared", "p1/agent/5/checkpoint"]);
         assert_eq!(puts(&policy(&acl, "simulator")), ["p1/agent/*/sensor", "p1/sim/progress"]);
         assert!(puts(&policy(&acl, "observer")).is_empty(), "the observer puts nothing");
         assert!(puts(&policy(&acl, "operator")).is_empty());

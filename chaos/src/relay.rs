@@ -6,8 +6,13 @@
 //!
 //! - lockstep: [`LockstepRelay`] (formation-core) routes tick by tick once every robot's data
 //!   of the tick is in; delays are in sim time, quantised to control periods; a failing run
-//!   replays bit for bit from its seed. If a tick stays incomplete for `--tick-deadline-ms`
-//!   while later data waits, it is routed without the missing robots (logged and counted).
+//!   replays bit for bit from its seed. The relay waits for the data of every live agent (a
+//!   paused one only slows the run); a robot whose agent is gone (its liveliness token went
+//!   away) is not waited for, and one that comes back is waited for from the first tick it
+//!   sends again. Data of a tick already routed (an agent answering the simulator's
+//!   re-request) makes the relay send that agent's newest bundle again, in case it was lost.
+//!   If a tick stays incomplete for `--tick-deadline-ms` while later data waits, it is routed
+//!   without the missing robots (a guard; logged and counted).
 //! - realtime: each message is routed on arrival; delays are wall-clock, served by a delay
 //!   line thread.
 //!
@@ -34,6 +39,29 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};
 
+/// Default of `--tick-deadline-ms`: a minute (a hang guard).
+pub const TICK_DEADLINE_MS: u64 = 60_000;
+
+/// Whether the relay waits for a robot's data (lockstep).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Presence {
+    /// Its agent is alive and sends data from this tick on (0 from the start).
+    From(u64),
+    /// Its agent's liveliness token went away.
+    Gone,
+    /// Its token is back but no data came yet.
+    Joining,
+}
+
+impl Presence {
+    fn awaited(self, k: u64) -> bool {
+        matches!(self, Presence::From(f) if f <= k)
+    }
+}
+
+/// Bundles re-sent to one robot at most this often.
+const RESEND_EVERY: Duration = Duration::from_millis(100);
+
 /// Flags of the `chaos` process (the relay / chaos proxy).
 #[derive(Debug, Clone, PartialEq, clap::Parser)]
 #[command(
@@ -57,15 +85,16 @@ pub struct Args {
     #[arg(long)]
     pub seed: Option<u64>,
     /// Lockstep: route a tick without its missing robots after this long (ms) while later
-    /// data waits (a robot whose message was lost on the way in).
-    #[arg(long, default_value_t = 2000)]
+    /// data waits (a guard: lost messages are recovered by re-requests, dead agents are not
+    /// waited for).
+    #[arg(long, default_value_t = TICK_DEADLINE_MS)]
     pub tick_deadline_ms: u64,
 }
 
 impl Args {
     /// The proxy for `scenario` on `bus` in `mode`, every other flag at its default.
     pub fn new(bus: BusArgs, scenario: PathBuf, mode: Mode) -> Self {
-        Self { bus, scenario, timing: ModeArgs { mode }, seed: None, tick_deadline_ms: 2000 }
+        Self { bus, scenario, timing: ModeArgs { mode }, seed: None, tick_deadline_ms: TICK_DEADLINE_MS }
     }
 }
 
@@ -122,6 +151,13 @@ struct Core {
     waiting_since: Option<(u64, Instant)>,
     /// Time from a shared-data message's arrival in the callback to its last delivery (µs).
     processing: hdrhistogram::Histogram<u64>,
+    /// Lockstep: per robot, whether its data is waited for.
+    presence: Vec<Presence>,
+    /// Lockstep: per robot, the newest bundle sent and when it was last sent again.
+    last_bundle: Vec<Option<Bundle>>,
+    last_resend: Vec<Option<Instant>>,
+    resent_bundles: u64,
+    routed_without_absent: u64,
 }
 
 impl Core {
@@ -152,6 +188,85 @@ impl Core {
         {
             tracing::warn!(err = %e, to = b.to.get(), errors, "delivering a bundle failed");
         }
+        if matches!(self.router, Router::Lockstep(_)) {
+            // Kept to send again (copied into the slot's own buffers: no allocation once warm).
+            match &mut self.last_bundle[b.to.index()] {
+                Some(last) => {
+                    last.items.clear();
+                    last.items.extend_from_slice(&b.items);
+                    last.edges.clear();
+                    last.edges.extend_from_slice(&b.edges);
+                    (last.tick, last.seq, last.topology_version) = (b.tick, b.seq, b.topology_version);
+                }
+                slot => *slot = Some(b.clone()),
+            }
+        }
+    }
+
+    /// Publishes the bundles in `self.bundles`.
+    fn publish_pending(&mut self) {
+        let bundles = std::mem::take(&mut self.bundles);
+        for b in &bundles {
+            self.publish(b);
+        }
+        self.bundles = bundles;
+    }
+
+    /// Lockstep: robot `i` sent data of a tick already routed (an answer to a re-request):
+    /// sends its newest bundle again, at most every [`RESEND_EVERY`].
+    fn resend_bundle(&mut self, i: usize) {
+        let now = Instant::now();
+        if self.last_resend[i].is_some_and(|t| now - t < RESEND_EVERY) {
+            return;
+        }
+        let Some(b) = &self.last_bundle[i] else { return };
+        if let Err(e) = self.inbox[i].put_blocking(b.encode())
+            && let Some(errors) = self.publish_errors.hit()
+        {
+            tracing::warn!(err = %e, to = i + 1, errors, "sending a bundle again failed");
+        }
+        self.last_resend[i] = Some(now);
+        self.resent_bundles += 1;
+    }
+
+    /// Lockstep: routes, in order, every oldest tick whose missing robots are all absent (gone,
+    /// or back but not sending yet) and that has someone's data.
+    fn route_past_absent(&mut self) {
+        loop {
+            let Router::Lockstep(r) = &mut self.router else { return };
+            let k = r.next_tick();
+            if self.presence.iter().all(|p| p.awaited(k)) {
+                return;
+            }
+            let missing = r.missing(k);
+            if missing.len() == self.presence.len() || missing.iter().any(|j| self.presence[j.index()].awaited(k)) {
+                return;
+            }
+            tracing::debug!(tick = k, absent = ?missing, "routing a tick without the robots whose agent is absent");
+            self.routed_without_absent += 1;
+            self.bundles.clear();
+            r.force_next(&mut self.bundles);
+            r.drain(&mut self.bundles);
+            self.publish_pending();
+        }
+    }
+
+    /// Lockstep: robot i's agent appeared or went away.
+    fn on_alive(&mut self, i: usize, up: bool) {
+        let was = self.presence[i];
+        self.presence[i] = match (up, was) {
+            (true, Presence::Gone) => Presence::Joining,
+            (true, p) => p,
+            (false, _) => Presence::Gone,
+        };
+        if was != self.presence[i] {
+            if up {
+                tracing::info!(robot = i + 1, "the agent is back: waiting for its data from the next tick it sends");
+            } else {
+                tracing::warn!(robot = i + 1, "the agent is gone: routing without it");
+            }
+        }
+        self.route_past_absent();
     }
 
     fn on_shared(&mut self, m: SharedData) {
@@ -165,11 +280,13 @@ impl Core {
         self.t = self.t.max(SimClock::new(self.period).time(m.tick));
         match &mut self.router {
             Router::Lockstep(r) => {
-                match r.offer(m) {
-                    Offer::Accepted => {}
-                    Offer::Duplicate => self.duplicate_offers += 1,
-                    Offer::OutOfWindow => self.out_of_window += 1,
+                let i = m.robot.index();
+                let routed = m.tick < r.next_tick();
+                // A robot that came back is waited for from the first tick it sends.
+                if self.presence[i] == Presence::Joining {
+                    self.presence[i] = Presence::From(m.tick.max(r.next_tick()));
                 }
+                let offered = r.offer(m);
                 self.bundles.clear();
                 r.drain(&mut self.bundles);
                 let waiting = r.next_tick();
@@ -177,11 +294,18 @@ impl Core {
                     Some((k, since)) if k == waiting => Some((k, since)),
                     _ => Some((waiting, Instant::now())),
                 };
-                let bundles = std::mem::take(&mut self.bundles);
-                for b in &bundles {
-                    self.publish(b);
+                match offered {
+                    Offer::Accepted => {}
+                    Offer::Duplicate => {
+                        self.duplicate_offers += 1;
+                        if routed {
+                            self.resend_bundle(i);
+                        }
+                    }
+                    Offer::OutOfWindow => self.out_of_window += 1,
                 }
-                self.bundles = bundles;
+                self.publish_pending();
+                self.route_past_absent();
             }
             Router::Realtime { timeline, engine, seq } => {
                 let t = SimClock::new(self.period).time(m.tick);
@@ -230,11 +354,7 @@ impl Core {
         r.force_next(&mut self.bundles);
         r.drain(&mut self.bundles);
         self.waiting_since = Some((r.next_tick(), Instant::now()));
-        let bundles = std::mem::take(&mut self.bundles);
-        for b in &bundles {
-            self.publish(b);
-        }
-        self.bundles = bundles;
+        self.publish_pending();
     }
 
     fn state(&self, mode: Mode, malformed: u64) -> RelayState {
@@ -283,6 +403,9 @@ impl Core {
             duplicate_offers: self.duplicate_offers,
             out_of_window: self.out_of_window,
             forced_ticks: self.forced_ticks,
+            routed_without_absent: self.routed_without_absent,
+            resent_bundles: self.resent_bundles,
+            absent: (0..self.presence.len()).filter(|&i| self.presence[i] == Presence::Gone).map(|i| i + 1).collect(),
             unrouted: match &self.router {
                 Router::Lockstep(r) => r.unrouted(),
                 Router::Realtime { .. } => 0,
@@ -399,6 +522,11 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         plan_version: 1,
         waiting_since: None,
         processing: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3)?,
+        presence: vec![Presence::From(0); n],
+        last_bundle: vec![None; n],
+        last_resend: vec![None; n],
+        resent_bundles: 0,
+        routed_without_absent: 0,
     }));
     let line = {
         let (dl, ib, stop) = (delay_line.clone(), inbox.clone(), shutdown.clone());
@@ -418,6 +546,17 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                         tracing::warn!(key = %sample.key, err = %e, dropped = k, "dropped malformed shared data");
                     }
                 }
+            }
+        })
+        .await?;
+
+    let (c, pfx) = (core.clone(), p.clone());
+    let _alive = bus
+        .watch_alive(&keys::alive_agents(&p), move |s| {
+            if mode == Mode::Lockstep
+                && let Some(r) = keys::agent_of_alive(&pfx, &s.key).filter(|r| r.get() <= n)
+            {
+                lock(&c).on_alive(r.index(), s.put);
             }
         })
         .await?;

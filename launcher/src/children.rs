@@ -20,6 +20,10 @@ const TAIL: usize = 25;
 
 struct Proc {
     name: String,
+    /// How it was started (a restart starts it the same way).
+    program: PathBuf,
+    args: Vec<String>,
+    env: Option<(String, String)>,
     child: Child,
     /// The write end of the child's standard input, never written: when the launcher dies
     /// (even by SIGKILL) the kernel closes it and the child shuts down
@@ -65,6 +69,39 @@ impl Supervisor {
     /// Starts a child with one more environment variable (and without the session variables
     /// of the caller's shell, `formation_bus::SESSION_ENV`).
     pub fn spawn_env(&mut self, name: &str, program: &Path, args: &[String], env: Option<(&str, &str)>) -> Result<()> {
+        let env = env.map(|(k, v)| (k.to_string(), v.to_string()));
+        let p = self.start(name, program, args, env, false)?;
+        self.procs.push(p);
+        Ok(())
+    }
+
+    /// Starts an exited child again, the same way (its log goes on, after a marker line).
+    /// Returns its new process id.
+    pub fn restart(&mut self, name: &str, why: &str) -> Result<u32> {
+        let i = self
+            .procs
+            .iter()
+            .position(|p| p.name == name && p.status.is_some())
+            .with_context(|| format!("no exited child named {name}"))?;
+        let (program, args, env) =
+            (self.procs[i].program.clone(), self.procs[i].args.clone(), self.procs[i].env.clone());
+        if let Ok(mut f) = std::fs::OpenOptions::new().append(true).open(self.log_dir.join(format!("{name}.log"))) {
+            let _ = writeln!(f, "---- restarted by fleet up: {why} ----");
+        }
+        let p = self.start(name, &program, &args, env, true)?;
+        let pid = p.child.id();
+        self.procs[i] = p;
+        Ok(pid)
+    }
+
+    fn start(
+        &mut self,
+        name: &str,
+        program: &Path,
+        args: &[String],
+        env: Option<(String, String)>,
+        append: bool,
+    ) -> Result<Proc> {
         let mut cmd = Command::new(program);
         cmd.args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
         cmd.env("NO_COLOR", "1").env(formation_bus::WATCH_PARENT_ENV, "1");
@@ -72,13 +109,19 @@ impl Supervisor {
         for var in formation_bus::SESSION_ENV {
             cmd.env_remove(var);
         }
-        if let Some((k, v)) = env {
+        if let Some((k, v)) = &env {
             cmd.env(k, v);
         }
         let mut child = cmd.spawn().with_context(|| format!("starting {name} ({})", program.display()))?;
         let lifeline = child.stdin.take();
         let tail = Arc::new(Mutex::new(VecDeque::with_capacity(TAIL)));
-        let log = std::fs::File::create(self.log_dir.join(format!("{name}.log")))
+        let log_path = self.log_dir.join(format!("{name}.log"));
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .write(true)
+            .append(append)
+            .truncate(!append)
+            .open(&log_path)
             .with_context(|| format!("creating the log of {name}"))?;
         let log = Arc::new(Mutex::new(log));
         let streams: [Option<Box<dyn std::io::Read + Send>>; 2] = [
@@ -109,8 +152,16 @@ impl Supervisor {
             });
         }
         tracing::debug!(child = name, pid = child.id(), "started");
-        self.procs.push(Proc { name: name.into(), child, _lifeline: lifeline, status: None, tail });
-        Ok(())
+        Ok(Proc {
+            name: name.into(),
+            program: program.into(),
+            args: args.to_vec(),
+            env,
+            child,
+            _lifeline: lifeline,
+            status: None,
+            tail,
+        })
     }
 
     /// The first child (in start order) that has exited since the last call, with its status.

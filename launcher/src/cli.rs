@@ -156,6 +156,19 @@ pub struct RunOverrides {
     /// Override the seed of the fault plan (replay a chaos run with it).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Override `faults.on_controller_loss`: what the plant applies to a robot whose agent
+    /// is gone (fleet runs; an in-process run has no processes to lose).
+    #[arg(long, value_enum)]
+    pub on_controller_loss: Option<ControllerLossArg>,
+}
+
+/// `--on-controller-loss`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ControllerLossArg {
+    /// Keep applying the robot's last torque.
+    Hold,
+    /// Apply zero torque.
+    Zero,
 }
 
 impl RunOverrides {
@@ -172,6 +185,11 @@ impl RunOverrides {
         }
         if let Some(seed) = self.seed {
             file.chaos.get_or_insert_with(Default::default).seed = seed;
+        }
+        if let Some(l) = self.on_controller_loss {
+            use formation_core::scenario::ControllerLoss;
+            file.faults.get_or_insert_with(Default::default).on_controller_loss =
+                Some(if l == ControllerLossArg::Zero { ControllerLoss::Zero } else { ControllerLoss::Hold });
         }
         Ok(file)
     }
@@ -240,9 +258,41 @@ pub struct UpArgs {
     /// Grace period between SIGTERM and SIGKILL when stopping children (s).
     #[arg(long, default_value_t = 3.0, value_parser = formation_bus::non_negative)]
     pub grace_s: f64,
-    /// Lockstep: wall-clock deadline for one tick's torques (ms).
-    #[arg(long, default_value_t = 2000.0, value_parser = formation_bus::positive)]
+    /// Lockstep: how long the simulator waits for the torque of a live agent (ms) before
+    /// holding its previous one and counting a miss (a guard against a stuck agent: a paused
+    /// one only slows the run, a dead one is not waited for).
+    #[arg(long, default_value_t = simulator::LOCKSTEP_DEADLINE_MS, value_parser = formation_bus::positive)]
     pub lockstep_deadline_ms: f64,
+    /// When a child dies before the horizon: `never` stops the fleet naming it (its outputs up
+    /// to then are kept, exit code 1); `on-failure` starts an agent that exited non-zero or was
+    /// killed by a signal again, after a back-off (0.25 s, doubling, at most 4 s). A restarted
+    /// agent starts cold (θ̂(0), s̄ = 0) and rejoins the run at the tick under way; while it
+    /// is down its robot gets the scenario's `faults.on_controller_loss` (its torque held, or
+    /// zero) and its neighbours see it silent (lockstep does not wait for it). Every restart
+    /// is logged with the exit status or signal and recorded in metrics.json
+    /// (`fleet.restarts`). Only agents restart: see --restart-role.
+    #[arg(long, value_enum, default_value_t = crate::restart::RestartPolicy::Never)]
+    pub restart: crate::restart::RestartPolicy,
+    /// Per-role restart policy, ROLE=POLICY (repeatable), overriding --restart: agent=never or
+    /// agent=on-failure; simulator, chaos, tender and router accept only `never` (each holds
+    /// state a restart would lose; the error says which).
+    #[arg(long = "restart-role", value_name = "ROLE=POLICY", value_parser = crate::restart::parse_role_policy)]
+    pub restart_role: Vec<(String, crate::restart::RestartPolicy)>,
+    /// Where a restarted agent's controller state comes from: `checkpoint` (the newest one the
+    /// simulator holds: θ̂, s̄ and the torque, at most --checkpoint-every ticks old) or `cold`
+    /// (the scenario's θ̂(0), s̄ = 0: how the adaptive law recovers from a reset).
+    #[arg(long, value_enum, default_value_t = agent::node::Recover::Checkpoint)]
+    pub recover: agent::node::Recover,
+    /// Every agent puts its controller state on `{p}/agent/{i}/checkpoint` after every this
+    /// many ticks (0: never, so a restart is cold).
+    #[arg(long, default_value_t = agent::node::CHECKPOINT_EVERY)]
+    pub checkpoint_every: u64,
+    /// More restarts than this of one child within --restart-window-s stop the fleet, naming it.
+    #[arg(long, default_value_t = 5)]
+    pub restart_limit: u32,
+    /// The window of --restart-limit (s).
+    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
+    pub restart_window_s: f64,
     /// Directory holding the agent, simulator, tender-service and chaos binaries (default:
     /// next to this `fleet` binary).
     #[arg(long)]

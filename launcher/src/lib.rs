@@ -9,6 +9,7 @@ mod cli;
 mod hiccup;
 mod netbench;
 mod reproduce;
+pub mod restart;
 mod sim;
 mod tools;
 pub mod up;

@@ -247,6 +247,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             id.get(),
             a.mode,
         );
+        let agent = agent::node::Args { recover: a.recover, checkpoint_every: a.checkpoint_every, ..agent };
         sup.spawn_env(&format!("agent-{id}"), &programs["agent"], &agent.to_args(), zrt)?;
     }
     let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
@@ -257,7 +258,8 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     plant.no_figures = a.no_figures;
     sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
 
-    let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &bar).await;
+    let mut restarts = crate::restart::Restarts::new(a.restart, &a.restart_role, a.restart_limit, a.restart_window_s)?;
+    let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar).await;
     if let Err(e) = &result
         && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
     {
@@ -273,6 +275,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     let pids = sup.pids();
     drop(sup);
+    restarts.amend(&a.out);
     result?;
     let wall_s = started.elapsed().as_secs_f64();
     if !a.json {
@@ -358,6 +361,7 @@ pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
         "scenario": metrics.get("scenario"),
         "formation_error_final": metrics.get("formation_error_final"),
         "deadline_misses": metrics.pointer("/fleet/deadline_misses"),
+        "restarts": metrics.pointer("/fleet/restarts/total"),
         "ticks_per_wall_second": metrics.pointer("/fleet/ticks_per_wall_second"),
         "stalls": metrics.pointer("/fleet/stalls/count"),
         "watchdog_engaged": metrics.pointer("/fleet/watchdog/engaged"),
@@ -411,6 +415,7 @@ async fn supervise(
     s: &formation_core::scenario::Scenario,
     bus_args: &BusArgs,
     sup: &mut Supervisor,
+    restarts: &mut crate::restart::Restarts,
     bar: &ProgressBar,
 ) -> Result<()> {
     let mut stop = StopSignals::new()?;
@@ -462,10 +467,15 @@ async fn supervise(
     let period = s.sim.control_period;
     let horizon = s.sim.horizon;
     let mut done = false;
+    let mut sim_t = 0.0;
     loop {
         tokio::select! {
             sig = stop.recv() => return Err(sig.stopped("fleet stopped")),
             _ = poll.tick() => {
+                for child in restarts.due() {
+                    let pid = sup.restart(&child, "after its back-off")?;
+                    tracing::info!(%child, pid, restarts = restarts.total(), "restarted");
+                }
                 if let Some((name, st)) = sup.poll() {
                     if name == "simulator" && st.code() == Some(i32::from(formation_bus::EXIT_DIVERGED)) {
                         return Err(diverged(&a.out));
@@ -476,12 +486,39 @@ async fn supervise(
                         }
                         return Ok(());
                     }
+                    if !done && name != "simulator" {
+                        use crate::restart::Decision;
+                        let status = describe(&st);
+                        match restarts.died(&name, !st.success(), &status, sim_t) {
+                            Decision::Restart { backoff, count } => {
+                                tracing::warn!(
+                                    child = %name, %status, sim_time_s = sim_t, restart = count,
+                                    backoff_ms = backoff.as_millis() as u64,
+                                    "child died: restarting it (--restart on-failure)"
+                                );
+                                continue;
+                            }
+                            Decision::LimitReached { count } => {
+                                let e = child_failed(sup, &name, &st, "before the horizon");
+                                return Err(e.context(format!(
+                                    "child {name} died {count} times within {} s, more than --restart-limit {}: the fleet stops",
+                                    a.restart_window_s, a.restart_limit
+                                )));
+                            }
+                            Decision::Stop => {}
+                        }
+                    }
                     return Err(child_failed(sup, &name, &st, if done { "after the horizon" } else { "before the horizon" }));
                 }
             }
             m = prx.recv() => if let Some(m) = m {
                 bar.set_position(m.tick);
-                bar.set_message(format!("t = {:.2} / {horizon} s", SimClock::new(period).time(m.tick)));
+                sim_t = SimClock::new(period).time(m.tick);
+                let r = match restarts.total() {
+                    0 => String::new(),
+                    n => format!(" · {n} restart(s)"),
+                };
+                bar.set_message(format!("t = {sim_t:.2} / {horizon} s{r}"));
                 done |= m.done;
             },
             ev = lrx.recv() => if let Some((key, false)) = ev {

@@ -135,8 +135,12 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     // The wall clock never matters here: every bundle is in before its tick is polled, so
     // one instant serves as "now" for the whole run and no wait can expire.
     let now = Instant::now();
-    let cfg =
-        MachineConfig { mode: Mode::Lockstep, wait: Duration::from_secs(3600), timeout_s: s.sim.neighbour_timeout };
+    let cfg = MachineConfig {
+        mode: Mode::Lockstep,
+        wait: Duration::from_secs(3600),
+        timeout_s: s.sim.neighbour_timeout,
+        checkpoint_every: 0,
+    };
     let mut agents: Vec<AgentMachine> = RobotId::all(n)
         .map(|id| {
             let mut m = AgentMachine::new(s, id, cfg);
@@ -162,7 +166,7 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
                     Output::Torque(c) => {
                         plant.offer(&c, k + 1);
                     }
-                    Output::LateBundle { .. } | Output::Refused { .. } => {}
+                    Output::LateBundle { .. } | Output::Refused { .. } | Output::Checkpoint(_) => {}
                 });
             }
             relay.drain(&mut bundles);

@@ -2,9 +2,14 @@
 //! torque, owns simulation time, and writes the run's outputs when the horizon is reached.
 //!
 //! Timing (README "Timing model"):
-//! - **lockstep**: tick k is published, then the simulator waits until it holds every agent's
-//!   torque for tick k, or a wall-clock deadline passes (then the previous torque is held and a
-//!   miss is counted); it runs as fast as the fleet can.
+//! - **lockstep**: tick k is published, then the simulator waits until it holds the torque for
+//!   tick k of every agent that is alive (its liveliness token is there): a paused agent only
+//!   slows the run. A robot whose agent is gone gets `faults.on_controller_loss` (its torque
+//!   held, or zero) and is not waited for; an agent that comes back is sent the tick's sample
+//!   and rejoins. A sample whose torque has not come after `--resend-ms` is sent again (the
+//!   agent answers with the same messages: a sample, torque or bundle lost on the way is
+//!   recovered without changing the run). `--lockstep-deadline-ms` bounds the wait for a live
+//!   agent that answers nothing (then its previous torque is held and a miss is counted).
 //! - **realtime**: tick k is published at wall time k·T_c / rate; the simulator integrates at
 //!   `deadline_fraction` of the period with the newest torque it holds for each robot (a torque
 //!   for tick k that is not there yet counts as a miss and the previous one is held).
@@ -19,11 +24,12 @@ use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
 use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::protocol::{Offered, PlantTick};
-use formation_core::scenario::Scenario;
+use formation_core::scenario::{ControllerLoss, Scenario};
 use formation_sim::output;
 use formation_sim::record::{End, Recorder};
 use hdrhistogram::Histogram;
@@ -31,6 +37,19 @@ use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// Default of `--lockstep-deadline-ms`: a minute (a hang guard, not a timing parameter).
+pub const LOCKSTEP_DEADLINE_MS: f64 = 60_000.0;
+/// Default of `--resend-ms`.
+pub const RESEND_MS: f64 = 500.0;
+
+/// What reaches the plant thread.
+enum Inbound {
+    /// A torque and when it arrived.
+    Torque(TorqueCommand, Instant),
+    /// Robot i's (0-based) agent appeared (true) or went away (false).
+    Alive(usize, bool),
+}
 
 /// Flags of the `simulator` process.
 #[derive(Debug, Clone, PartialEq, clap::Parser)]
@@ -53,9 +72,16 @@ pub struct Args {
     /// Real-time rate: 1.0 is wall-clock speed, 5.0 five times faster (realtime mode).
     #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
     pub rate: f64,
-    /// Lockstep: wall-clock deadline for the torques of one tick (ms).
-    #[arg(long, default_value_t = 2000.0, value_parser = formation_bus::positive)]
+    /// Lockstep: how long to wait for the torque of a live agent (ms) before holding its
+    /// previous one and counting a miss. A guard against an agent that is alive but stuck: a
+    /// paused one (SIGSTOP) shorter than this only slows the run; a dead one (no liveliness
+    /// token) is not waited for at all.
+    #[arg(long, default_value_t = LOCKSTEP_DEADLINE_MS, value_parser = formation_bus::positive)]
     pub lockstep_deadline_ms: f64,
+    /// Lockstep: send a tick's sensor sample again to an agent whose torque has not come
+    /// after this long (ms), and then every as long again.
+    #[arg(long, default_value_t = RESEND_MS, value_parser = formation_bus::positive)]
+    pub resend_ms: f64,
     /// Realtime: a sensor sample published later than this fraction of its period counts as
     /// an overrun (the plant loop fell behind the wall clock).
     #[arg(long, default_value_t = 0.5, value_parser = formation_bus::positive)]
@@ -79,7 +105,8 @@ impl Args {
             scenario,
             timing: ModeArgs { mode },
             rate: 1.0,
-            lockstep_deadline_ms: 2000.0,
+            lockstep_deadline_ms: LOCKSTEP_DEADLINE_MS,
+            resend_ms: RESEND_MS,
             deadline_fraction: 0.5,
             wait_fleet_s: 60.0,
             out: None,
@@ -96,6 +123,7 @@ impl formation_bus::ToArgs for Args {
         a.extend(self.timing.to_args());
         push_flag(&mut a, "rate", self.rate);
         push_flag(&mut a, "lockstep-deadline-ms", self.lockstep_deadline_ms);
+        push_flag(&mut a, "resend-ms", self.resend_ms);
         push_flag(&mut a, "deadline-fraction", self.deadline_fraction);
         push_flag(&mut a, "wait-fleet-s", self.wait_fleet_s);
         push_opt(&mut a, "out", self.out.as_ref().map(|o| o.display()));
@@ -128,6 +156,9 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     if !(args.lockstep_deadline_ms.is_finite() && args.lockstep_deadline_ms > 0.0) {
         bail!("--lockstep-deadline-ms {}: must be positive", args.lockstep_deadline_ms);
     }
+    if !(args.resend_ms.is_finite() && args.resend_ms > 0.0) {
+        bail!("--resend-ms {}: must be positive", args.resend_ms);
+    }
     let mode = args.timing.mode();
     if mode == Mode::Realtime && s.chaos.has_plant_faults() {
         bail!(
@@ -147,17 +178,27 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     let progress = bus.publisher(&keys::sim_progress(&p), None).await?;
 
     let dropped = Arc::new(Throttle::new());
-    let (tx, rx) = std::sync::mpsc::channel::<(TorqueCommand, Instant)>();
-    let (pfx, drop_count) = (p.clone(), dropped.clone());
+    let (tx, rx) = std::sync::mpsc::channel::<Inbound>();
+    let (pfx, drop_count, tx_alive) = (p.clone(), dropped.clone(), tx.clone());
     let _torques = bus
         .subscribe(&keys::all_torques(&p), move |sample| match decode_torque(&pfx, &sample.key, &sample.payload, n) {
             Ok(cmd) => {
-                let _ = tx.send((cmd, Instant::now()));
+                let _ = tx.send(Inbound::Torque(cmd, Instant::now()));
             }
             Err(e) => {
                 if let Some(c) = drop_count.hit() {
                     tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed torque");
                 }
+            }
+        })
+        .await?;
+    // Which controllers are alive: a dead agent is not waited for (lockstep) and its robot
+    // gets `faults.on_controller_loss`.
+    let pfx = p.clone();
+    let _alive = bus
+        .watch_alive(&keys::alive_agents(&p), move |s| {
+            if let Some(r) = keys::agent_of_alive(&pfx, &s.key).filter(|r| r.get() <= n) {
+                let _ = tx_alive.send(Inbound::Alive(r.index(), s.put));
             }
         })
         .await?;
@@ -178,6 +219,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         run_id: bus.run_id(),
         braked: Vec::new(),
         stalls: 0,
+        lost: Vec::new(),
     }));
     let tasks = Tasks::new(shutdown.child_token());
     let (st, dr, stray) = (state.clone(), dropped.clone(), bus.stray());
@@ -188,6 +230,39 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         Some(snapshot)
     })
     .await?;
+    // The checkpoint store: the newest controller state of each robot, kept here (it outlives
+    // any agent's process) and served on the same key, for an agent that restarts.
+    let store: Arc<Vec<Mutex<Option<Checkpoint>>>> = Arc::new((0..n).map(|_| Mutex::new(None)).collect());
+    let (st_in, pfx, bad, ticks) = (store.clone(), p.clone(), Arc::new(Throttle::new()), s.sim.ticks as u64);
+    let _checkpoints = bus
+        .subscribe(&keys::all_checkpoints(&p), move |sample| {
+            let robot = keys::robot_of(&pfx, &sample.key).filter(|r| r.get() <= n);
+            let checked =
+                robot.ok_or_else(|| DecodeError::Range { field: "robot", reason: sample.key.clone() }).and_then(|r| {
+                    let c: Checkpoint = formation_core::messages::codec::decode_json(&sample.payload)?;
+                    c.check(r, ticks).map(|()| c)
+                });
+            match checked {
+                Ok(c) => {
+                    if let Ok(mut slot) = st_in[c.robot.index()].lock() {
+                        *slot = Some(c);
+                    }
+                }
+                Err(e) => {
+                    if let Some(k) = bad.hit() {
+                        tracing::warn!(key = %sample.key, err = %e, dropped = k, "dropped an invalid checkpoint");
+                    }
+                }
+            }
+        })
+        .await?;
+    let mut _checkpoint_q = Vec::with_capacity(n);
+    for i in 0..n {
+        let st = store.clone();
+        let key = keys::checkpoint(&p, i + 1);
+        _checkpoint_q
+            .push(formation_bus::serve_json(&bus, &key, &tasks, move || st[i].lock().ok().and_then(|g| *g)).await?);
+    }
     let _token = bus.token(&keys::alive(&p, keys::role::SIMULATOR, 0)).await?;
     let mut need: Vec<String> = (1..=n).map(|i| keys::alive(&p, keys::role::AGENT, i)).collect();
     need.push(keys::alive(&p, keys::role::CHAOS, 0));
@@ -202,6 +277,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         mode,
         rate: args.rate,
         lockstep_deadline: Duration::from_secs_f64(args.lockstep_deadline_ms * 1e-3),
+        resend: Duration::from_secs_f64(args.resend_ms * 1e-3),
         deadline_fraction: args.deadline_fraction,
     };
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
@@ -238,6 +314,13 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
         "ticks_per_running_second": s.sim.ticks as f64 / (out.rec.wall_time_s - out.stalled_s).max(1e-9),
         "stalls": { "count": out.stalls, "wall_s": out.stalled_s },
+        "resent_samples": out.controllers.resent,
+        "controller_loss": {
+            "policy": s.controller_loss.as_str(),
+            "losses": out.controllers.losses,
+            "returns": out.controllers.returns,
+            "lost_ticks": out.controllers.lost_ticks,
+        },
         "watchdog": out.watchdog.map(|w| serde_json::json!({
             "after_s": s.watchdog.after_s,
             "after_ticks": w.after_ticks,
@@ -271,7 +354,14 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
             agents.sort_by_key(|a| a["id"].as_u64());
             metrics["agents"] = agents
                 .iter()
-                .map(|a| serde_json::json!({ "id": a["id"], "topology_version": a["topology_version"], "counters": a["counters"] }))
+                .map(|a| {
+                    serde_json::json!({
+                        "id": a["id"],
+                        "topology_version": a["topology_version"],
+                        "counters": a["counters"],
+                        "recovered_from": a["recovered_from"],
+                    })
+                })
                 .collect();
         }
         Err(e) => tracing::warn!(err = %e, "reading agent states for metrics.json"),
@@ -351,6 +441,7 @@ struct Timing {
     mode: Mode,
     rate: f64,
     lockstep_deadline: Duration,
+    resend: Duration,
     deadline_fraction: f64,
 }
 
@@ -373,6 +464,50 @@ struct LoopOut {
     stalled_s: f64,
     /// Real time: what the actuator watchdog did.
     watchdog: Option<formation_core::protocol::WatchdogCounts>,
+    controllers: Controllers,
+}
+
+/// Which controllers are alive, and what their losses did (index i = robot i + 1).
+struct Controllers {
+    alive: Vec<bool>,
+    /// Times each agent went away, and came back.
+    losses: Vec<u64>,
+    returns: Vec<u64>,
+    /// Ticks each robot ran without its controller (lockstep: not waited for).
+    lost_ticks: Vec<u64>,
+    /// Sensor samples sent again (lockstep re-requests).
+    resent: u64,
+}
+
+impl Controllers {
+    fn new(n: usize) -> Self {
+        // The run starts once every agent is alive (`wait_alive`).
+        Self { alive: vec![true; n], losses: vec![0; n], returns: vec![0; n], lost_ticks: vec![0; n], resent: 0 }
+    }
+
+    /// Robot i's agent appeared or went away at tick k: applies the loss policy to the plant.
+    /// True when it is back (the caller sends it the tick's sample).
+    fn change(&mut self, plant: &mut PlantTick, policy: ControllerLoss, i: usize, up: bool, k: u64) -> bool {
+        if self.alive[i] == up {
+            return false;
+        }
+        self.alive[i] = up;
+        let robot = i + 1;
+        if up {
+            self.returns[i] += 1;
+            tracing::info!(tick = k, robot, "the agent is back: it rejoins at this tick");
+        } else {
+            self.losses[i] += 1;
+            plant.controller_lost(i, policy);
+            tracing::warn!(
+                tick = k,
+                robot,
+                policy = policy.as_str(),
+                "the agent is gone (its liveliness token went away): not waiting for it"
+            );
+        }
+        up
+    }
 }
 
 /// Stopped early (a signal, or the launcher stopping the fleet): keep what the run has, up to
@@ -413,7 +548,7 @@ fn run_loop(
     timing: &Timing,
     sensors: &[Publisher],
     progress: &Publisher,
-    rx: &Receiver<(TorqueCommand, Instant)>,
+    rx: &Receiver<Inbound>,
     state: &Mutex<SimState>,
     shutdown: &CancellationToken,
 ) -> Result<LoopOut> {
@@ -433,6 +568,7 @@ fn run_loop(
     let mut braked = vec![false; n];
     let brake_log = Throttle::new();
     let mut rec = Recorder::new(s, true);
+    let mut ctl = Controllers::new(n);
     let mut fresh = vec![false; n];
     let mut done_frac = vec![0.0f64; n];
     let mut b_sched = vec![0.0; n];
@@ -486,25 +622,41 @@ fn run_loop(
         publish.saturating_record((sent - publish_start).as_micros().max(1) as u64);
         if timing.mode == Mode::Lockstep {
             let deadline = sent + timing.lockstep_deadline;
+            let mut resend_at = sent + timing.resend;
             fresh.iter_mut().for_each(|f| *f = false);
-            let mut got = 0;
-            while got < n {
+            // Torques of tick k still awaited from live agents.
+            let mut awaited = ctl.alive.iter().filter(|a| **a).count();
+            while awaited > 0 {
                 let now = Instant::now();
-                if now >= deadline {
+                if now >= deadline || shutdown.is_cancelled() {
                     break;
                 }
-                if shutdown.is_cancelled() {
-                    break;
+                if now >= resend_at {
+                    // A re-request: the sample again to every live agent still awaited.
+                    for i in (0..n).filter(|&i| !fresh[i] && ctl.alive[i]) {
+                        sensors[i].put_blocking(plant.sensed()[i].encode())?;
+                        ctl.resent += 1;
+                    }
+                    resend_at = now + timing.resend;
                 }
                 // Waits in slices so a shutdown is seen within 50 ms, not at the deadline.
-                match rx.recv_timeout((deadline - now).min(Duration::from_millis(50))) {
-                    Ok((cmd, at)) => {
+                let wait = (deadline.min(resend_at) - now).min(Duration::from_millis(50));
+                match rx.recv_timeout(wait) {
+                    Ok(Inbound::Torque(cmd, at)) => {
                         let i = cmd.robot.index();
                         if cmd.tick == k && !fresh[i] {
                             fresh[i] = true;
-                            got += 1;
+                            if ctl.alive[i] {
+                                awaited -= 1;
+                            }
                         }
                         book.offer(&mut plant, &cmd, at, k + 1);
+                    }
+                    Ok(Inbound::Alive(i, up)) => {
+                        if ctl.change(&mut plant, s.controller_loss, i, up, k) && !fresh[i] {
+                            sensors[i].put_blocking(plant.sensed()[i].encode())?;
+                        }
+                        awaited = (0..n).filter(|&i| !fresh[i] && ctl.alive[i]).count();
                     }
                     Err(RecvTimeoutError::Timeout) => continue,
                     Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
@@ -514,11 +666,15 @@ fn run_loop(
                 abort_at(&mut rec, &plant, s, k, &mut b_sched);
                 break;
             }
-            if got < n {
+            for i in (0..n).filter(|&i| !fresh[i] && !ctl.alive[i]) {
+                ctl.lost_ticks[i] += 1;
+            }
+            if awaited > 0 {
                 misses += 1;
-                missing += (n - got) as u64;
-                let who: Vec<usize> = (0..n).filter(|&i| !fresh[i]).map(|i| RobotId::from_index(i).get()).collect();
-                tracing::warn!(tick = k, missing = ?who, misses, "torques missing at the deadline: holding the previous ones");
+                missing += awaited as u64;
+                let who: Vec<usize> =
+                    (0..n).filter(|&i| !fresh[i] && ctl.alive[i]).map(|i| RobotId::from_index(i).get()).collect();
+                tracing::warn!(tick = k, missing = ?who, misses, "torques of live agents missing at the deadline: holding the previous ones");
             }
         }
         let j = s.reference_at(t, &mut b_sched);
@@ -546,7 +702,10 @@ fn run_loop(
                     break;
                 }
                 match rx.recv_timeout(tick_end - now) {
-                    Ok((cmd, at)) => {
+                    Ok(Inbound::Alive(i, up)) => {
+                        ctl.change(&mut plant, s.controller_loss, i, up, k);
+                    }
+                    Ok(Inbound::Torque(cmd, at)) => {
                         let i = cmd.robot.index();
                         if cmd.tick == k {
                             fresh[i] = true;
@@ -601,6 +760,8 @@ fn run_loop(
                 st.braked.clear();
                 st.braked.extend((0..n).filter(|&i| plant.braked(i)).map(|i| i + 1));
             }
+            st.lost.clear();
+            st.lost.extend((0..n).filter(|&i| !ctl.alive[i]).map(|i| i + 1));
         }
         if last_progress.elapsed() >= Duration::from_millis(100) {
             last_progress = Instant::now();
@@ -632,6 +793,7 @@ fn run_loop(
         stalls,
         stalled_s: stalled.as_secs_f64(),
         watchdog: plant.watchdog_counts(),
+        controllers: ctl,
         latency: book.hist,
         publish,
         plant_links: plant.link_counters(),

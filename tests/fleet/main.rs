@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod chaos;
+mod faults;
 mod lockstep;
 mod machine;
 mod malformed;

@@ -112,3 +112,49 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
     assert!((250..=400).contains(&braked3), "robot 3 braked {braked3} ticks");
     assert!(wd["engaged"][2].as_u64().unwrap() >= 1);
 }
+
+/// Real time (issue 16): kill -9 of agent 3 once the run passes 5 s, `--restart on-failure`:
+/// the watchdog brakes robot 3 while its agent is down, the restarted agent resumes from its
+/// checkpoint and takes the sample of the tick under way (more than a second ahead of tick 0),
+/// and the run ends `ok` with the formation error near the fault-free one at 60 s (measured
+/// 2.6e-4, below 1e-3 from 57.3 s; fault-free real time 1.7e-4 at 60 s). The bound asserted,
+/// 5e-3, leaves room for a starved CI machine: real time misses ~a third of its torques here.
+#[test]
+fn realtime_fleet_restarts_a_killed_agent_from_its_checkpoint() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    let scenario = "scenarios/test/h1-100hz.toml";
+    let mut f = Fleet::start(
+        "rt-kill",
+        scenario,
+        &["--mode", "realtime", "--rate", "1", "--restart", "on-failure", "--no-figures"],
+    );
+    wait_until(Duration::from_secs(60), "sim time to pass 5 s", || f.sim_time().filter(|&t| t > 5.0));
+    kill(Pid::from_raw(f.child_pid("agent", Some(3))), Signal::SIGKILL).unwrap();
+    let st = f.wait(Duration::from_secs(180));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    println!(
+        "real time, agent 3 killed: outcome {}, error at T {}; restarts {}; controller loss {}; watchdog {}; recovered from {}",
+        m["outcome"],
+        m["formation_error_final"],
+        fl["restarts"]["events"],
+        fl["controller_loss"],
+        fl["watchdog"],
+        m["agents"][2]["recovered_from"]
+    );
+    assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
+    assert_eq!(fl["restarts"]["per_process"]["agent-3"], 1);
+    assert_eq!(
+        (fl["controller_loss"]["losses"][2].as_u64(), fl["controller_loss"]["returns"][2].as_u64()),
+        (Some(1), Some(1))
+    );
+    assert!(
+        m["agents"][2]["recovered_from"].as_u64().is_some_and(|k| k >= 400),
+        "agent 3 resumed from a checkpoint after 4 s"
+    );
+    assert!(fl["watchdog"]["engaged"][2].as_u64().unwrap() >= 1, "robot 3 braked while its agent was down");
+    let fin = m["formation_error_final"].as_f64().unwrap();
+    assert!(fin < 5e-3, "formation error {fin} at 60 s");
+}

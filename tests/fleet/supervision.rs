@@ -80,3 +80,22 @@ fn ctrl_c_stops_the_whole_fleet_and_exits_non_zero() {
     let needle = format!("--prefix {}", f.prefix);
     assert!(processes_with(&needle).is_empty(), "children left after Ctrl-C: {:?}", processes_with(&needle));
 }
+
+/// Only agents restart: under `--restart on-failure` a dead chaos proxy still stops the fleet,
+/// naming it, and the simulator writes the run up to then (outcome `aborted`).
+#[test]
+fn a_dead_relay_stops_a_fleet_that_restarts_agents_and_names_it() {
+    let mut f =
+        Fleet::start("killrelay", "scenarios/paper/h4-g2-b2.toml", &["--no-figures", "--restart", "on-failure"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+    let needle = format!("--prefix {}", f.prefix);
+    let pid = f.child_pid("chaos", None);
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL).unwrap();
+    let st = f.wait(Duration::from_secs(30));
+    assert!(!st.success(), "fleet up must fail when the relay dies");
+    let err = f.stderr();
+    assert!(err.contains("chaos") && err.contains("SIGKILL"), "the error must name the proxy and why: {err}");
+    let m = f.metrics();
+    assert_eq!(m["outcome"], "aborted", "{m}");
+    assert!(processes_with(&needle).is_empty(), "children left: {:?}", processes_with(&needle));
+}

@@ -102,7 +102,8 @@ fn standard_zenoh_tools_and_the_scriptable_cli_read_a_running_fleet() {
     assert!(routers[0]["locators"].as_array().unwrap().iter().any(|l| l == &Value::String(ep.clone())), "{routers:?}");
     assert!(routers[0]["sessions"].as_array().unwrap().len() >= 12, "router, simulator, proxy, tender, 8 agents");
 
-    // zenoh-cli with our decoder: every binary message of robot 1 as JSON.
+    // zenoh-cli with our decoder: every binary message of robot 1 as JSON (and its JSON
+    // checkpoints as they are).
     let file = f.out.join("zenoh-cli-sub.txt");
     let lines = first_lines(
         {
@@ -116,8 +117,12 @@ fn standard_zenoh_tools_and_the_scriptable_cli_read_a_running_fleet() {
     );
     assert_eq!(lines.len(), 40, "zenoh-cli printed {lines:?}");
     let mut schemas = BTreeMap::<String, BTreeSet<String>>::new();
+    let is_checkpoint = |v: &Value| v["robot"] == 1 && v["theta_hat"].is_array() && v["s_bar"].is_array();
     for l in &lines {
         let v: Value = serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}"));
+        if v.get("schema").is_none() && is_checkpoint(&v) {
+            continue;
+        }
         let schema = v["schema"].as_str().unwrap_or_else(|| panic!("no schema: {l}")).to_string();
         let who = if schema.ends_with("bundle/v1") { &v["to"] } else { &v["robot"] };
         assert_eq!(who, 1, "{l}");
@@ -135,6 +140,10 @@ fn standard_zenoh_tools_and_the_scriptable_cli_read_a_running_fleet() {
         assert!(s["key"].as_str().unwrap().starts_with(&format!("{p}/agent/1/")), "{s}");
         assert_eq!(s["kind"], "put");
         let v = &s["value"];
+        if s["key"].as_str().unwrap().ends_with("/checkpoint") {
+            assert!(is_checkpoint(v), "{s}");
+            continue;
+        }
         our_schemas
             .entry(v["schema"].as_str().unwrap().to_string())
             .or_default()

@@ -127,6 +127,30 @@ pub fn alive(p: &str, role: &str, id: usize) -> String {
 pub fn all_alive(p: &str) -> String {
     format!("{p}/alive/**")
 }
+/// `{p}/agent/{i}/checkpoint`: agent i's controller state to resume from (JSON, put by the
+/// agent, kept and served by the simulator).
+pub fn checkpoint(p: &str, i: usize) -> String {
+    format!("{p}/agent/{i}/checkpoint")
+}
+/// `{p}/agent/*/checkpoint`.
+pub fn all_checkpoints(p: &str) -> String {
+    format!("{p}/agent/*/checkpoint")
+}
+
+/// `{p}/alive/agent/*`: every agent's liveliness token.
+pub fn alive_agents(p: &str) -> String {
+    format!("{p}/alive/{}/*", role::AGENT)
+}
+/// `{p}/alive/*/0`: the liveliness tokens of the simulator, the relay and the tender-service.
+pub fn alive_services(p: &str) -> String {
+    format!("{p}/alive/*/0")
+}
+
+/// The robot of an agent's liveliness token `{p}/alive/agent/{i}`, if the key has that shape.
+pub fn agent_of_alive(p: &str, key: &str) -> Option<crate::ids::RobotId> {
+    let id = key.strip_prefix(p)?.strip_prefix("/alive/")?.strip_prefix(role::AGENT)?.strip_prefix('/')?;
+    crate::ids::RobotId::new(id.parse().ok()?)
+}
 
 /// The robot number in a key `{p}/agent/{i}/...`, if the key has that shape.
 pub fn robot_of(p: &str, key: &str) -> Option<crate::ids::RobotId> {
@@ -147,6 +171,10 @@ mod tests {
         assert_eq!(robot_of("fleet", "fleet/agent/7/torque").map(|r| r.get()), Some(7));
         assert_eq!(robot_of("fleet", "fleet/agent/0/torque"), None);
         assert_eq!(robot_of("fleet", "fleet/agent/x/torque"), None);
+        assert_eq!(agent_of_alive("fleet", &alive("fleet", role::AGENT, 4)).map(|r| r.get()), Some(4));
+        assert_eq!(agent_of_alive("fleet", "fleet/alive/agent/0"), None);
+        assert_eq!(agent_of_alive("fleet", "fleet/alive/chaos/0"), None);
+        assert_eq!(agent_of_alive("fleet", "fleet/alive/agentx/3"), None);
         assert_eq!(robot_of("fleet", "other/agent/7/torque"), None);
     }
 

@@ -83,6 +83,11 @@ pub struct Counters {
     /// (traffic of another run, or of a process started without `--run-id`).
     #[serde(default)]
     pub stray: u64,
+    /// Lockstep: sensor samples of a tick already received that came again (the simulator
+    /// re-requests a torque it is waiting for): the agent answered each by sending its last
+    /// shared data again, and the torque if it had computed it.
+    #[serde(default)]
+    pub rerequests: u64,
 }
 
 /// `{p}/agent/{i}/state`.
@@ -118,6 +123,10 @@ pub struct AgentState {
     pub neighbors: Vec<NeighbourView>,
     /// Counters.
     pub counters: Counters,
+    /// The tick of the checkpoint this agent resumed from after a restart (None: it started
+    /// from the scenario's θ̂(0), s̄ = 0).
+    #[serde(default)]
+    pub recovered_from: Option<u64>,
 }
 
 /// `{p}/sim/state`.
@@ -160,6 +169,11 @@ pub struct SimState {
     /// than the watchdog and resumed at the wall clock instead of running the missed ticks.
     #[serde(default)]
     pub stalls: u64,
+    /// Robots (1-based) whose controller is gone now (its agent's liveliness token went
+    /// away): the plant applies `faults.on_controller_loss` to them and does not wait for
+    /// their torques.
+    #[serde(default)]
+    pub lost: Vec<usize>,
 }
 
 /// `{p}/sim/progress`, put by the simulator a few times per wall second.
@@ -263,4 +277,15 @@ pub struct RelayState {
     /// (traffic of another run, or of a process started without `--run-id`).
     #[serde(default)]
     pub stray: u64,
+    /// Lockstep: ticks routed without the robots whose agent was gone (its liveliness token
+    /// went away) or had not rejoined yet; such robots are not waited for.
+    #[serde(default)]
+    pub routed_without_absent: u64,
+    /// Lockstep: bundles sent again because their receiver sent data of a tick already
+    /// routed (it re-sends on the simulator's re-request: its bundle may have been lost).
+    #[serde(default)]
+    pub resent_bundles: u64,
+    /// Robots (1-based) whose agent is gone now.
+    #[serde(default)]
+    pub absent: Vec<usize>,
 }

@@ -25,6 +25,7 @@ use crate::error::ConfigError;
 use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_agent::{Bundle, SharedData};
 use crate::messages::agent_to_sim::TorqueCommand;
+use crate::messages::checkpoint::Checkpoint;
 use crate::messages::sim_to_agent::SensorSample;
 use crate::messages::state::{AgentState, Counters, Mode, NeighbourView};
 use crate::messages::tender::TenderState;
@@ -170,6 +171,29 @@ impl AgentStep {
         }
     }
 
+    /// The controller state after the step of tick k, to resume from.
+    pub fn checkpoint(&self, k: u64) -> Checkpoint {
+        Checkpoint {
+            robot: self.id,
+            tick: k,
+            theta_hat: self.ctl.theta_hat.as_slice().try_into().expect("θ̂ has 5 entries"),
+            s_bar: self.ctl.s_bar.into(),
+            tau: self.last_out.tau.into(),
+            torque_seq: self.torque_seq,
+            tender_version: self.tender_version,
+        }
+    }
+
+    /// Resumes from a checkpoint (checked by the caller with [`Checkpoint::check`]): θ̂, s̄,
+    /// the torque in force and the torque sequence. The tender schedule is not taken from it
+    /// (the tender-service is asked for the one in force).
+    pub fn restore(&mut self, c: &Checkpoint) {
+        self.ctl.theta_hat = crate::dynamics::Theta::from_column_slice(&c.theta_hat);
+        self.ctl.s_bar = Vector2::from(c.s_bar);
+        self.last_out.tau = Vector2::from(c.tau);
+        self.torque_seq = c.torque_seq;
+    }
+
     /// The torque message of tick k for the output in force.
     pub fn torque(&mut self, k: u64, tau: Vector2<f64>, r: &Reference) -> TorqueCommand {
         self.torque_seq += 1;
@@ -197,6 +221,9 @@ pub enum Output {
         /// The tick.
         tick: u64,
     },
+    /// Put on `{p}/agent/{i}/checkpoint`: the controller state to resume from (every
+    /// `checkpoint_every` ticks, after the tick's other messages).
+    Checkpoint(Checkpoint),
     /// The law's step was refused; the previous torque was sent again.
     Refused {
         /// The tick.
@@ -227,6 +254,8 @@ pub struct MachineConfig {
     pub wait: Duration,
     /// Drop a neighbour whose newest data is older than this (sim s).
     pub timeout_s: f64,
+    /// Emit a [`Output::Checkpoint`] after every this many ticks (0: never).
+    pub checkpoint_every: u64,
 }
 
 /// The agent's whole protocol as a state machine: events in ([`Self::on_sensor`],
@@ -248,6 +277,20 @@ pub struct AgentMachine {
     used: Vec<(f64, NeighbourData)>,
     counters: Counters,
     last: Last,
+    /// Lockstep: whether the relay is alive (its liveliness token is there). The relay waits
+    /// for every live agent's data, so a bundle is waited for as long as the relay lives
+    /// (bounded by `cfg.wait`); without a relay a tick goes ahead with the data held.
+    relay_alive: bool,
+    /// This agent joins a run under way ([`Self::rejoin`]): its next sample may be of any
+    /// later tick, and (lockstep) that tick goes ahead without waiting for a bundle.
+    rejoin: bool,
+    join_tick: Option<u64>,
+    /// Lockstep: the newest sample came again (a re-request): send the last messages again.
+    resend: bool,
+    last_shared: Option<SharedData>,
+    last_torque: Option<TorqueCommand>,
+    /// The tick of the checkpoint this agent resumed from, if it did.
+    recovered_from: Option<u64>,
 }
 
 impl AgentMachine {
@@ -278,7 +321,37 @@ impl AgentMachine {
                 out: ControlOutput::default(),
                 b: 0.0,
             },
+            relay_alive: true,
+            rejoin: false,
+            join_tick: None,
+            resend: false,
+            last_shared: None,
+            last_torque: None,
+            recovered_from: None,
         }
+    }
+
+    /// Resumes the law from a checkpoint (checked by the caller with [`Checkpoint::check`]);
+    /// call with [`Self::rejoin`], before the first sample.
+    pub fn restore(&mut self, c: &Checkpoint) {
+        self.step.restore(c);
+        self.recovered_from = Some(c.tick);
+    }
+
+    /// Lockstep: the relay's liveliness changed. While it is gone, a tick whose bundle is not
+    /// in goes ahead at once with the data held (counted in `late_neighbour_data`).
+    pub fn set_relay_alive(&mut self, alive: bool) {
+        self.relay_alive = alive;
+    }
+
+    /// This agent joins a run under way (it was restarted, started late, or its connection
+    /// was lost for a while): its next sensor sample may be of any later tick up to the
+    /// horizon (not only the next one, or within a second of it in real time), and in
+    /// lockstep that tick runs at once with the neighbour data held (the bundle of a tick
+    /// routed before this agent listened cannot come); samples still pending are dropped.
+    /// Later ticks keep the usual pattern.
+    pub fn rejoin(&mut self) {
+        self.rejoin = true;
     }
 
     /// The law's part.
@@ -301,15 +374,33 @@ impl AgentMachine {
     /// further ahead of the next expected tick than the mode allows: implausible (a forged or
     /// corrupt tick would otherwise make every genuine sample look stale for the rest of the
     /// run).
+    ///
+    /// Lockstep: the newest sample again is a re-request of the simulator (its torque, or a
+    /// message the tick waits for, was lost): the next [`Self::poll`] sends the last shared
+    /// data again, and the torque of that tick if it was computed (idempotent: the same
+    /// messages, which the simulator and the relay take once).
     pub fn on_sensor(&mut self, m: SensorSample, now: Instant) {
         let newest = self.newest_sample();
+        if self.cfg.mode == Mode::Lockstep && newest == Some(m.tick) {
+            self.counters.rerequests += 1;
+            self.resend = true;
+            return;
+        }
         if newest.is_some_and(|k| m.tick <= k) {
             self.counters.stale += 1;
             return;
         }
-        if m.tick > self.ticks || m.tick >= self.next_tick() + self.max_ahead {
+        let joining = self.rejoin;
+        if m.tick > self.ticks || (!joining && m.tick >= self.next_tick() + self.max_ahead) {
             self.counters.implausible_sensor += 1;
             return;
+        }
+        if joining {
+            self.rejoin = false;
+            self.pending.clear();
+            if m.tick > 0 {
+                self.join_tick = Some(m.tick);
+            }
         }
         self.pending.push_back((m, now, false));
     }
@@ -368,18 +459,30 @@ impl AgentMachine {
     /// handing each message to `emit` in the order it must be sent.
     pub fn poll(&mut self, now: Instant, emit: &mut impl FnMut(Output)) {
         let lockstep = self.cfg.mode == Mode::Lockstep;
+        if std::mem::take(&mut self.resend) {
+            if let Some(d) = self.last_shared {
+                emit(Output::Shared(d));
+            }
+            if self.pending.is_empty()
+                && let Some(c) = self.last_torque
+            {
+                emit(Output::Torque(c));
+            }
+        }
         while let Some(&(m, arrived, shared_sent)) = self.pending.front() {
             let k = m.tick;
             let t = self.step.clock.time(k);
             let meas = Measurement { q: m.q, dq: m.dq };
             if !shared_sent && k == 0 {
-                emit(Output::Shared(self.step.share(k, &meas, &self.step.reference(t))));
+                let d = self.step.share(k, &meas, &self.step.reference(t));
+                self.last_shared = Some(d);
+                emit(Output::Shared(d));
                 if let Some(front) = self.pending.front_mut() {
                     front.2 = true;
                 }
             }
-            if lockstep && k < self.ticks && !self.inbox.has(k) {
-                if now < arrived + self.cfg.wait {
+            if lockstep && k < self.ticks && !self.inbox.has(k) && self.join_tick != Some(k) {
+                if self.relay_alive && now < arrived + self.cfg.wait {
                     return;
                 }
                 self.counters.late_neighbour_data += 1;
@@ -394,12 +497,19 @@ impl AgentMachine {
                 self.inbox.apply_through(k);
             }
             if k == self.ticks {
-                emit(Output::Torque(self.step.torque(k, Vector2::zeros(), &r)));
+                let c = self.step.torque(k, Vector2::zeros(), &r);
+                self.last_torque = Some(c);
+                emit(Output::Torque(c));
             } else {
                 self.tick(k, t, &meas, &r, emit);
             }
             if !shared_sent && k != 0 {
+                self.last_shared = Some(own);
                 emit(Output::Shared(own));
+            }
+            let every = self.cfg.checkpoint_every;
+            if every > 0 && k < self.ticks && (k + 1) % every == 0 {
+                emit(Output::Checkpoint(self.step.checkpoint(k)));
             }
         }
     }
@@ -414,7 +524,9 @@ impl AgentMachine {
             self.counters.refused_steps += 1;
             emit(Output::Refused { tick: k, why, count: self.counters.refused_steps });
         }
-        emit(Output::Torque(self.step.torque(k, st.out.tau, r)));
+        let c = self.step.torque(k, st.out.tau, r);
+        self.last_torque = Some(c);
+        emit(Output::Torque(c));
         self.last = Last { t, tick: k, m: *meas, out: st.out, b: r.b };
     }
 
@@ -463,6 +575,7 @@ impl AgentMachine {
             topology_version: self.inbox.topology_version(),
             neighbors,
             counters,
+            recovered_from: self.recovered_from,
         }
     }
 }
@@ -480,7 +593,7 @@ mod tests {
         AgentMachine::new(
             s,
             RobotId::from_index(0),
-            MachineConfig { mode, wait: Duration::from_secs(2), timeout_s: 0.5 },
+            MachineConfig { mode, wait: Duration::from_secs(2), timeout_s: 0.5, checkpoint_every: 0 },
         )
     }
 
@@ -524,9 +637,94 @@ mod tests {
             "{out:?}"
         );
         assert_eq!(m.counters().late_neighbour_data, 1);
-        // Older or repeated samples are stale.
-        m.on_sensor(sample(1), now);
+        // Older samples are stale (the newest again is a re-request).
+        m.on_sensor(sample(0), now);
         assert_eq!(m.counters().stale, 1);
+    }
+
+    fn bundle0(s: &Scenario, tick: u64) -> Bundle {
+        let edges = Timeline::new(s).phases[0].inn[0].clone();
+        Bundle { to: RobotId::of(1), tick, seq: tick + 1, topology_version: 1, edges, items: vec![] }
+    }
+
+    #[test]
+    fn a_repeated_sample_is_a_re_request_answered_with_the_same_messages() {
+        let s = scenario();
+        let mut m = machine(&s, Mode::Lockstep);
+        let now = Instant::now();
+        m.on_sensor(sample(0), now);
+        m.on_bundle(bundle0(&s, 0));
+        let first = collect(&mut m, now);
+        let (Output::Shared(d0), Output::Torque(t0)) = (&first[0], &first[1]) else { panic!("{first:?}") };
+        // Tick 0 answered: the same sample again brings back the same shared data and torque.
+        m.on_sensor(sample(0), now);
+        assert_eq!(collect(&mut m, now), vec![Output::Shared(*d0), Output::Torque(*t0)]);
+        // Tick 1 waiting for its bundle: a re-request sends only the shared data again (the
+        // torque of tick 1 is not computed yet), and does not release the tick.
+        m.on_sensor(sample(1), now);
+        assert!(collect(&mut m, now).is_empty());
+        m.on_sensor(sample(1), now);
+        assert_eq!(collect(&mut m, now), vec![Output::Shared(*d0)]);
+        assert_eq!(m.counters().rerequests, 2);
+        assert_eq!(m.counters().stale, 0, "a re-request is not a stale sample");
+        m.on_bundle(bundle0(&s, 1));
+        let out = collect(&mut m, now);
+        assert!(matches!(out.as_slice(), [Output::Torque(c), Output::Shared(d)] if c.tick == 1 && d.tick == 1));
+        // Real time has no re-requests: the same tick again is stale.
+        let mut r = machine(&s, Mode::Realtime);
+        r.on_sensor(sample(0), now);
+        collect(&mut r, now);
+        r.on_sensor(sample(0), now);
+        assert!(collect(&mut r, now).is_empty());
+        assert_eq!((r.counters().rerequests, r.counters().stale), (0, 1));
+    }
+
+    #[test]
+    fn without_a_relay_a_lockstep_tick_goes_ahead_at_once() {
+        let s = scenario();
+        let mut m = machine(&s, Mode::Lockstep);
+        let now = Instant::now();
+        m.on_sensor(sample(0), now);
+        assert!(matches!(collect(&mut m, now).as_slice(), [Output::Shared(_)]), "waits for the live relay");
+        m.set_relay_alive(false);
+        let out = collect(&mut m, now);
+        assert!(
+            matches!(out.as_slice(), [Output::LateBundle { tick: 0 }, Output::Torque(c)] if c.tick == 0),
+            "{out:?}"
+        );
+        assert_eq!(m.counters().late_neighbour_data, 1);
+    }
+
+    #[test]
+    fn a_rejoining_agent_takes_its_first_sample_at_any_tick_and_runs_it_at_once() {
+        let s = scenario();
+        let now = Instant::now();
+        let mut cold = machine(&s, Mode::Lockstep);
+        cold.on_sensor(sample(500), now);
+        assert_eq!(cold.counters().implausible_sensor, 1, "a fresh agent takes only tick 0");
+        let mut m = machine(&s, Mode::Lockstep);
+        m.rejoin();
+        m.on_sensor(sample(500), now);
+        let out = collect(&mut m, now);
+        assert!(
+            matches!(out.as_slice(), [Output::Torque(c), Output::Shared(d)] if c.tick == 500 && d.tick == 500),
+            "{out:?}"
+        );
+        // After the join tick the usual pattern: only the next tick, waiting for its bundle.
+        m.on_sensor(sample(502), now);
+        assert_eq!(m.counters().implausible_sensor, 1);
+        m.on_sensor(sample(501), now);
+        assert!(collect(&mut m, now).is_empty(), "tick 501 waits for its bundle");
+        m.on_bundle(bundle0(&s, 501));
+        assert!(matches!(collect(&mut m, now).as_slice(), [Output::Torque(c), _] if c.tick == 501));
+        assert_eq!(m.state().tick, 501);
+        // Real time: a restarted agent takes a sample far more than a second ahead of tick 0.
+        let mut rt = machine(&s, Mode::Realtime);
+        rt.on_sensor(sample(5000), now);
+        assert_eq!(rt.counters().implausible_sensor, 1);
+        rt.rejoin();
+        rt.on_sensor(sample(5000), now);
+        assert!(collect(&mut rt, now).iter().any(|o| matches!(o, Output::Torque(c) if c.tick == 5000)));
     }
 
     #[test]

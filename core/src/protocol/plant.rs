@@ -27,7 +27,7 @@ use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_sim::TorqueCommand;
 use crate::messages::sim_to_agent::SensorSample;
 use crate::plant::{ArmState, Divergence, Plant};
-use crate::scenario::{ActuatorWatchdog, Scenario};
+use crate::scenario::{ActuatorWatchdog, ControllerLoss, Scenario};
 use nalgebra::Vector2;
 
 /// What [`PlantTick::offer`] did with a torque message.
@@ -205,6 +205,20 @@ impl PlantTick {
         Offered::Held
     }
 
+    /// The sensor samples of the last [`Self::sense`] (to send one again).
+    pub fn sensed(&self) -> &[SensorSample] {
+        &self.samples
+    }
+
+    /// Robot `i`'s (0-based) controller is gone (its agent died): under
+    /// [`ControllerLoss::Zero`] it holds zero torque from now until its controller sends a
+    /// new one; under [`ControllerLoss::Hold`] it keeps the torque it holds.
+    pub fn controller_lost(&mut self, i: usize, policy: ControllerLoss) {
+        if policy == ControllerLoss::Zero {
+            self.held_tau[i] = Vector2::zeros();
+        }
+    }
+
     /// Step 2 (in process): robot `i`'s (0-based) commanded torque for the current tick.
     #[inline]
     pub fn command(&mut self, i: usize, tau: Vector2<f64>) {
@@ -309,6 +323,22 @@ mod tests {
         assert_eq!(p.actuate(0)[0], Vector2::new(2.0, 0.0));
         // Robot 2 sent nothing: it holds its previous (zero) torque.
         assert_eq!(p.applied()[1], Vector2::zeros());
+    }
+
+    #[test]
+    fn a_lost_controller_holds_its_torque_or_zero_until_a_new_one_comes() {
+        let mut p = PlantTick::new(&scenario());
+        p.sense(0);
+        p.offer(&torque(1, 0, 2.0), 1);
+        p.offer(&torque(2, 0, 3.0), 1);
+        p.controller_lost(0, ControllerLoss::Hold);
+        p.controller_lost(1, ControllerLoss::Zero);
+        p.sense(1);
+        assert_eq!(&p.actuate(1)[..2], &[Vector2::new(2.0, 0.0), Vector2::zeros()]);
+        assert_eq!(p.sensed()[1].tick, 1);
+        // The controller is back: its next torque is taken as usual.
+        assert_eq!(p.offer(&torque(2, 1, 5.0), 2), Offered::Held);
+        assert_eq!(p.actuate(1)[1], Vector2::new(5.0, 0.0));
     }
 
     fn watchdog(after_s: f64) -> ActuatorWatchdog {

@@ -38,6 +38,19 @@ pub struct ScenarioFile {
     /// transparent relay.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub chaos: Option<crate::faults::ChaosFile>,
+    /// What the fleet does about its own process faults (`[faults]`); absent = the defaults.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub faults: Option<FaultsFile>,
+}
+
+/// `[faults]`: the fleet's behaviour under process faults.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FaultsFile {
+    /// What the plant applies to a robot whose controller is gone (its agent's liveliness
+    /// token went away): `"hold"` its last torque (default) or `"zero"` torque.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub on_controller_loss: Option<super::ControllerLoss>,
 }
 
 impl ScenarioFile {

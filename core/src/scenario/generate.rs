@@ -100,6 +100,7 @@ pub fn generate(n: usize, horizon_s: f64) -> ScenarioFile {
         },
         tracking: None,
         chaos: None,
+        faults: None,
     }
 }
 

@@ -175,12 +175,36 @@ pub struct Scenario {
     pub torque_limit: Option<Vector2<f64>>,
     /// The real-time plant's actuator watchdog (`[plant]`).
     pub watchdog: ActuatorWatchdog,
+    /// What the plant applies to a robot whose controller is gone (`[faults]`).
+    pub controller_loss: ControllerLoss,
     /// Time settings.
     pub sim: SimSettings,
     /// The network faults of `[chaos]` (transparent when absent).
     pub chaos: crate::faults::ChaosPlan,
     /// The file as read, echoed into metrics.json so a result carries what produced it.
     pub file: ScenarioFile,
+}
+
+/// `faults.on_controller_loss`: what the plant applies to a robot whose controller is gone
+/// (its agent process died: its liveliness token went away), until the controller is back.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerLoss {
+    /// Keep applying the last torque received (a drive holding its setpoint).
+    #[default]
+    Hold,
+    /// Apply zero torque (the actuators switched off; gravity still acts).
+    Zero,
+}
+
+impl ControllerLoss {
+    /// The name used in files and metrics.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Hold => "hold",
+            Self::Zero => "zero",
+        }
+    }
 }
 
 /// The real-time plant's actuator watchdog: a robot whose newest torque answers a measurement

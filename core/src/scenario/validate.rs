@@ -200,6 +200,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         tracking,
         torque_limit,
         watchdog,
+        controller_loss: file.faults.as_ref().and_then(|f| f.on_controller_loss).unwrap_or_default(),
         sim,
         chaos,
         file,

@@ -1,0 +1,301 @@
+//! Restart policies of `fleet up` (supervision as dora's daemon, systemd or an Erlang
+//! supervisor do it): which children come back when they die, how soon, how often, and the
+//! record of every restart that goes into metrics.json.
+//!
+//! Only agents restart. A restarted agent starts cold (θ̂(0), s̄ = 0, no torque history) and
+//! rejoins at the tick under way (it sees the simulator alive: `AgentMachine::rejoin`); while
+//! it is down the simulator and the relay, which watch its liveliness token, do not wait for
+//! it, its robot gets the scenario's `faults.on_controller_loss` (torque held, or zero) and
+//! its neighbours see it silent. The other roles hold state a restart would lose, so they
+//! stop the fleet, naming themselves.
+
+use anyhow::{Result, bail};
+use std::collections::{HashMap, VecDeque};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+/// What to do when a child dies before the horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Stop the fleet, naming the child (the outputs up to then are kept).
+    Never,
+    /// Start it again after a back-off, when it exited non-zero or was killed by a signal.
+    OnFailure,
+}
+
+impl RestartPolicy {
+    fn as_str(self) -> &'static str {
+        match self {
+            Self::Never => "never",
+            Self::OnFailure => "on-failure",
+        }
+    }
+}
+
+/// The roles `fleet up` starts, by child-name prefix.
+const ROLES: [&str; 5] = ["agent", "simulator", "chaos", "tender", "router"];
+
+/// Why a role cannot restart (None: it can).
+fn cannot_restart(role: &str) -> Option<&'static str> {
+    match role {
+        "agent" => None,
+        "simulator" => Some("the simulator holds the plant's state and the recording: its crash ends the run"),
+        "chaos" => Some(
+            "the chaos proxy holds the bundles in flight and the seeded fault engine's state: a restarted proxy \
+             would not replay",
+        ),
+        "tender" => Some("the tender-service holds the runtime awards, which are not durable"),
+        _ => Some("the router is the fleet's only one: its clients' sessions end with it"),
+    }
+}
+
+/// `--restart-role ROLE=POLICY`.
+pub fn parse_role_policy(s: &str) -> Result<(String, RestartPolicy), String> {
+    let (role, policy) =
+        s.split_once('=').ok_or_else(|| format!("`{s}`: expected ROLE=POLICY, e.g. agent=on-failure"))?;
+    let role = role.trim();
+    if !ROLES.contains(&role) {
+        return Err(format!("`{role}`: unknown role (one of {})", ROLES.join(", ")));
+    }
+    let policy = match policy.trim() {
+        "never" => RestartPolicy::Never,
+        "on-failure" => RestartPolicy::OnFailure,
+        p => return Err(format!("`{p}`: unknown policy (never or on-failure)")),
+    };
+    if policy == RestartPolicy::OnFailure
+        && let Some(why) = cannot_restart(role)
+    {
+        return Err(format!("{role}=on-failure: {why}; only agents restart"));
+    }
+    Ok((role.to_string(), policy))
+}
+
+/// The role of a child (`agent-3` -> `agent`).
+fn role_of(child: &str) -> &str {
+    child.split_once('-').map_or(child, |(r, _)| r)
+}
+
+/// First back-off; it doubles with each restart inside the window, up to [`MAX_BACKOFF`].
+const FIRST_BACKOFF: Duration = Duration::from_millis(250);
+const MAX_BACKOFF: Duration = Duration::from_secs(4);
+
+/// One restart, as metrics.json records it.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RestartEvent {
+    /// The child (`agent-3`).
+    pub child: String,
+    /// How it ended (`exit code 101`, `killed by SIGKILL`).
+    pub status: String,
+    /// Wall time since the fleet started when it was found dead (s).
+    pub died_at_wall_s: f64,
+    /// The simulator's last announced sim time then (s).
+    pub died_at_sim_s: f64,
+    /// Back-off before the restart (s).
+    pub backoff_s: f64,
+    /// Wall time of the restart (s); None if the fleet stopped first.
+    pub restarted_at_wall_s: Option<f64>,
+}
+
+/// The supervisor's restart book.
+pub struct Restarts {
+    default: RestartPolicy,
+    per_role: HashMap<String, RestartPolicy>,
+    limit: u32,
+    window: Duration,
+    started: Instant,
+    recent: HashMap<String, VecDeque<Instant>>,
+    pending: Vec<(String, Instant, usize)>,
+    /// Every restart decided, in order.
+    pub events: Vec<RestartEvent>,
+}
+
+/// What to do about a child that just died.
+pub enum Decision {
+    /// Restart it after the back-off.
+    Restart {
+        /// Wait before starting it again.
+        backoff: Duration,
+        /// Its restarts within the window, this one included.
+        count: usize,
+    },
+    /// Its policy is `never`: the fleet stops.
+    Stop,
+    /// It failed more than `limit` times within the window: the fleet stops.
+    LimitReached {
+        /// Its failures within the window, this one included.
+        count: usize,
+    },
+}
+
+impl Restarts {
+    /// The book for `--restart`, `--restart-role`, `--restart-limit`, `--restart-window-s`.
+    pub fn new(
+        default: RestartPolicy,
+        per_role: &[(String, RestartPolicy)],
+        limit: u32,
+        window_s: f64,
+    ) -> Result<Self> {
+        if limit == 0 {
+            bail!("--restart-limit 0: must be at least 1 (use --restart never for no restarts)");
+        }
+        Ok(Self {
+            default,
+            per_role: per_role.iter().cloned().collect(),
+            limit,
+            window: Duration::from_secs_f64(window_s),
+            started: Instant::now(),
+            recent: HashMap::new(),
+            pending: Vec::new(),
+            events: Vec::new(),
+        })
+    }
+
+    /// The policy of a child: its role's override, else `--restart` for roles that can
+    /// restart, else `never`.
+    pub fn policy(&self, child: &str) -> RestartPolicy {
+        let role = role_of(child);
+        match self.per_role.get(role) {
+            Some(p) => *p,
+            None if cannot_restart(role).is_none() => self.default,
+            None => RestartPolicy::Never,
+        }
+    }
+
+    /// A child died (`failed`: non-zero exit or a signal) at sim time `sim_s`.
+    pub fn died(&mut self, child: &str, failed: bool, status: &str, sim_s: f64) -> Decision {
+        if !failed || self.policy(child) == RestartPolicy::Never {
+            return Decision::Stop;
+        }
+        let now = Instant::now();
+        let recent = self.recent.entry(child.to_string()).or_default();
+        while recent.front().is_some_and(|t| now.duration_since(*t) > self.window) {
+            recent.pop_front();
+        }
+        if recent.len() >= self.limit as usize {
+            return Decision::LimitReached { count: recent.len() + 1 };
+        }
+        let backoff = FIRST_BACKOFF.saturating_mul(1 << recent.len().min(8)).min(MAX_BACKOFF);
+        recent.push_back(now);
+        let count = recent.len();
+        self.events.push(RestartEvent {
+            child: child.to_string(),
+            status: status.to_string(),
+            died_at_wall_s: now.duration_since(self.started).as_secs_f64(),
+            died_at_sim_s: sim_s,
+            backoff_s: backoff.as_secs_f64(),
+            restarted_at_wall_s: None,
+        });
+        self.pending.push((child.to_string(), now + backoff, self.events.len() - 1));
+        Decision::Restart { backoff, count }
+    }
+
+    /// The children whose back-off has passed (taken out of the pending list).
+    pub fn due(&mut self) -> Vec<String> {
+        let now = Instant::now();
+        let (due, wait): (Vec<_>, Vec<_>) = self.pending.drain(..).partition(|(_, at, _)| *at <= now);
+        self.pending = wait;
+        due.into_iter()
+            .map(|(child, _, event)| {
+                self.events[event].restarted_at_wall_s = Some(now.duration_since(self.started).as_secs_f64());
+                child
+            })
+            .collect()
+    }
+
+    /// Restarts so far.
+    pub fn total(&self) -> usize {
+        self.events.len()
+    }
+
+    /// The `fleet.restarts` object of metrics.json.
+    pub fn to_json(&self) -> serde_json::Value {
+        let mut per: std::collections::BTreeMap<&str, usize> = Default::default();
+        for e in &self.events {
+            *per.entry(e.child.as_str()).or_default() += 1;
+        }
+        let mut policies: std::collections::BTreeMap<&str, &str> = Default::default();
+        for role in ROLES {
+            policies.insert(role, self.policy(role).as_str());
+        }
+        serde_json::json!({
+            "policy": policies,
+            "limit": self.limit,
+            "window_s": self.window.as_secs_f64(),
+            "total": self.total(),
+            "per_process": per,
+            "events": self.events,
+        })
+    }
+
+    /// Writes `fleet.restarts` into the run's metrics.json (the simulator wrote the rest).
+    pub fn amend(&self, out: &Path) {
+        let path = out.join("metrics.json");
+        let Some(mut m) =
+            std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        else {
+            return;
+        };
+        if !m["fleet"].is_object() {
+            m["fleet"] = serde_json::json!({});
+        }
+        m["fleet"]["restarts"] = self.to_json();
+        if let Ok(text) = serde_json::to_string_pretty(&m) {
+            let _ = std::fs::write(&path, text);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_agents_restart_and_the_others_say_why() {
+        assert_eq!(parse_role_policy("agent=on-failure").unwrap().1, RestartPolicy::OnFailure);
+        assert_eq!(parse_role_policy("simulator=never").unwrap().1, RestartPolicy::Never);
+        for role in ["simulator", "chaos", "tender", "router"] {
+            let e = parse_role_policy(&format!("{role}=on-failure")).unwrap_err();
+            assert!(e.contains(role) && e.contains("only agents restart"), "{e}");
+        }
+        assert!(parse_role_policy("robot=never").unwrap_err().contains("unknown role"));
+        assert!(parse_role_policy("agent=always").unwrap_err().contains("unknown policy"));
+        assert!(parse_role_policy("agent").unwrap_err().contains("ROLE=POLICY"));
+        let r = Restarts::new(RestartPolicy::OnFailure, &[], 5, 60.0).unwrap();
+        assert_eq!(r.policy("agent-3"), RestartPolicy::OnFailure);
+        assert_eq!(r.policy("simulator"), RestartPolicy::Never);
+        let r = Restarts::new(RestartPolicy::OnFailure, &[("agent".into(), RestartPolicy::Never)], 5, 60.0).unwrap();
+        assert_eq!(r.policy("agent-3"), RestartPolicy::Never);
+        assert!(Restarts::new(RestartPolicy::OnFailure, &[], 0, 60.0).is_err());
+    }
+
+    #[test]
+    fn back_off_doubles_and_the_limit_stops_the_fleet() {
+        let mut r = Restarts::new(RestartPolicy::OnFailure, &[], 3, 60.0).unwrap();
+        assert!(matches!(r.died("agent-1", false, "exit code 0", 1.0), Decision::Stop), "a clean exit is no failure");
+        assert!(matches!(r.died("simulator", true, "killed by SIGKILL", 1.0), Decision::Stop));
+        let mut backoffs = Vec::new();
+        for _ in 0..3 {
+            match r.died("agent-2", true, "killed by SIGKILL", 2.0) {
+                Decision::Restart { backoff, .. } => backoffs.push(backoff.as_millis()),
+                _ => panic!("restart expected"),
+            }
+        }
+        assert_eq!(backoffs, [250, 500, 1000]);
+        assert!(matches!(r.died("agent-2", true, "killed by SIGKILL", 3.0), Decision::LimitReached { count: 4 }));
+        // Another agent has its own budget.
+        assert!(matches!(r.died("agent-5", true, "exit code 1", 3.0), Decision::Restart { count: 1, .. }));
+        assert_eq!(r.total(), 4);
+        assert!(r.due().is_empty(), "nothing is due before its back-off");
+        std::thread::sleep(Duration::from_millis(300));
+        let mut due = r.due();
+        due.sort();
+        assert_eq!(due, ["agent-2", "agent-5"]);
+        let j = r.to_json();
+        assert_eq!(j["per_process"]["agent-2"], 3);
+        assert_eq!(j["policy"]["agent"], "on-failure");
+        assert_eq!(j["policy"]["simulator"], "never");
+        assert!(j["events"][0]["restarted_at_wall_s"].is_number());
+        assert!(j["events"][1]["restarted_at_wall_s"].is_null(), "agent-2's second restart waits 0.5 s");
+    }
+}

@@ -1,0 +1,97 @@
+//! Process faults in lockstep (issue 16): a paused process only slows the run, a killed agent
+//! is restarted by `fleet up --restart on-failure` and rejoins, from its checkpoint or cold,
+//! while its robot gets `faults.on_controller_loss`.
+
+use fleet_tests::{Fleet, fleet_sim, read_csv, same_trajectory, wait_until};
+use nix::sys::signal::{Signal, kill};
+use nix::unistd::Pid;
+use std::time::Duration;
+
+/// SIGSTOP of agent 5 for 5 s mid-run, then SIGCONT: the simulator and the relay wait for a
+/// live agent (its liveliness token stays), so the trajectory is exactly the undisturbed
+/// in-process run's (the issue measured 2 misses and 5.8e-6 rad off with the 2 s deadline).
+#[test]
+fn a_paused_agent_only_slows_a_lockstep_run() {
+    let scenario = "scenarios/test/switching.toml";
+    let mut f = Fleet::start("pause-agent", scenario, &["--record-every", "0.001", "--no-figures"]);
+    let at = wait_until(Duration::from_secs(60), "sim time to pass 0.3 s", || f.sim_time().filter(|&t| t > 0.3));
+    let pid = Pid::from_raw(f.child_pid("agent", Some(5)));
+    kill(pid, Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_secs(4));
+    // The run waits for the paused agent (a query answers: the simulator is not paused).
+    let during = f.sim_time().expect("the simulator answers while agent 5 is paused");
+    std::thread::sleep(Duration::from_secs(1));
+    kill(pid, Signal::SIGCONT).unwrap();
+    let st = f.wait(Duration::from_secs(120));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    println!("agent 5 paused at t = {at} s; 4 s later t = {during} s");
+    assert!(during < 3.0, "the pause did not hold the run: t = {during} s 4 s after it (horizon 3 s)");
+    assert!(during - at < 0.5, "the run went on without the paused agent: t {at} -> {during} s");
+
+    let (_, inproc) =
+        fleet_sim("pause-agent-inprocess", &[scenario, "--neighbour-data", "previous-tick", "--record-every", "0.001"]);
+    assert!(
+        same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")),
+        "a 5 s pause of agent 5 changed the lockstep trajectory"
+    );
+    let m = f.metrics();
+    assert_eq!(m["fleet"]["deadline_misses"], 0);
+    assert_eq!(m["fleet"]["controller_loss"]["losses"][4], 0, "a paused agent is not a lost one");
+    assert!(m["wall_time_s"].as_f64().unwrap() >= 5.0);
+}
+
+/// Runs the chaos base (H4 on G1, 500 Hz) to 35 s with `--restart on-failure` and `extra`,
+/// kills agent 3 with SIGKILL once the run passes 5 s, and returns the metrics and the sim
+/// time after which the formation error stays below 1e-3.
+fn kill_agent_3(name: &str, extra: &[&str]) -> (serde_json::Value, f64) {
+    let mut args = vec!["--horizon", "35", "--restart", "on-failure", "--no-figures"];
+    args.extend_from_slice(extra);
+    let mut f = Fleet::start(name, "scenarios/chaos/base.toml", &args);
+    wait_until(Duration::from_secs(120), "sim time to pass 5 s", || f.sim_time().filter(|&t| t > 5.0));
+    kill(Pid::from_raw(f.child_pid("agent", Some(3))), Signal::SIGKILL).unwrap();
+    let st = f.wait(Duration::from_secs(400));
+    assert!(st.success(), "fleet up {name} failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    assert_eq!(fl["restarts"]["total"], 1, "{}", fl["restarts"]);
+    assert_eq!(fl["restarts"]["per_process"]["agent-3"], 1);
+    assert!(fl["restarts"]["events"][0]["status"].as_str().unwrap().contains("SIGKILL"), "{}", fl["restarts"]);
+    let loss = &fl["controller_loss"];
+    assert_eq!((loss["losses"][2].as_u64(), loss["returns"][2].as_u64()), (Some(1), Some(1)), "{loss}");
+    let lost = loss["lost_ticks"][2].as_u64().unwrap();
+    assert!(lost > 0, "robot 3 ran no tick without its controller: {loss}");
+    assert_eq!(fl["deadline_misses"], 0, "a dead agent is not waited for, a live one always answered");
+    let (head, rows) = read_csv(&f.out.join("trajectory.csv"));
+    let col = head.iter().position(|h| h == "formation_error").unwrap();
+    let settled = rows.iter().rev().take_while(|r| r[col] < 1e-3).last().map_or(f64::INFINITY, |r| r[0]);
+    println!(
+        "{name}: agent 3 killed; {lost} ticks without it; recovered from {}; error at T {}, below 1e-3 from {settled} s",
+        m["agents"][2]["recovered_from"], m["formation_error_final"]
+    );
+    (m, settled)
+}
+
+/// kill -9 of agent 3 at ~5 s: restarted, it resumes from the newest checkpoint the simulator
+/// holds (θ̂, s̄, torque), and the formation settles as without the fault (fault-free below
+/// 1e-3 from 28.2 s; measured with the kill: 29.5 s).
+#[test]
+fn a_killed_agent_is_restarted_and_resumes_from_its_checkpoint() {
+    let (m, settled) = kill_agent_3("kill-checkpoint", &[]);
+    assert_eq!(m["fleet"]["controller_loss"]["policy"], "hold");
+    let from = m["agents"][2]["recovered_from"].as_u64().expect("agent 3 resumed from a checkpoint");
+    assert!(from >= 2400, "the checkpoint is from just before the kill after 5 s (tick 2500): {from}");
+    assert!(settled <= 33.0, "formation error below 1e-3 only from {settled} s");
+}
+
+/// The same kill with `--recover cold` and `--on-controller-loss zero`: the agent comes back
+/// with θ̂(0) and s̄ = 0 and the run still finishes, but the reset costs the formation: far
+/// from settled at 35 s (measured 0.31 rad with hold).
+#[test]
+fn a_killed_agent_restarted_cold_finishes_the_run_far_from_the_formation() {
+    let (m, settled) = kill_agent_3("kill-cold", &["--recover", "cold", "--on-controller-loss", "zero"]);
+    assert_eq!(m["fleet"]["controller_loss"]["policy"], "zero");
+    assert!(m["agents"][2]["recovered_from"].is_null(), "a cold restart resumes from nothing");
+    let fin = m["formation_error_final"].as_f64().unwrap();
+    assert!(fin.is_finite() && fin > 1e-2, "a cold restart reached {fin}");
+    assert!(settled.is_infinite());
+}
