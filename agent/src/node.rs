@@ -181,7 +181,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             use std::sync::atomic::Ordering::Relaxed;
             if s.key == keys::alive(&pfx, keys::role::CHAOS, 0) {
                 if !s.put {
-                    tracing::warn!(robot = id, "the relay is gone: lockstep ticks run with the data held");
+                    // Also at every normal end (the fleet stops): information, not a warning.
+                    tracing::info!(robot = id, "the relay is gone: lockstep ticks run with the data held");
                 }
                 watch_node.lock().set_relay_alive(s.put);
                 watch_node.drive(Instant::now());

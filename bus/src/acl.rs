@@ -218,14 +218,22 @@ pub fn access_control(p: &str, robots: usize) -> Value {
         r.add("read: query".into(), "allow", "ingress", &["query"], vec![all.clone(), "@/**".into()]),
         r.add("read: admin space replies".into(), "allow", "egress", &["reply"], vec!["@/**".into()]),
     ];
-    grant("operator", read.clone(), &mut subjects);
+    let mut operator = read.clone();
+    operator.push(r.add(
+        "operator serves the launcher's nemesis".into(),
+        "allow",
+        "ingress",
+        &["declare_queryable", "reply"],
+        vec![keys::nemesis(p)],
+    ));
+    grant("operator", operator, &mut subjects);
     let mut observer = read;
     observer.push(r.add(
         "observer: no commands".into(),
         "deny",
         "ingress",
         &["query"],
-        vec![keys::tender_award(p), keys::chaos_plan(p), keys::chaos_clear(p)],
+        vec![keys::tender_award(p), keys::chaos_plan(p), keys::chaos_clear(p), keys::nemesis(p)],
     ));
     grant("observer", observer, &mut subjects);
 
@@ -275,7 +283,10 @@ mod tests {
         let acl = access_control("fleet", 3);
         let denies: Vec<&Value> = policy(&acl, "observer").into_iter().filter(|r| r["permission"] == "deny").collect();
         assert_eq!(denies.len(), 1);
-        assert_eq!(denies[0]["key_exprs"], json!(["fleet/tender/award", "fleet/chaos/plan", "fleet/chaos/clear"]));
+        assert_eq!(
+            denies[0]["key_exprs"],
+            json!(["fleet/tender/award", "fleet/chaos/plan", "fleet/chaos/clear", "fleet/launcher/nemesis"])
+        );
         assert!(policy(&acl, "operator").iter().all(|r| r["permission"] == "allow"));
         let mut ids: Vec<&str> = acl["rules"].as_array().unwrap().iter().map(|r| r["id"].as_str().unwrap()).collect();
         let n = ids.len();

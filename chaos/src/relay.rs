@@ -263,7 +263,8 @@ impl Core {
             if up {
                 tracing::info!(robot = i + 1, "the agent is back: waiting for its data from the next tick it sends");
             } else {
-                tracing::warn!(robot = i + 1, "the agent is gone: routing without it");
+                // Also at every normal end (the agents stop); the simulator warns of a death.
+                tracing::info!(robot = i + 1, "the agent is gone: routing without it");
             }
         }
         self.route_past_absent();

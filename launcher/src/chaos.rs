@@ -2,6 +2,7 @@
 
 use crate::children::Supervisor;
 use crate::cli::{ChaosAction, ChaosApplyArgs, ChaosArgs, ChaosProbeArgs, ChaosSweepArgs, ToolBus};
+use crate::nemesis::Action;
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, SessionMode};
 use formation_core::faults::{ChaosFile, ChaosPlan, FaultFile};
@@ -25,7 +26,16 @@ pub async fn run(a: ChaosArgs) -> Result<()> {
         ChaosAction::State(st) => query_print(&st.bus, keys::chaos_state, None, "state", st.json).await,
         ChaosAction::Probe(a) => probe(a).await,
         ChaosAction::Sweep(a) => sweep(a),
+        ChaosAction::Kill(n) => nemesis(&n.bus, Action::Kill, n.process, None).await,
+        ChaosAction::Pause(n) => nemesis(&n.bus, Action::Pause, n.process, n.for_s).await,
+        ChaosAction::Resume(n) => nemesis(&n.bus, Action::Resume, n.process, None).await,
     }
+}
+
+/// `fleet chaos kill|pause|resume`: a query to the launcher's nemesis.
+async fn nemesis(b: &ToolBus, action: Action, process: String, for_s: Option<f64>) -> Result<()> {
+    let req = crate::nemesis::Request { action, process, for_s };
+    query_print(b, keys::nemesis, Some(serde_json::to_vec(&req)?), "nemesis", false).await
 }
 
 async fn query_print(
@@ -40,7 +50,7 @@ async fn query_print(
     let replies = bus.get(&key, payload, Duration::from_secs(5)).await?;
     bus.close().await;
     let Some(r) = replies.into_iter().next() else {
-        bail!("no reply on {key}: is the chaos proxy running (fleet up) on {}?", b.describe());
+        bail!("no reply on {key}: is a fleet running (fleet up) on {}?", b.describe());
     };
     let body: serde_json::Value = serde_json::from_slice(&r.payload)
         .unwrap_or_else(|_| serde_json::Value::String(String::from_utf8_lossy(&r.payload).into_owned()));

@@ -191,6 +191,18 @@ impl Supervisor {
             .unwrap_or_default()
     }
 
+    /// Sends `signal` to the running child `name` (its process group); its pid.
+    pub fn signal(&mut self, name: &str, signal: Signal) -> Result<u32> {
+        let p = self
+            .procs
+            .iter_mut()
+            .find(|p| p.name == name && p.status.is_none())
+            .with_context(|| format!("no running child named {name}"))?;
+        let pid = p.child.id();
+        killpg(Pid::from_raw(pid as i32), signal).with_context(|| format!("sending {signal} to {name} ({pid})"))?;
+        Ok(pid)
+    }
+
     /// Process ids of every child started.
     pub fn pids(&self) -> Vec<u32> {
         self.procs.iter().map(|p| p.child.id()).collect()
@@ -204,6 +216,8 @@ impl Supervisor {
             return true;
         }
         let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGTERM);
+        // A paused child (SIGSTOP, `fleet chaos pause`) acts on SIGTERM only once continued.
+        let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGCONT);
         let deadline = Instant::now() + grace;
         while Instant::now() < deadline {
             if let Ok(Some(st)) = p.child.try_wait() {
@@ -222,6 +236,7 @@ impl Supervisor {
     pub fn stop_all(&mut self, grace: Duration) -> Vec<String> {
         for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
             let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGTERM);
+            let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGCONT);
         }
         let deadline = Instant::now() + grace;
         while Instant::now() < deadline {

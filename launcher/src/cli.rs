@@ -666,6 +666,37 @@ pub enum ChaosAction {
     /// Robustness margins: run a delay x loss grid in lockstep semantics and write a table,
     /// a heat-map of the final formation error and the largest delay / loss that converge.
     Sweep(ChaosSweepArgs),
+    /// Kill one process of a running `fleet up` (SIGKILL): under `--restart on-failure` an
+    /// agent comes back (from its checkpoint); any other process stops the fleet, naming it.
+    Kill(NemesisArgs),
+    /// Pause one process of a running `fleet up` (SIGSTOP), for `--for` seconds or until
+    /// `fleet chaos resume`. In lockstep a pause only slows the run.
+    Pause(NemesisPauseArgs),
+    /// Resume a paused process (SIGCONT).
+    Resume(NemesisArgs),
+}
+
+/// `fleet chaos kill|resume PROCESS`.
+#[derive(Debug, Args)]
+pub struct NemesisArgs {
+    /// `agent/<i>`, `simulator`, `chaos`, `tender` or `router`.
+    pub process: String,
+    /// Connection (as the operator: the launcher serves `{p}/launcher/nemesis`).
+    #[command(flatten)]
+    pub bus: ToolBus,
+}
+
+/// `fleet chaos pause PROCESS [--for S]`.
+#[derive(Debug, Args)]
+pub struct NemesisPauseArgs {
+    /// `agent/<i>`, `simulator`, `chaos`, `tender` or `router`.
+    pub process: String,
+    /// Resume after this many seconds (wall clock); without it, until `fleet chaos resume`.
+    #[arg(long = "for", value_parser = formation_bus::positive)]
+    pub for_s: Option<f64>,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
 }
 
 /// `fleet chaos apply`.

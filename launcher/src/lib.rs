@@ -7,6 +7,7 @@ mod chaos;
 pub mod children;
 mod cli;
 mod hiccup;
+pub mod nemesis;
 mod netbench;
 mod reproduce;
 pub mod restart;

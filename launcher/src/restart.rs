@@ -108,6 +108,8 @@ pub struct Restarts {
     pending: Vec<(String, Instant, usize)>,
     /// Every restart decided, in order.
     pub events: Vec<RestartEvent>,
+    /// Every action of the process nemesis (`fleet chaos kill|pause|resume`), in order.
+    pub nemesis: Vec<crate::nemesis::Event>,
 }
 
 /// What to do about a child that just died.
@@ -148,6 +150,7 @@ impl Restarts {
             recent: HashMap::new(),
             pending: Vec::new(),
             events: Vec::new(),
+            nemesis: Vec::new(),
         })
     }
 
@@ -203,6 +206,17 @@ impl Restarts {
             .collect()
     }
 
+    /// Records an action of the process nemesis at sim time `sim_s`.
+    pub fn record_nemesis(&mut self, request: crate::nemesis::Request, child: &str, pid: u32, sim_s: f64) {
+        self.nemesis.push(crate::nemesis::Event {
+            request,
+            child: child.to_string(),
+            pid,
+            at_wall_s: self.started.elapsed().as_secs_f64(),
+            at_sim_s: sim_s,
+        });
+    }
+
     /// Restarts so far.
     pub fn total(&self) -> usize {
         self.events.len()
@@ -240,6 +254,7 @@ impl Restarts {
             m["fleet"] = serde_json::json!({});
         }
         m["fleet"]["restarts"] = self.to_json();
+        m["fleet"]["nemesis"] = serde_json::to_value(&self.nemesis).unwrap_or_default();
         if let Ok(text) = serde_json::to_string_pretty(&m) {
             let _ = std::fs::write(&path, text);
         }

@@ -439,6 +439,33 @@ async fn supervise(
             }
         })
         .await?;
+    // The process nemesis (`fleet chaos kill|pause|resume`): queries are handed to this loop,
+    // which owns the children, and answered once it acted.
+    type Answer = tokio::sync::oneshot::Sender<Result<serde_json::Value, String>>;
+    let (ntx, mut nrx) = tokio::sync::mpsc::unbounded_channel::<(Result<crate::nemesis::Request, String>, Answer)>();
+    let tasks = formation_bus::Tasks::new(formation_bus::CancellationToken::new());
+    let ignored = std::sync::Arc::new(formation_bus::Throttle::new());
+    let _nemesis = formation_bus::serve_command(&bus, &keys::nemesis(&p), &tasks, ignored, move |q| {
+        let ntx = ntx.clone();
+        async move {
+            let req = match q.payload().filter(|b| !b.is_empty()) {
+                None => Err("a nemesis query takes a JSON payload {action, process, for_s?}".to_string()),
+                Some(b) => serde_json::from_slice::<crate::nemesis::Request>(&b)
+                    .map_err(|e| format!("invalid nemesis request: {e}")),
+            };
+            let (tx, rx) = tokio::sync::oneshot::channel();
+            if ntx.send((req, tx)).is_err() {
+                return q.reply_error("the launcher is stopping").await;
+            }
+            match rx.await {
+                Ok(Ok(v)) => q.reply_json(&v).await,
+                Ok(Err(e)) => q.reply_error(&e).await,
+                Err(_) => q.reply_error("the launcher is stopping").await,
+            }
+        }
+    })
+    .await?;
+    let mut resumes = crate::nemesis::Resumes::default();
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(a.startup_timeout_s);
     let mut poll = tokio::time::interval(Duration::from_millis(50));
     let total = need.len();
@@ -471,7 +498,17 @@ async fn supervise(
     loop {
         tokio::select! {
             sig = stop.recv() => return Err(sig.stopped("fleet stopped")),
+            n = nrx.recv() => if let Some((req, answer)) = n {
+                let r = req.and_then(|req| nemesis(req, s.len(), sup, restarts, &mut resumes, sim_t));
+                let _ = answer.send(r);
+            },
             _ = poll.tick() => {
+                for child in resumes.take_due() {
+                    match sup.signal(&child, nix::sys::signal::Signal::SIGCONT) {
+                        Ok(pid) => tracing::warn!(%child, pid, "nemesis: pause over, resumed (SIGCONT)"),
+                        Err(e) => tracing::warn!(%child, err = %e, "nemesis: resuming after the pause"),
+                    }
+                }
                 for child in restarts.due() {
                     let pid = sup.restart(&child, "after its back-off")?;
                     tracing::info!(%child, pid, restarts = restarts.total(), "restarted");
@@ -528,6 +565,35 @@ async fn supervise(
             },
         }
     }
+}
+
+/// Acts on a nemesis request: the signal to the child, the timed resume, the record.
+fn nemesis(
+    req: crate::nemesis::Request,
+    robots: usize,
+    sup: &mut Supervisor,
+    restarts: &mut crate::restart::Restarts,
+    resumes: &mut crate::nemesis::Resumes,
+    sim_t: f64,
+) -> Result<serde_json::Value, String> {
+    use crate::nemesis::Action;
+    use nix::sys::signal::Signal;
+    let child = req.check(robots)?;
+    let signal = match req.action {
+        Action::Kill => Signal::SIGKILL,
+        Action::Pause => Signal::SIGSTOP,
+        Action::Resume => Signal::SIGCONT,
+    };
+    let pid = sup.signal(&child, signal).map_err(|e| format!("{e:#}"))?;
+    tracing::warn!(%child, pid, action = ?req.action, for_s = ?req.for_s, sim_time_s = sim_t, "nemesis: {signal}");
+    if let (Action::Pause, Some(s)) = (req.action, req.for_s) {
+        resumes.push(child.clone(), Duration::from_secs_f64(s));
+    }
+    let reply = serde_json::json!({
+        "ok": true, "action": req.action, "process": req.process, "child": child, "pid": pid, "sim_time_s": sim_t,
+    });
+    restarts.record_nemesis(req, &child, pid, sim_t);
+    Ok(reply)
 }
 
 /// SIGINT, SIGTERM and SIGHUP to `fleet up`: each stops the fleet and sets the exit code.

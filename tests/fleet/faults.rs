@@ -95,3 +95,33 @@ fn a_killed_agent_restarted_cold_finishes_the_run_far_from_the_formation() {
     assert!(fin.is_finite() && fin > 1e-2, "a cold restart reached {fin}");
     assert!(settled.is_infinite());
 }
+
+/// The process nemesis at runtime (`fleet chaos pause|kill`, served by `fleet up` on
+/// `{p}/launcher/nemesis`): a timed pause of agent 5 and a kill of agent 3 of a running
+/// lockstep fleet; the pause only slows it, the kill is restarted, both are in metrics.json;
+/// a process the fleet does not have is refused, naming the range.
+#[test]
+fn the_nemesis_pauses_and_kills_processes_of_a_running_fleet() {
+    let args = ["--horizon", "12", "--restart", "on-failure", "--no-figures"];
+    let mut f = Fleet::start("nemesis", "scenarios/chaos/base.toml", &args);
+    wait_until(Duration::from_secs(60), "sim time to pass 1 s", || f.sim_time().filter(|&t| t > 1.0));
+    let o = f.cli(&["chaos", "pause", "agent/5", "--for", "2"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("agent-5"));
+    let o = f.cli(&["chaos", "kill", "agent/9"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("1..=8"), "agent 9 must be refused");
+    wait_until(Duration::from_secs(60), "sim time to pass 4 s", || f.sim_time().filter(|&t| t > 4.0));
+    let o = f.cli(&["chaos", "kill", "agent/3"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let st = f.wait(Duration::from_secs(200));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    let actions: Vec<&str> = fl["nemesis"].as_array().unwrap().iter().map(|e| e["action"].as_str().unwrap()).collect();
+    assert_eq!(actions, ["pause", "kill"], "{}", fl["nemesis"]);
+    assert_eq!(fl["restarts"]["per_process"]["agent-3"], 1);
+    assert_eq!(fl["controller_loss"]["losses"][4], 0, "a paused agent is not lost");
+    assert_eq!(fl["controller_loss"]["returns"][2], 1);
+    assert_eq!(fl["deadline_misses"], 0);
+    assert!(m["agents"][2]["recovered_from"].is_u64());
+}

@@ -137,6 +137,12 @@ pub fn all_checkpoints(p: &str) -> String {
     format!("{p}/agent/*/checkpoint")
 }
 
+/// `{p}/launcher/nemesis`: a command queryable of `fleet up` (payload JSON `{action, process,
+/// for_s?}`): kill, pause or resume one of its processes.
+pub fn nemesis(p: &str) -> String {
+    format!("{p}/launcher/nemesis")
+}
+
 /// `{p}/alive/agent/*`: every agent's liveliness token.
 pub fn alive_agents(p: &str) -> String {
     format!("{p}/alive/{}/*", role::AGENT)
