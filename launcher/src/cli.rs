@@ -266,8 +266,8 @@ pub struct UpArgs {
     /// When a child dies before the horizon: `never` stops the fleet naming it (its outputs up
     /// to then are kept, exit code 1); `on-failure` starts an agent that exited non-zero or was
     /// killed by a signal again, after a back-off (0.25 s, doubling, at most 4 s). A restarted
-    /// agent starts cold (θ̂(0), s̄ = 0) and rejoins the run at the tick under way; while it
-    /// is down its robot gets the scenario's `faults.on_controller_loss` (its torque held, or
+    /// agent resumes from its newest checkpoint (--recover) and rejoins the run at the tick
+    /// under way; while it is down its robot gets the scenario's `faults.on_controller_loss` (its torque held, or
     /// zero) and its neighbours see it silent (lockstep does not wait for it). Every restart
     /// is logged with the exit status or signal and recorded in metrics.json
     /// (`fleet.restarts`). Only agents restart: see --restart-role.
