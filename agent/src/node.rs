@@ -18,6 +18,7 @@ use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::sim_to_agent::SensorSample;
+use formation_core::messages::state::SimState;
 use formation_core::messages::tender::TenderState;
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::protocol::{AgentMachine, MachineConfig, Output, Schedule};
@@ -161,13 +162,21 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         refused: Throttle::new(),
     });
 
-    // Joining a run under way: the simulator is alive already (it starts last and waits for
-    // every agent, so at a first start it is not, or it has not published tick 0 yet).
+    // Joining a run under way: the simulator is alive and past tick 0 (at a first start it
+    // waits for every agent at tick 0).
     let sim_alive = bus
         .alive_tokens(&keys::alive(&p, keys::role::SIMULATOR, 0), Duration::from_secs(2))
         .await
         .is_ok_and(|t| !t.is_empty());
-    if sim_alive {
+    let under_way = sim_alive
+        && bus.get(&keys::sim_state(&p), None, Duration::from_secs(2)).await.is_ok_and(|replies| {
+            replies
+                .iter()
+                .filter(|r| r.ok)
+                .filter_map(|r| decode_json::<SimState>(&r.payload).ok())
+                .any(|st| st.tick > 0 || st.done)
+        });
+    if under_way {
         node.lock().rejoin();
         tracing::info!(robot = id, "the simulator is running: joining the run under way");
         if args.recover == Recover::Checkpoint {

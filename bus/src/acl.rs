@@ -109,11 +109,11 @@ pub fn access_control(p: &str, robots: usize) -> Value {
                 vec![keys::agent_state(p, i)],
             ),
             r.add(
-                format!("{name} reads the schedule and its checkpoint"),
+                format!("{name} reads the schedule, the run's progress and its checkpoint"),
                 "allow",
                 "ingress",
                 &["query"],
-                vec![keys::tender_state(p), keys::checkpoint(p, i)],
+                vec![keys::tender_state(p), keys::sim_state(p), keys::checkpoint(p, i)],
             ),
             r.add(
                 format!("{name} is alive"),

@@ -165,6 +165,8 @@ pub struct RunOverrides {
 /// `--on-controller-loss`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ControllerLossArg {
+    /// Brake the robot (τ = -D q̇, `plant.brake_damping`): the default.
+    Brake,
     /// Keep applying the robot's last torque.
     Hold,
     /// Apply zero torque.
@@ -188,8 +190,11 @@ impl RunOverrides {
         }
         if let Some(l) = self.on_controller_loss {
             use formation_core::scenario::ControllerLoss;
-            file.faults.get_or_insert_with(Default::default).on_controller_loss =
-                Some(if l == ControllerLossArg::Zero { ControllerLoss::Zero } else { ControllerLoss::Hold });
+            file.faults.get_or_insert_with(Default::default).on_controller_loss = Some(match l {
+                ControllerLossArg::Brake => ControllerLoss::Brake,
+                ControllerLossArg::Hold => ControllerLoss::Hold,
+                ControllerLossArg::Zero => ControllerLoss::Zero,
+            });
         }
         Ok(file)
     }

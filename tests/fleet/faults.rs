@@ -14,19 +14,21 @@ use std::time::Duration;
 fn a_paused_agent_only_slows_a_lockstep_run() {
     let scenario = "scenarios/test/switching.toml";
     let mut f = Fleet::start("pause-agent", scenario, &["--record-every", "0.001", "--no-figures"]);
-    let at = wait_until(Duration::from_secs(60), "sim time to pass 0.3 s", || f.sim_time().filter(|&t| t > 0.3));
+    wait_until(Duration::from_secs(60), "sim time to pass 0.3 s", || f.sim_time().filter(|&t| t > 0.3));
     let pid = Pid::from_raw(f.child_pid("agent", Some(5)));
     kill(pid, Signal::SIGSTOP).unwrap();
-    std::thread::sleep(Duration::from_secs(4));
-    // The run waits for the paused agent (a query answers: the simulator is not paused).
-    let during = f.sim_time().expect("the simulator answers while agent 5 is paused");
-    std::thread::sleep(Duration::from_secs(1));
+    std::thread::sleep(Duration::from_millis(500));
+    // The run stands still while agent 5 is paused (the simulator, not paused, answers).
+    let held = f.sim_time().expect("the simulator answers while agent 5 is paused");
+    std::thread::sleep(Duration::from_secs(3));
+    let later = f.sim_time().expect("the simulator answers while agent 5 is paused");
+    std::thread::sleep(Duration::from_millis(1500));
     kill(pid, Signal::SIGCONT).unwrap();
     let st = f.wait(Duration::from_secs(120));
     assert!(st.success(), "fleet up failed: {}", f.stderr());
-    println!("agent 5 paused at t = {at} s; 4 s later t = {during} s");
-    assert!(during < 3.0, "the pause did not hold the run: t = {during} s 4 s after it (horizon 3 s)");
-    assert!(during - at < 0.5, "the run went on without the paused agent: t {at} -> {during} s");
+    println!("agent 5 paused: sim time {held} s, 3 s later {later} s");
+    assert!(held < 3.0, "the run ended before the pause took hold (t = {held} s, horizon 3 s)");
+    assert_eq!(held, later, "the run went on without the paused agent");
 
     let (_, inproc) =
         fleet_sim("pause-agent-inprocess", &[scenario, "--neighbour-data", "previous-tick", "--record-every", "0.001"]);
@@ -72,12 +74,12 @@ fn kill_agent_3(name: &str, extra: &[&str]) -> (serde_json::Value, f64) {
 }
 
 /// kill -9 of agent 3 at ~5 s: restarted, it resumes from the newest checkpoint the simulator
-/// holds (θ̂, s̄, torque), and the formation settles as without the fault (fault-free below
-/// 1e-3 from 28.2 s; measured with the kill: 29.5 s).
+/// holds (θ̂, s̄, torque), while robot 3 is braked, and the formation settles as without the
+/// fault (fault-free below 1e-3 from 28.2 s; measured with the kill: 28.0 s).
 #[test]
 fn a_killed_agent_is_restarted_and_resumes_from_its_checkpoint() {
     let (m, settled) = kill_agent_3("kill-checkpoint", &[]);
-    assert_eq!(m["fleet"]["controller_loss"]["policy"], "hold");
+    assert_eq!(m["fleet"]["controller_loss"]["policy"], "brake", "the default");
     let from = m["agents"][2]["recovered_from"].as_u64().expect("agent 3 resumed from a checkpoint");
     assert!(from >= 2400, "the checkpoint is from just before the kill after 5 s (tick 2500): {from}");
     assert!(settled <= 33.0, "formation error below 1e-3 only from {settled} s");

@@ -86,6 +86,10 @@ pub struct PlantTick {
     applied: Vec<Vector2<f64>>,
     samples: Vec<SensorSample>,
     watchdog: Option<Watchdog>,
+    /// Robots braked because their controller is gone ([`ControllerLoss::Brake`]), until
+    /// their next torque, and the brake's damping (`plant.brake_damping`).
+    lost_brake: Vec<bool>,
+    brake_damping: Vector2<f64>,
 }
 
 impl PlantTick {
@@ -104,6 +108,8 @@ impl PlantTick {
             applied: vec![Vector2::zeros(); n],
             samples: Vec::with_capacity(n),
             watchdog: None,
+            lost_brake: vec![false; n],
+            brake_damping: s.watchdog.damping,
         }
     }
 
@@ -199,6 +205,7 @@ impl PlantTick {
             return Offered::Late;
         }
         self.held_tick[i] = Some(cmd.tick);
+        self.lost_brake[i] = false;
         self.held_tau[i] = cmd.tau;
         self.held_b[i] = cmd.b;
         self.held_theta_norm[i] = cmd.theta_hat_norm;
@@ -210,13 +217,22 @@ impl PlantTick {
         &self.samples
     }
 
-    /// Robot `i`'s (0-based) controller is gone (its agent died): under
-    /// [`ControllerLoss::Zero`] it holds zero torque from now until its controller sends a
-    /// new one; under [`ControllerLoss::Hold`] it keeps the torque it holds.
+    /// Robot `i`'s (0-based) controller is gone (its agent died), until its controller sends
+    /// a new torque: [`ControllerLoss::Brake`] brakes it (τ = -D q̇ inside the integration, D
+    /// = `plant.brake_damping`), [`ControllerLoss::Zero`] gives it zero torque,
+    /// [`ControllerLoss::Hold`] keeps the torque it holds.
     pub fn controller_lost(&mut self, i: usize, policy: ControllerLoss) {
-        if policy == ControllerLoss::Zero {
-            self.held_tau[i] = Vector2::zeros();
+        match policy {
+            ControllerLoss::Brake => self.lost_brake[i] = true,
+            ControllerLoss::Zero => self.held_tau[i] = Vector2::zeros(),
+            ControllerLoss::Hold => {}
         }
+    }
+
+    /// Whether robot `i` is braked over the current tick (by the watchdog, or because its
+    /// controller is gone).
+    fn brakes(&self, i: usize) -> bool {
+        self.lost_brake[i] || self.watchdog.as_ref().is_some_and(|w| w.braked[i])
     }
 
     /// Step 2 (in process): robot `i`'s (0-based) commanded torque for the current tick.
@@ -234,6 +250,9 @@ impl PlantTick {
                 None => *t,
             };
             *a = self.plant.applied(&t);
+        }
+        for i in (0..self.applied.len()).filter(|&i| self.lost_brake[i]) {
+            self.applied[i] = self.plant.brake_torque(i, &self.brake_damping);
         }
         if let Some(w) = &mut self.watchdog {
             for i in 0..self.applied.len() {
@@ -269,10 +288,11 @@ impl PlantTick {
     /// Real time: `fraction` of a control period of arm `i` under its applied torque (or its
     /// brake). A whole period (`fraction` 1, unbraked) is exactly [`Self::advance`]'s step.
     pub fn advance_span(&mut self, i: usize, fraction: f64) {
-        if let Some(w) = &self.watchdog
-            && w.braked[i]
-        {
-            let d = w.damping;
+        if self.brakes(i) {
+            let d = match &self.watchdog {
+                Some(w) if w.braked[i] => w.damping,
+                _ => self.brake_damping,
+            };
             self.plant.advance_arm_braked(i, &d, fraction * self.clock.period);
         } else if fraction == 1.0 {
             let a = self.applied[i];
@@ -339,6 +359,32 @@ mod tests {
         // The controller is back: its next torque is taken as usual.
         assert_eq!(p.offer(&torque(2, 1, 5.0), 2), Offered::Held);
         assert_eq!(p.actuate(1)[1], Vector2::new(5.0, 0.0));
+    }
+
+    #[test]
+    fn a_lost_controller_under_brake_gets_the_damping_torque_until_its_next_torque() {
+        let s = scenario();
+        let mut p = PlantTick::new(&s);
+        p.sense(0);
+        p.offer(&torque(1, 0, 200.0), 1);
+        p.actuate(0);
+        p.advance();
+        p.controller_lost(0, ControllerLoss::Brake);
+        p.sense(1);
+        let dq = p.arms()[0].dq;
+        assert!(dq.norm() > 0.0, "the held torque moved the arm");
+        let d = s.watchdog.damping;
+        assert_eq!(p.actuate(1)[0], -d.component_mul(&dq), "τ = -D q̇, opposing the motion");
+        let mut braked = p.clone();
+        braked.advance();
+        let mut held = p.clone();
+        held.lost_brake[0] = false;
+        held.actuate(1);
+        held.advance();
+        let (b, h) = (braked.arms()[0].dq.norm(), held.arms()[0].dq.norm());
+        assert!(b < h, "the brake slows the arm the held torque drives: {b} vs {h}");
+        assert_eq!(p.offer(&torque(1, 1, 5.0), 2), Offered::Held);
+        assert_eq!(p.actuate(1)[0], Vector2::new(5.0, 0.0), "released by the next torque");
     }
 
     fn watchdog(after_s: f64) -> ActuatorWatchdog {

@@ -48,7 +48,8 @@ pub struct ScenarioFile {
 #[serde(deny_unknown_fields)]
 pub struct FaultsFile {
     /// What the plant applies to a robot whose controller is gone (its agent's liveliness
-    /// token went away): `"hold"` its last torque (default) or `"zero"` torque.
+    /// token went away): `"brake"` (default: τ = -D q̇ with `plant.brake_damping`), `"hold"`
+    /// its last torque, or `"zero"` torque.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub on_controller_loss: Option<super::ControllerLoss>,
 }

@@ -190,8 +190,12 @@ pub struct Scenario {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ControllerLoss {
-    /// Keep applying the last torque received (a drive holding its setpoint).
+    /// Brake the robot, τ = -D q̇ per joint with D = `plant.brake_damping` (a drive's dynamic
+    /// brake: it dissipates energy and cannot push): the default, since holding a torque on a
+    /// moving arm with nobody closing the loop adds energy without bound.
     #[default]
+    Brake,
+    /// Keep applying the last torque received (a drive holding its setpoint).
     Hold,
     /// Apply zero torque (the actuators switched off; gravity still acts).
     Zero,
@@ -201,6 +205,7 @@ impl ControllerLoss {
     /// The name used in files and metrics.
     pub fn as_str(self) -> &'static str {
         match self {
+            Self::Brake => "brake",
             Self::Hold => "hold",
             Self::Zero => "zero",
         }
