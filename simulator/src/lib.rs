@@ -29,7 +29,7 @@ use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::protocol::{Offered, PlantTick};
-use formation_core::scenario::{ControllerLoss, Scenario};
+use formation_core::scenario::Scenario;
 use formation_sim::output;
 use formation_sim::record::{End, Recorder};
 use hdrhistogram::Histogram;
@@ -37,6 +37,9 @@ use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+mod controllers;
+use controllers::Controllers;
 
 /// Default of `--lockstep-deadline-ms`: a minute (a hang guard, not a timing parameter).
 pub const LOCKSTEP_DEADLINE_MS: f64 = 60_000.0;
@@ -465,49 +468,6 @@ struct LoopOut {
     /// Real time: what the actuator watchdog did.
     watchdog: Option<formation_core::protocol::WatchdogCounts>,
     controllers: Controllers,
-}
-
-/// Which controllers are alive, and what their losses did (index i = robot i + 1).
-struct Controllers {
-    alive: Vec<bool>,
-    /// Times each agent went away, and came back.
-    losses: Vec<u64>,
-    returns: Vec<u64>,
-    /// Ticks each robot ran without its controller (lockstep: not waited for).
-    lost_ticks: Vec<u64>,
-    /// Sensor samples sent again (lockstep re-requests).
-    resent: u64,
-}
-
-impl Controllers {
-    fn new(n: usize) -> Self {
-        // The run starts once every agent is alive (`wait_alive`).
-        Self { alive: vec![true; n], losses: vec![0; n], returns: vec![0; n], lost_ticks: vec![0; n], resent: 0 }
-    }
-
-    /// Robot i's agent appeared or went away at tick k: applies the loss policy to the plant.
-    /// True when it is back (the caller sends it the tick's sample).
-    fn change(&mut self, plant: &mut PlantTick, policy: ControllerLoss, i: usize, up: bool, k: u64) -> bool {
-        if self.alive[i] == up {
-            return false;
-        }
-        self.alive[i] = up;
-        let robot = i + 1;
-        if up {
-            self.returns[i] += 1;
-            tracing::info!(tick = k, robot, "the agent is back: it rejoins at this tick");
-        } else {
-            self.losses[i] += 1;
-            plant.controller_lost(i, policy);
-            tracing::warn!(
-                tick = k,
-                robot,
-                policy = policy.as_str(),
-                "the agent is gone (its liveliness token went away): not waiting for it"
-            );
-        }
-        up
-    }
 }
 
 /// Stopped early (a signal, or the launcher stopping the fleet): keep what the run has, up to

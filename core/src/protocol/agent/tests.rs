@@ -1,0 +1,208 @@
+//! Unit tests of the agent's protocol.
+use super::*;
+use crate::messages::agent_to_agent::{InEdge, Item};
+
+fn scenario() -> Scenario {
+    super::super::paper_h1()
+}
+
+fn machine(s: &Scenario, mode: Mode) -> AgentMachine {
+    AgentMachine::new(
+        s,
+        RobotId::from_index(0),
+        MachineConfig { mode, wait: Duration::from_secs(2), timeout_s: 0.5, checkpoint_every: 0 },
+    )
+}
+
+fn sample(k: u64) -> SensorSample {
+    SensorSample { robot: RobotId::of(1), tick: k, seq: k, t: 0.0, q: Vector2::new(0.3, -0.2), dq: Vector2::zeros() }
+}
+
+fn collect(m: &mut AgentMachine, now: Instant) -> Vec<Output> {
+    let mut v = Vec::new();
+    m.poll(now, &mut |o| v.push(o));
+    v
+}
+
+#[test]
+fn lockstep_tick_zero_shares_first_then_waits_for_its_bundle() {
+    let s = scenario();
+    let mut m = machine(&s, Mode::Lockstep);
+    let now = Instant::now();
+    m.on_sensor(sample(0), now);
+    let out = collect(&mut m, now);
+    assert!(matches!(out.as_slice(), [Output::Shared(d)] if d.tick == 0), "{out:?}");
+    assert!(collect(&mut m, now).is_empty(), "waits for the bundle, shares once");
+    let edges = Timeline::new(&s).phases[0].inn[0].clone();
+    let item = Item { from: RobotId::of(2), tick: 0, seq: 0, data: NeighbourData::default() };
+    m.on_bundle(Bundle { to: RobotId::of(1), tick: 0, seq: 1, topology_version: 1, edges, items: vec![item] });
+    let out = collect(&mut m, now);
+    assert!(matches!(out.as_slice(), [Output::Torque(c)] if c.tick == 0), "{out:?}");
+    // Tick 1 without its bundle: released at the deadline, counted, then shared after.
+    m.on_sensor(sample(1), now);
+    assert!(collect(&mut m, now).is_empty());
+    let out = collect(&mut m, now + Duration::from_secs(3));
+    assert!(
+        matches!(out.as_slice(), [Output::LateBundle { tick: 1 }, Output::Torque(_), Output::Shared(d)] if d.tick == 1),
+        "{out:?}"
+    );
+    assert_eq!(m.counters().late_neighbour_data, 1);
+    // Older samples are stale (the newest again is a re-request).
+    m.on_sensor(sample(0), now);
+    assert_eq!(m.counters().stale, 1);
+}
+
+fn bundle0(s: &Scenario, tick: u64) -> Bundle {
+    let edges = Timeline::new(s).phases[0].inn[0].clone();
+    Bundle { to: RobotId::of(1), tick, seq: tick + 1, topology_version: 1, edges, items: vec![] }
+}
+
+#[test]
+fn a_repeated_sample_is_a_re_request_answered_with_the_same_messages() {
+    let s = scenario();
+    let mut m = machine(&s, Mode::Lockstep);
+    let now = Instant::now();
+    m.on_sensor(sample(0), now);
+    m.on_bundle(bundle0(&s, 0));
+    let first = collect(&mut m, now);
+    let (Output::Shared(d0), Output::Torque(t0)) = (&first[0], &first[1]) else { panic!("{first:?}") };
+    // Tick 0 answered: the same sample again brings back the same shared data and torque.
+    m.on_sensor(sample(0), now);
+    assert_eq!(collect(&mut m, now), vec![Output::Shared(*d0), Output::Torque(*t0)]);
+    // Tick 1 waiting for its bundle: a re-request sends only the shared data again (the
+    // torque of tick 1 is not computed yet), and does not release the tick.
+    m.on_sensor(sample(1), now);
+    assert!(collect(&mut m, now).is_empty());
+    m.on_sensor(sample(1), now);
+    assert_eq!(collect(&mut m, now), vec![Output::Shared(*d0)]);
+    assert_eq!(m.counters().rerequests, 2);
+    assert_eq!(m.counters().stale, 0, "a re-request is not a stale sample");
+    m.on_bundle(bundle0(&s, 1));
+    let out = collect(&mut m, now);
+    assert!(matches!(out.as_slice(), [Output::Torque(c), Output::Shared(d)] if c.tick == 1 && d.tick == 1));
+    // Real time has no re-requests: the same tick again is stale.
+    let mut r = machine(&s, Mode::Realtime);
+    r.on_sensor(sample(0), now);
+    collect(&mut r, now);
+    r.on_sensor(sample(0), now);
+    assert!(collect(&mut r, now).is_empty());
+    assert_eq!((r.counters().rerequests, r.counters().stale), (0, 1));
+}
+
+#[test]
+fn without_a_relay_a_lockstep_tick_goes_ahead_at_once() {
+    let s = scenario();
+    let mut m = machine(&s, Mode::Lockstep);
+    let now = Instant::now();
+    m.on_sensor(sample(0), now);
+    assert!(matches!(collect(&mut m, now).as_slice(), [Output::Shared(_)]), "waits for the live relay");
+    m.set_relay_alive(false);
+    let out = collect(&mut m, now);
+    assert!(matches!(out.as_slice(), [Output::LateBundle { tick: 0 }, Output::Torque(c)] if c.tick == 0), "{out:?}");
+    assert_eq!(m.counters().late_neighbour_data, 1);
+}
+
+#[test]
+fn a_rejoining_agent_takes_its_first_sample_at_any_tick_and_runs_it_at_once() {
+    let s = scenario();
+    let now = Instant::now();
+    let mut cold = machine(&s, Mode::Lockstep);
+    cold.on_sensor(sample(500), now);
+    assert_eq!(cold.counters().implausible_sensor, 1, "a fresh agent takes only tick 0");
+    let mut m = machine(&s, Mode::Lockstep);
+    m.rejoin();
+    m.on_sensor(sample(500), now);
+    let out = collect(&mut m, now);
+    assert!(
+        matches!(out.as_slice(), [Output::Torque(c), Output::Shared(d)] if c.tick == 500 && d.tick == 500),
+        "{out:?}"
+    );
+    // After the join tick the usual pattern: only the next tick, waiting for its bundle.
+    m.on_sensor(sample(502), now);
+    assert_eq!(m.counters().implausible_sensor, 1);
+    m.on_sensor(sample(501), now);
+    assert!(collect(&mut m, now).is_empty(), "tick 501 waits for its bundle");
+    m.on_bundle(bundle0(&s, 501));
+    assert!(matches!(collect(&mut m, now).as_slice(), [Output::Torque(c), _] if c.tick == 501));
+    assert_eq!(m.state().tick, 501);
+    // Real time: a restarted agent takes a sample far more than a second ahead of tick 0.
+    let mut rt = machine(&s, Mode::Realtime);
+    rt.on_sensor(sample(5000), now);
+    assert_eq!(rt.counters().implausible_sensor, 1);
+    rt.rejoin();
+    rt.on_sensor(sample(5000), now);
+    assert!(collect(&mut rt, now).iter().any(|o| matches!(o, Output::Torque(c) if c.tick == 5000)));
+}
+
+#[test]
+fn a_refused_step_resends_the_previous_torque() {
+    let s = scenario();
+    let mut m = machine(&s, Mode::Realtime);
+    let now = Instant::now();
+    m.on_sensor(sample(0), now);
+    let first = collect(&mut m, now);
+    let Some(Output::Torque(t0)) = first.iter().find(|o| matches!(o, Output::Torque(_))).cloned() else {
+        panic!("{first:?}")
+    };
+    let mut bad = sample(1);
+    bad.dq = Vector2::new(1e308, 0.0);
+    m.on_sensor(bad, now);
+    let out = collect(&mut m, now);
+    assert!(matches!(out[0], Output::Refused { tick: 1, count: 1, .. }), "{out:?}");
+    let Output::Torque(t1) = &out[1] else { panic!("{out:?}") };
+    assert_eq!(t1.tau, t0.tau, "the previous torque is held");
+    assert_eq!(m.state().counters.refused_steps, 1);
+}
+
+#[test]
+fn implausible_samples_and_bundles_are_refused_and_counted() {
+    let s = scenario();
+    let mut m = machine(&s, Mode::Lockstep);
+    let now = Instant::now();
+    // A forged sensor tick (the horizon) must not freeze the agent: refused, then the
+    // genuine tick 0 is still taken.
+    m.on_sensor(sample(s.sim.ticks as u64), now);
+    m.on_sensor(sample(1), now);
+    assert_eq!(m.counters().implausible_sensor, 2, "lockstep takes only the next tick");
+    m.on_sensor(sample(0), now);
+    assert!(matches!(collect(&mut m, now).as_slice(), [Output::Shared(_)]));
+    let table = Timeline::new(&s).phases[0].inn[0].clone();
+    let bundle = |version, edges: Vec<InEdge>, item_tick| Bundle {
+        to: RobotId::of(1),
+        tick: 0,
+        seq: 1,
+        topology_version: version,
+        edges,
+        items: vec![Item { from: RobotId::of(2), tick: item_tick, seq: item_tick, data: NeighbourData::default() }],
+    };
+    let mut heavy = table.clone();
+    heavy[0].weight = 1000.0;
+    m.on_bundle(bundle(1 << 62, table.clone(), 0));
+    m.on_bundle(bundle(1, heavy, 0));
+    m.on_bundle(bundle(1, table.clone(), 1_000_000_000_000));
+    let mut jump = bundle(1, table.clone(), 0);
+    jump.items[0].seq = 1 << 62; // newest-wins by seq would hold it forever
+    m.on_bundle(jump);
+    assert_eq!(m.counters().implausible_bundles, 4);
+    assert!(collect(&mut m, now).is_empty(), "none of them released tick 0");
+    m.on_bundle(bundle(1, table, 0));
+    assert!(matches!(collect(&mut m, now).as_slice(), [Output::Torque(c)] if c.tick == 0));
+    assert_eq!(m.state().topology_version, 1);
+}
+
+#[test]
+fn the_final_tick_reports_without_adapting() {
+    let s = scenario();
+    let mut m = machine(&s, Mode::Realtime);
+    let k = s.sim.ticks as u64;
+    // Realtime accepts a sample at most a second ahead of the next tick: walk there.
+    for j in (0..k).step_by(999) {
+        m.on_sensor(sample(j), Instant::now());
+        collect(&mut m, Instant::now());
+    }
+    let theta = m.step().controller().theta_hat;
+    m.on_sensor(sample(k), Instant::now());
+    let out = collect(&mut m, Instant::now());
+    assert!(matches!(&out[0], Output::Torque(c) if c.tick == k && c.tau == Vector2::zeros()), "{out:?}");
+    assert_eq!(m.step().controller().theta_hat, theta);
+}

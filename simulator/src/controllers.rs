@@ -1,0 +1,47 @@
+//! Which agents are alive for the plant loop, and what their losses did.
+
+use formation_core::protocol::PlantTick;
+use formation_core::scenario::ControllerLoss;
+
+/// Which controllers are alive, and what their losses did (index i = robot i + 1).
+pub(crate) struct Controllers {
+    pub alive: Vec<bool>,
+    /// Times each agent went away, and came back.
+    pub losses: Vec<u64>,
+    pub returns: Vec<u64>,
+    /// Ticks each robot ran without its controller (lockstep: not waited for).
+    pub lost_ticks: Vec<u64>,
+    /// Sensor samples sent again (lockstep re-requests).
+    pub resent: u64,
+}
+
+impl Controllers {
+    pub fn new(n: usize) -> Self {
+        // The run starts once every agent is alive (`wait_alive`).
+        Self { alive: vec![true; n], losses: vec![0; n], returns: vec![0; n], lost_ticks: vec![0; n], resent: 0 }
+    }
+
+    /// Robot i's agent appeared or went away at tick k: applies the loss policy to the plant.
+    /// True when it is back (the caller sends it the tick's sample).
+    pub fn change(&mut self, plant: &mut PlantTick, policy: ControllerLoss, i: usize, up: bool, k: u64) -> bool {
+        if self.alive[i] == up {
+            return false;
+        }
+        self.alive[i] = up;
+        let robot = i + 1;
+        if up {
+            self.returns[i] += 1;
+            tracing::info!(tick = k, robot, "the agent is back: it rejoins at this tick");
+        } else {
+            self.losses[i] += 1;
+            plant.controller_lost(i, policy);
+            tracing::warn!(
+                tick = k,
+                robot,
+                policy = policy.as_str(),
+                "the agent is gone (its liveliness token went away): not waiting for it"
+            );
+        }
+        up
+    }
+}
