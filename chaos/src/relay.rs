@@ -407,6 +407,7 @@ impl Core {
             routed_without_absent: self.routed_without_absent,
             resent_bundles: self.resent_bundles,
             absent: (0..self.presence.len()).filter(|&i| self.presence[i] == Presence::Gone).map(|i| i + 1).collect(),
+            delay_line_late_us: self.delay_line.lateness(),
             unrouted: match &self.router {
                 Router::Lockstep(r) => r.unrouted(),
                 Router::Realtime { .. } => 0,
@@ -422,16 +423,32 @@ struct DelayLine {
     slots: Mutex<std::collections::HashMap<u64, Bundle>>,
     wake: Condvar,
     next: AtomicU64,
+    /// How late each bundle left after its due instant (µs).
+    late: Mutex<hdrhistogram::Histogram<u64>>,
 }
 
 impl DelayLine {
-    fn new() -> Self {
-        Self {
+    fn new() -> Result<Self> {
+        Ok(Self {
             heap: Mutex::new(BinaryHeap::new()),
             slots: Mutex::new(Default::default()),
             wake: Condvar::new(),
             next: AtomicU64::new(0),
-        }
+            late: Mutex::new(hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3)?),
+        })
+    }
+
+    /// Lateness so far.
+    fn lateness(&self) -> ProcessingTime {
+        self.late.lock().map_or_else(
+            |_| ProcessingTime::default(),
+            |h| ProcessingTime {
+                count: h.len(),
+                p50: h.value_at_quantile(0.5),
+                p99: h.value_at_quantile(0.99),
+                max: h.max(),
+            },
+        )
     }
 
     fn push(&self, due: Instant, b: Bundle) {
@@ -453,8 +470,11 @@ impl DelayLine {
             let now = Instant::now();
             match h.peek() {
                 Some(Reverse((due, _, _))) if *due <= now => {
-                    let Some(Reverse((_, id, _))) = h.pop() else { continue };
+                    let Some(Reverse((due, id, _))) = h.pop() else { continue };
                     drop(h);
+                    if let Ok(mut late) = self.late.lock() {
+                        late.saturating_record((now - due).as_micros().max(1) as u64);
+                    }
                     let b = self.slots.lock().ok().and_then(|mut s| s.remove(&id));
                     if let Some(b) = b
                         && let Err(e) = inbox[b.to.index()].put_blocking(b.encode())
@@ -507,7 +527,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         ))),
         Mode::Realtime => Router::Realtime { timeline: timeline.clone(), engine: Box::new(engine), seq: vec![0; n] },
     };
-    let delay_line = Arc::new(DelayLine::new());
+    let delay_line = Arc::new(DelayLine::new()?);
     let core = Arc::new(Mutex::new(Core {
         router,
         period: s.sim.control_period,

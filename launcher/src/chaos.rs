@@ -90,6 +90,9 @@ pub struct ProbeReport {
     pub direct_ms: LatencyStats,
     /// Proxy's own processing time per message (µs), from `chaos/state`.
     pub processing_us: serde_json::Value,
+    /// How late the proxy's delay line handed delayed messages on after their due instant
+    /// (µs), from `chaos/state`: the machine's wake-up latency during the probe.
+    pub delay_line_late_us: serde_json::Value,
     /// The plan the proxy ran.
     pub plan: serde_json::Value,
 }
@@ -198,6 +201,7 @@ fn print_probe(r: &ProbeReport) {
         (r.proxy_ms.p50 - r.direct_ms.p50) * 1e3
     );
     println!("  proxy processing per message (µs): {}", r.processing_us);
+    println!("  delay line, late after the due instant (µs): {}", r.delay_line_late_us);
 }
 
 async fn probe_with(
@@ -344,6 +348,7 @@ async fn probe_with(
         proxy_ms: stats(proxy),
         direct_ms: stats(direct_ms),
         processing_us: state.get("processing_us").cloned().unwrap_or_default(),
+        delay_line_late_us: state.get("delay_line_late_us").cloned().unwrap_or_default(),
         plan: serde_json::to_value(plan)?,
     })
 }

@@ -305,7 +305,12 @@ fn runtime_plans_are_validated_applied_and_cleared() {
 
 /// The proxy checks itself (as Toxiproxy's tests do): through a realtime proxy with a plan of
 /// 20 ms ± 5 ms delay and 10 % loss, the measured median one-way delay is the configured one
-/// plus the direct path's within 2 ms, and the measured loss rate's 99 % interval holds 0.1.
+/// plus what the path adds, within 1 ms, and the measured loss rate's 99 % interval holds 0.1.
+/// What the path adds is measured in the same run: the proxy path crosses the router twice
+/// (sender → router → proxy → router → receiver), the direct path (interleaved, same router)
+/// once, and the delay line reports how late it woke after each due instant (the machine's
+/// wake-up latency under its load of the moment: CI 2026-12-17 saw the median 2.5 ms over 20 +
+/// direct, on an idle day it is 0.3-0.8 ms).
 #[test]
 fn the_proxy_delays_and_loses_what_its_plan_says() {
     fleet_tests::ensure_binaries();
@@ -317,14 +322,16 @@ fn the_proxy_delays_and_loses_what_its_plan_says() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let f = |a: &str, b: &str| r[a][b].as_f64().unwrap();
-    let (p50, direct) = (f("proxy_ms", "p50"), f("direct_ms", "p50"));
+    let (p50, direct, late) = (f("proxy_ms", "p50"), f("direct_ms", "p50"), f("delay_line_late_us", "p50") * 1e-3);
     let ci = [r["loss_ci99"][0].as_f64().unwrap(), r["loss_ci99"][1].as_f64().unwrap()];
+    let expected = 20.0 + 2.0 * direct + late;
     println!(
-        "probe: median delay {p50:.3} ms (configured 20 + direct {direct:.3}), loss {:.4} (99 % CI {:.4}..{:.4}, configured 0.1), \
-         proxy processing {}",
-        r["loss_rate"], ci[0], ci[1], r["processing_us"]
+        "probe: median delay {p50:.3} ms (configured 20 + 2 x direct {direct:.3} + delay line late {late:.3} = \
+         {expected:.3}), loss {:.4} (99 % CI {:.4}..{:.4}, configured 0.1), proxy processing {}, delay line late {}",
+        r["loss_rate"], ci[0], ci[1], r["processing_us"], r["delay_line_late_us"]
     );
-    assert!((p50 - (20.0 + direct)).abs() < 2.0, "median delay {p50} ms");
+    assert!(f("delay_line_late_us", "count") > 2000.0, "every delivered message went through the delay line");
+    assert!((p50 - expected).abs() < 1.0, "median delay {p50} ms, expected {expected} ms");
     assert!(f("proxy_ms", "min") >= 15.0 - 0.5, "uniform jitter of 5 ms never delays less than 15 ms");
     assert!(ci[0] <= 0.1 && 0.1 <= ci[1], "loss {} with 99 % interval {ci:?}", r["loss_rate"]);
     assert_eq!(r["sent"], 3000);

@@ -288,4 +288,8 @@ pub struct RelayState {
     /// Robots (1-based) whose agent is gone now.
     #[serde(default)]
     pub absent: Vec<usize>,
+    /// Real time: how late the delay line handed each delayed bundle to Zenoh after its due
+    /// instant (µs): the machine's wake-up latency, measured where the delay is made.
+    #[serde(default)]
+    pub delay_line_late_us: ProcessingTime,
 }
