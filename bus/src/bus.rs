@@ -65,6 +65,9 @@ pub struct Incoming {
     pub encoding: String,
     /// False for a delete (e.g. a liveliness token that went away).
     pub put: bool,
+    /// The sample's Zenoh timestamp as nanoseconds since the Unix epoch, where it has one
+    /// (the router stamps every sample it routes; liveliness changes have none).
+    pub timestamp_ns: Option<u64>,
 }
 
 /// `FLEET_EXPRESS=1` / `=0` forces express publishers on or off, whatever the process asked.
@@ -388,6 +391,10 @@ impl Bus {
                     payload: s.payload().to_bytes().into_owned(),
                     encoding: s.encoding().to_string(),
                     put: s.kind() == SampleKind::Put,
+                    timestamp_ns: s.timestamp().and_then(|t| {
+                        let since = t.get_time().to_system_time().duration_since(std::time::UNIX_EPOCH).ok()?;
+                        u64::try_from(since.as_nanos()).ok()
+                    }),
                 })
             })
             .await
@@ -506,6 +513,7 @@ impl Bus {
                     payload: Vec::new(),
                     encoding: String::new(),
                     put: s.kind() == SampleKind::Put,
+                    timestamp_ns: None,
                 })
             })
             .await

@@ -9,6 +9,9 @@ mod cli;
 mod hiccup;
 pub mod nemesis;
 mod netbench;
+mod record;
+pub mod recording;
+mod report;
 mod reproduce;
 pub mod restart;
 mod sim;
@@ -71,6 +74,9 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::Acl(a) => tools::acl(a),
         Command::Get(a) => tools::get(a).await,
         Command::Sub(a) => tools::sub(a).await,
+        Command::Record(a) => record::record(a).await,
+        Command::Replay(a) => record::replay(a).await,
+        Command::Report(a) => report::run(a),
         Command::Keys(a) => tools::keys_in_use(a).await,
         Command::Completions(a) => tools::completions(a),
         Command::Tender(a) => tools::tender(a).await,

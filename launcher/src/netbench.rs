@@ -63,6 +63,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             proxy_hosts_router: false,
             zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,
+            record: None,
             startup_timeout_s: 60.0,
             grace_s: 3.0,
             lockstep_deadline_ms: simulator::LOCKSTEP_DEADLINE_MS,

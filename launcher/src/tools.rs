@@ -156,6 +156,7 @@ fn print_stats(window: &BTreeMap<String, Tally>, secs: f64, json: bool, label: &
 pub async fn sub(a: SubArgs) -> Result<()> {
     let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
     let (_sub, mut rx) = bus.subscribe_channel(&a.key_expr).await?;
+    tracing::info!(key_expr = %a.key_expr, "subscribed");
     let shutdown = formation_bus::cancel_on_signals();
     let started = tokio::time::Instant::now();
     let until = a.duration.map(|d| started + Duration::from_secs_f64(d));

@@ -210,6 +210,11 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             );
         }
     }
+    // The recorder subscribes before any other process starts: it sees every token and tick 0.
+    let recording = match &a.record {
+        Some(path) => Some(start_recording(&a, &as_id("operator".into()), path, &file, &s).await?),
+        None => None,
+    };
     tracing::info!(%endpoint, %run_id, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
     // Ready to paste into another shell: every tool (fleet get/sub/keys, agent, ...) reads it.
     let mut export = format!(
@@ -276,12 +281,54 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let pids = sup.pids();
     drop(sup);
     restarts.amend(&a.out);
+    if let Some((rbus, live)) = recording {
+        // After every child stopped: their last messages and tokens are in.
+        let summary = live.finish();
+        rbus.close().await;
+        match summary {
+            Ok(s) => {
+                std::fs::write(a.out.join("recording.json"), serde_json::to_vec_pretty(&s)?)?;
+                if !a.json {
+                    crate::record::print_summary(&s, false)?;
+                }
+            }
+            Err(e) if result.is_ok() => return Err(e.context("the recording of the run")),
+            Err(e) => tracing::error!("the recording of the run: {e:#}"),
+        }
+    }
     result?;
     let wall_s = started.elapsed().as_secs_f64();
     if !a.json {
         println!("fleet finished in {wall_s:.1} s: outputs in {}", a.out.display());
     }
     Ok(UpOutcome { out: a.out.clone(), pids, wall_s })
+}
+
+/// `fleet up --record`: a session of its own, the resolved scenario and the chaos plan attached.
+async fn start_recording(
+    a: &UpArgs,
+    bus: &BusArgs,
+    path: &Path,
+    file: &formation_core::scenario::ScenarioFile,
+    s: &formation_core::scenario::Scenario,
+) -> Result<(Bus, crate::record::Live)> {
+    let rbus = Bus::open(bus, SessionMode::Client).await.context("the recorder's session")?;
+    let key = format!("{}/**", a.prefix);
+    let mut fleet = crate::record::fleet_metadata(&rbus, &key, "fleet up --record");
+    fleet.insert("mode".into(), a.mode.as_str().into());
+    fleet.insert("scenario".into(), s.name.clone());
+    fleet.insert("robots".into(), s.len().to_string());
+    let header = crate::recording::Header {
+        fleet,
+        attachments: vec![
+            ("scenario.toml".into(), "application/toml".into(), toml::to_string(file)?.into_bytes()),
+            ("chaos_plan.json".into(), "application/json".into(), serde_json::to_vec_pretty(&s.chaos)?),
+        ],
+    };
+    let live = crate::record::Live::start(&rbus, &key, path, header)
+        .await
+        .with_context(|| format!("--record {}", path.display()))?;
+    Ok((rbus, live))
 }
 
 /// Refuses flag combinations that would start an open or a broken fleet, before anything runs.

@@ -5,7 +5,9 @@
 //! Zenoh encoding, exactly as the zenoh-cli decoder in `tools/zenoh-cli-formation` does, so
 //! `fleet sub --json` and `zenoh subscribe --decoder formation` print the same objects.
 
-use formation_core::messages::agent_to_agent::{Bundle, MAX_BUNDLE_ENTRIES, SharedData};
+use formation_core::RobotId;
+use formation_core::control::NeighbourData;
+use formation_core::messages::agent_to_agent::{Bundle, InEdge, Item, MAX_BUNDLE_ENTRIES, SharedData};
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::{WireMessage, codec};
@@ -66,37 +68,195 @@ fn hex(payload: &[u8]) -> String {
     s
 }
 
+/// The JSON shape of one binary message (README "Looking inside"): the one definition that
+/// `fleet sub --json`, `fleet get --json` and the flight recorder's channels share.
+#[derive(serde::Serialize)]
+#[serde(untagged)]
+pub enum Fields {
+    /// `formation/sensor/v1`.
+    Sensor { schema: &'static str, robot: RobotId, tick: u64, seq: u64, t: f64, q: [f64; 2], dq: [f64; 2] },
+    /// `formation/torque/v1`.
+    Torque { schema: &'static str, robot: RobotId, tick: u64, seq: u64, tau: [f64; 2], theta_hat_norm: f64, b: f64 },
+    /// `formation/shared/v1`.
+    Shared {
+        schema: &'static str,
+        robot: RobotId,
+        tick: u64,
+        seq: u64,
+        r_bar: [f64; 2],
+        dr_bar: [f64; 2],
+        s_bar: [f64; 2],
+    },
+    /// `formation/bundle/v1`.
+    Bundle {
+        schema: &'static str,
+        to: RobotId,
+        tick: u64,
+        seq: u64,
+        topology_version: u64,
+        edges: Vec<EdgeFields>,
+        items: Vec<ItemFields>,
+    },
+}
+
+/// An in-edge of a bundle as JSON.
+#[derive(serde::Serialize)]
+pub struct EdgeFields {
+    from: RobotId,
+    weight: f64,
+}
+
+/// An item of a bundle as JSON.
+#[derive(serde::Serialize)]
+pub struct ItemFields {
+    from: RobotId,
+    tick: u64,
+    seq: u64,
+    r_bar: [f64; 2],
+    dr_bar: [f64; 2],
+    s_bar: [f64; 2],
+}
+
+impl Fields {
+    /// The fields of a decoded binary message; None for anything else.
+    pub fn of(d: &Decoded) -> Option<Self> {
+        Some(match d {
+            Decoded::Sensor(m) => Fields::Sensor {
+                schema: SensorSample::SCHEMA,
+                robot: m.robot,
+                tick: m.tick,
+                seq: m.seq,
+                t: m.t,
+                q: v(&m.q),
+                dq: v(&m.dq),
+            },
+            Decoded::Torque(m) => Fields::Torque {
+                schema: TorqueCommand::SCHEMA,
+                robot: m.robot,
+                tick: m.tick,
+                seq: m.seq,
+                tau: v(&m.tau),
+                theta_hat_norm: m.theta_hat_norm,
+                b: m.b,
+            },
+            Decoded::Shared(m) => Fields::Shared {
+                schema: SharedData::SCHEMA,
+                robot: m.robot,
+                tick: m.tick,
+                seq: m.seq,
+                r_bar: v(&m.data.r_bar),
+                dr_bar: v(&m.data.dr_bar),
+                s_bar: v(&m.data.s_bar),
+            },
+            Decoded::Bundle(m) => Fields::Bundle {
+                schema: Bundle::SCHEMA,
+                to: m.to,
+                tick: m.tick,
+                seq: m.seq,
+                topology_version: m.topology_version,
+                edges: m.edges.iter().map(|e| EdgeFields { from: e.from, weight: e.weight }).collect(),
+                items: m
+                    .items
+                    .iter()
+                    .map(|it| ItemFields {
+                        from: it.from,
+                        tick: it.tick,
+                        seq: it.seq,
+                        r_bar: v(&it.data.r_bar),
+                        dr_bar: v(&it.data.dr_bar),
+                        s_bar: v(&it.data.s_bar),
+                    })
+                    .collect(),
+            },
+            _ => return None,
+        })
+    }
+}
+
 /// The payload as a JSON value: binary messages as objects with their `schema` and fields
-/// (README "Looking inside"), JSON as is, text as a string, anything else as
-/// `{"bytes": n, "hex": "..."}`.
+/// ([`Fields`]), JSON as is, text as a string, anything else as `{"bytes": n, "hex": "..."}`.
 pub fn to_json(payload: &[u8]) -> Value {
-    match decode(payload) {
-        Decoded::Sensor(m) => json!({
-            "schema": SensorSample::SCHEMA, "robot": m.robot, "tick": m.tick, "seq": m.seq, "t": m.t,
-            "q": v(&m.q), "dq": v(&m.dq),
-        }),
-        Decoded::Torque(m) => json!({
-            "schema": TorqueCommand::SCHEMA, "robot": m.robot, "tick": m.tick, "seq": m.seq,
-            "tau": v(&m.tau), "theta_hat_norm": m.theta_hat_norm, "b": m.b,
-        }),
-        Decoded::Shared(m) => json!({
-            "schema": SharedData::SCHEMA, "robot": m.robot, "tick": m.tick, "seq": m.seq,
-            "r_bar": v(&m.data.r_bar), "dr_bar": v(&m.data.dr_bar), "s_bar": v(&m.data.s_bar),
-        }),
-        Decoded::Bundle(m) => json!({
-            "schema": Bundle::SCHEMA, "to": m.to, "tick": m.tick, "seq": m.seq,
-            "topology_version": m.topology_version,
-            "edges": m.edges.iter().map(|e| json!({"from": e.from, "weight": e.weight})).collect::<Vec<_>>(),
-            "items": m.items.iter().map(|it| json!({
-                "from": it.from, "tick": it.tick, "seq": it.seq,
-                "r_bar": v(&it.data.r_bar), "dr_bar": v(&it.data.dr_bar), "s_bar": v(&it.data.s_bar),
-            })).collect::<Vec<_>>(),
-        }),
+    let d = decode(payload);
+    if let Some(f) = Fields::of(&d) {
+        return serde_json::to_value(f).unwrap_or(Value::Null);
+    }
+    match d {
         Decoded::Malformed(reason) => json!({ "malformed": reason, "bytes": payload.len(), "hex": hex(payload) }),
         Decoded::Json(j) => j,
         Decoded::Text(s) => Value::String(s),
-        Decoded::Bytes => json!({ "bytes": payload.len(), "hex": hex(payload) }),
+        _ => json!({ "bytes": payload.len(), "hex": hex(payload) }),
     }
+}
+
+/// Every byte of `payload` in hex (the recorder keeps undecodable payloads this way).
+pub fn full_hex(payload: &[u8]) -> String {
+    payload.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// The bytes of a hex string, None if it is not one.
+pub fn from_hex(s: &str) -> Option<Vec<u8>> {
+    if !s.len().is_multiple_of(2) {
+        return None;
+    }
+    (0..s.len()).step_by(2).map(|i| u8::from_str_radix(s.get(i..i + 2)?, 16).ok()).collect()
+}
+
+/// The wire bytes of a binary message from the object [`to_json`] made of it (the inverse:
+/// the encoding is canonical and JSON numbers round-trip exactly, so the bytes are the
+/// original ones); None for any other value, or one missing a field.
+pub fn from_json(j: &Value) -> Option<Vec<u8>> {
+    let u = |v: &Value, f: &str| v.get(f)?.as_u64();
+    let x = |v: &Value, f: &str| v.get(f)?.as_f64();
+    let robot = |v: &Value, f: &str| RobotId::new(usize::try_from(u(v, f)?).ok()?);
+    let v2 = |v: &Value, f: &str| {
+        let a = v.get(f)?.as_array()?;
+        match a.as_slice() {
+            [a, b] => Some(Vector2::new(a.as_f64()?, b.as_f64()?)),
+            _ => None,
+        }
+    };
+    let data =
+        |v: &Value| Some(NeighbourData { r_bar: v2(v, "r_bar")?, dr_bar: v2(v, "dr_bar")?, s_bar: v2(v, "s_bar")? });
+    let schema = j.get("schema")?.as_str()?;
+    let (tick, seq) = (u(j, "tick")?, u(j, "seq")?);
+    Some(match schema {
+        SensorSample::SCHEMA => {
+            SensorSample { robot: robot(j, "robot")?, tick, seq, t: x(j, "t")?, q: v2(j, "q")?, dq: v2(j, "dq")? }
+                .encode()
+        }
+        TorqueCommand::SCHEMA => TorqueCommand {
+            robot: robot(j, "robot")?,
+            tick,
+            seq,
+            tau: v2(j, "tau")?,
+            theta_hat_norm: x(j, "theta_hat_norm")?,
+            b: x(j, "b")?,
+        }
+        .encode(),
+        SharedData::SCHEMA => SharedData { robot: robot(j, "robot")?, tick, seq, data: data(j)? }.encode(),
+        Bundle::SCHEMA => Bundle {
+            to: robot(j, "to")?,
+            tick,
+            seq,
+            topology_version: u(j, "topology_version")?,
+            edges: j
+                .get("edges")?
+                .as_array()?
+                .iter()
+                .map(|e| Some(InEdge { from: robot(e, "from")?, weight: x(e, "weight")? }))
+                .collect::<Option<_>>()?,
+            items: j
+                .get("items")?
+                .as_array()?
+                .iter()
+                .map(|it| {
+                    Some(Item { from: robot(it, "from")?, tick: u(it, "tick")?, seq: u(it, "seq")?, data: data(it)? })
+                })
+                .collect::<Option<_>>()?,
+        }
+        .encode(),
+        _ => return None,
+    })
 }
 
 /// The payload on one line for people.
@@ -147,7 +307,6 @@ pub fn render(payload: &[u8]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use formation_core::RobotId;
 
     #[test]
     fn binary_messages_become_objects_with_their_schema_and_fields() {
@@ -165,6 +324,40 @@ mod tests {
         assert_eq!(j["tick"], 7);
         assert_eq!(j["q"], json!([0.1, -0.2]));
         assert!(render(&m.encode()).starts_with("sensor robot=3 tick=7"));
+    }
+
+    /// What the recorder keeps of a binary message gives back its bytes, bit for bit (f64s
+    /// chosen to need all 17 digits, a subnormal, and negative zero).
+    #[test]
+    fn the_bytes_of_every_binary_message_come_back_from_its_json() {
+        let d = NeighbourData {
+            r_bar: Vector2::new(0.1 + 0.2, -1.0 / 3.0),
+            dr_bar: Vector2::new(f64::MIN_POSITIVE / 3.0, -0.0),
+            s_bar: Vector2::new(1e300, 2.0_f64.sqrt()),
+        };
+        let (r3, r5) = (RobotId::of(3), RobotId::of(5));
+        let msgs = [
+            SensorSample { robot: r3, tick: 7, seq: 9, t: 0.007, q: d.r_bar, dq: d.dr_bar }.encode(),
+            TorqueCommand { robot: r3, tick: 7, seq: 9, tau: d.s_bar, theta_hat_norm: 1.0 / 7.0, b: 0.0 }.encode(),
+            SharedData { robot: r5, tick: 7, seq: 9, data: d }.encode(),
+            Bundle {
+                to: r3,
+                tick: 8,
+                seq: 2,
+                topology_version: 4,
+                edges: vec![InEdge { from: r5, weight: -1.5 }],
+                items: vec![Item { from: r5, tick: 7, seq: 9, data: d }],
+            }
+            .encode(),
+        ];
+        for bytes in msgs {
+            let text = to_json(&bytes).to_string();
+            let back: Value = serde_json::from_str(&text).unwrap();
+            assert_eq!(from_json(&back).as_deref(), Some(&bytes[..]), "{text}");
+        }
+        assert_eq!(from_json(&json!({"schema": "formation/sensor/v1", "tick": 1})), None, "a field missing");
+        assert_eq!(from_hex(&full_hex(&[0, 0xF0, 0x7f])), Some(vec![0, 0xF0, 0x7f]));
+        assert_eq!(from_hex("0g"), None);
     }
 
     #[test]

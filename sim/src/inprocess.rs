@@ -117,6 +117,64 @@ fn reference(b: f64, j: &SignalSample) -> Reference {
     Reference { b, j: j.j, dj: j.dj, ddj: j.ddj }
 }
 
+/// The plant's half of a lockstep tick once its torques are offered, and the recorder: the
+/// one order that the in-process twin ([`run_relayed`]) and `fleet report`'s re-run of a
+/// recording share (the simulator process keeps the same order in its loop, between its
+/// waits).
+pub struct RecordedPlant<'a> {
+    s: &'a Scenario,
+    clock: SimClock,
+    /// The plant: sense each tick, offer the torques to it, then [`Self::end_tick`].
+    pub plant: PlantTick,
+    rec: Recorder,
+    b: Vec<f64>,
+}
+
+impl<'a> RecordedPlant<'a> {
+    /// The plant of `s` at t = 0 and an empty recorder.
+    pub fn new(s: &'a Scenario, settling_history: bool) -> Self {
+        Self {
+            s,
+            clock: SimClock::new(s.sim.control_period),
+            plant: PlantTick::new(s),
+            rec: Recorder::new(s, settling_history),
+            b: vec![0.0; s.len()],
+        }
+    }
+
+    /// Ends tick `k` (its torques offered): at the horizon records the final state; else
+    /// actuates, records the state with the applied torques, advances and checks the state
+    /// bound. False when the run is over (the horizon, or a divergence, recorded as such).
+    pub fn end_tick(&mut self, k: u64) -> bool {
+        let Self { s, clock, plant, rec, b } = self;
+        let j = s.reference_at(clock.time(k), b);
+        if k >= s.sim.ticks as u64 {
+            rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+            return false;
+        }
+        plant.actuate(k);
+        rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
+        plant.advance();
+        if let Some(d) = plant.check(k + 1) {
+            rec.diverged(d);
+            let j = s.reference_at(clock.time(k + 1), b);
+            rec.observe(k as usize + 1, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+            return false;
+        }
+        true
+    }
+
+    /// Ends the run before its horizon for `reason` (the outputs say so).
+    pub fn abort(&mut self, reason: String) {
+        self.rec.aborted(reason);
+    }
+
+    /// The recording of the run, `wall_time_s` long.
+    pub fn finish(self, wall_time_s: f64) -> Recording {
+        self.rec.finish(self.plant.steps(), wall_time_s)
+    }
+}
+
 /// The in-process twin of a lockstep fleet under chaos: the processes' state machines wired
 /// in one loop. Each robot is an [`AgentMachine`] (the `agent` process's protocol: inbox,
 /// duplicate/reorder/silence rules, refused steps); its shared data goes through
@@ -129,8 +187,7 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     let n = s.len();
     let clock = SimClock::new(s.sim.control_period);
     let ticks = s.sim.ticks as u64;
-    let mut plant = PlantTick::new(s);
-    let mut rec = Recorder::new(s, opts.settling_history);
+    let mut pr = RecordedPlant::new(s, opts.settling_history);
     let mut relay = LockstepRelay::new(n, clock.period, ticks, Timeline::new(s), Engine::new(s.chaos.clone()));
     // The wall clock never matters here: every bundle is in before its tick is polled, so
     // one instant serves as "now" for the whole run and no wait can expire.
@@ -149,8 +206,8 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
         })
         .collect();
     let mut bundles = Vec::new();
-    let mut b = vec![0.0; n];
     for k in 0..=ticks {
+        let plant = &mut pr.plant;
         let samples = plant.sense(k);
         for (a, m) in agents.iter_mut().zip(samples) {
             a.on_sensor(*m, now);
@@ -178,21 +235,10 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
                 break;
             }
         }
-        let j = s.reference_at(clock.time(k), &mut b);
-        if k == ticks {
-            rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
-            break;
-        }
-        plant.actuate(k);
-        rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
-        plant.advance();
-        if let Some(d) = plant.check(k + 1) {
-            rec.diverged(d);
-            let j = s.reference_at(clock.time(k + 1), &mut b);
-            rec.observe(k as usize + 1, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+        if !pr.end_tick(k) {
             break;
         }
         progress(opts, k as usize, s.sim.ticks);
     }
-    rec.finish(plant.steps(), start.elapsed().as_secs_f64())
+    pr.finish(start.elapsed().as_secs_f64())
 }

@@ -202,6 +202,11 @@ impl Recorder {
         }
     }
 
+    /// The formation error of the newest row recorded (None before the first).
+    pub fn last_formation_error(&self) -> Option<f64> {
+        self.formation_error.last().copied()
+    }
+
     /// The run diverged (it ends here: the caller records the state it found and finishes).
     pub fn diverged(&mut self, d: Divergence) {
         self.end.get_or_insert(End::Diverged(d));

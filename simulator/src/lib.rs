@@ -726,7 +726,14 @@ fn run_loop(
         if last_progress.elapsed() >= Duration::from_millis(100) {
             last_progress = Instant::now();
             progress_seq += 1;
-            let msg = SimProgress { tick: k, t_s: t, horizon_s: s.sim.horizon, done: false, seq: progress_seq };
+            let msg = SimProgress {
+                tick: k,
+                t_s: t,
+                horizon_s: s.sim.horizon,
+                done: false,
+                seq: progress_seq,
+                formation_error: rec.last_formation_error().filter(|e| e.is_finite()),
+            };
             progress.put_json_blocking(&msg)?;
         }
     }
@@ -740,7 +747,14 @@ fn run_loop(
         st.done = complete;
     }
     progress_seq += 1;
-    let last = SimProgress { tick: k_end, t_s: t_end, horizon_s: s.sim.horizon, done: complete, seq: progress_seq };
+    let last = SimProgress {
+        tick: k_end,
+        t_s: t_end,
+        horizon_s: s.sim.horizon,
+        done: complete,
+        seq: progress_seq,
+        formation_error: rec.formation_error.last().copied().filter(|e| e.is_finite()),
+    };
     if let Err(e) = progress.put_json_blocking(&last) {
         tracing::warn!(err = %e, "publishing the last progress message");
     }

@@ -12,6 +12,7 @@ mod malformed;
 mod outcome;
 mod python;
 mod realtime;
+mod record;
 mod security;
 mod supervision;
 mod tender;

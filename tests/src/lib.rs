@@ -372,3 +372,20 @@ pub fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
         .collect();
     (header, rows)
 }
+
+/// A child process killed (SIGKILL) and reaped when dropped, also when a test fails.
+pub struct Reaped(pub Child);
+
+impl Reaped {
+    /// Starts `cmd` with stdin, stdout and stderr closed.
+    pub fn spawn(cmd: &mut Command) -> Self {
+        Self(cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("starting a child"))
+    }
+}
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}

@@ -189,6 +189,10 @@ pub struct SimProgress {
     pub done: bool,
     /// Sequence number.
     pub seq: u64,
+    /// The formation error (rad) of the newest recorded row, under the gauge in force (for
+    /// plots of a live or recorded run; absent before the first row).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub formation_error: Option<f64>,
 }
 
 pub use crate::faults::engine::LinkCounters;
