@@ -44,9 +44,11 @@ pub struct Args {
     /// Zenoh connection.
     #[command(flatten)]
     pub bus: BusArgs,
-    /// Robot number (1-based).
-    #[arg(long)]
-    pub id: usize,
+    /// The robot(s) whose controller this process runs (1-based): `3`, or a list and ranges
+    /// (`1-4`, `1,3,5-8`) for an agent host, one Zenoh session and one thread for all of them;
+    /// each robot keeps its own keys, state queryable and liveliness token.
+    #[arg(long, alias = "ids", value_name = "LIST", value_parser = parse_ids)]
+    pub id: Ids,
     /// Scenario file (the agent reads only its own robot: h_i, gains, θ̂_i(0), and the timing).
     #[arg(long)]
     pub scenario: PathBuf,
@@ -77,6 +79,49 @@ pub struct Args {
     pub recover: Recover,
 }
 
+/// The robots of an agent process (`--id`), distinct, in the order given.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Ids(pub Vec<usize>);
+
+impl std::fmt::Display for Ids {
+    /// Ranges where they are consecutive: `1-4,6`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mut parts = Vec::new();
+        let mut k = 0;
+        while k < self.0.len() {
+            let mut e = k;
+            while e + 1 < self.0.len() && self.0[e + 1] == self.0[e] + 1 {
+                e += 1;
+            }
+            parts.push(if e > k { format!("{}-{}", self.0[k], self.0[e]) } else { self.0[k].to_string() });
+            k = e + 1;
+        }
+        f.write_str(&parts.join(","))
+    }
+}
+
+/// `--id`: `3`, `1-4`, `1,3,5-8` (robots from 1, each once).
+pub fn parse_ids(s: &str) -> Result<Ids, String> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim) {
+        let num = |x: &str| x.trim().parse::<usize>().map_err(|_| format!("`{x}` is not a robot number"));
+        let (a, b) = match part.split_once('-') {
+            Some((a, b)) => (num(a)?, num(b)?),
+            None => (num(part)?, num(part)?),
+        };
+        if a == 0 || b < a {
+            return Err(format!("`{part}`: robots are numbered from 1, ranges go up (e.g. 1-4)"));
+        }
+        for i in a..=b {
+            if out.contains(&i) {
+                return Err(format!("robot {i} is given twice"));
+            }
+            out.push(i);
+        }
+    }
+    Ok(Ids(out))
+}
+
 /// Default of `--checkpoint-every`: 10 ticks (10 ms of plant time at 1 kHz; 8 robots add 0.8
 /// messages a tick to the 32 of the protocol).
 pub const CHECKPOINT_EVERY: u64 = 10;
@@ -93,9 +138,14 @@ pub enum Recover {
 impl Args {
     /// Robot `id` of `scenario` on `bus` in `mode`, every other flag at its default.
     pub fn new(bus: BusArgs, scenario: PathBuf, id: usize, mode: formation_bus::Mode) -> Self {
+        Self::host(bus, scenario, vec![id], mode)
+    }
+
+    /// An agent host of robots `ids` (see [`Self::new`]).
+    pub fn host(bus: BusArgs, scenario: PathBuf, ids: Vec<usize>, mode: formation_bus::Mode) -> Self {
         Self {
             bus,
-            id,
+            id: Ids(ids),
             scenario,
             timing: ModeArgs { mode },
             neighbour_wait_ms: NEIGHBOUR_WAIT_MS,
@@ -111,7 +161,7 @@ impl formation_bus::ToArgs for Args {
     fn to_args(&self) -> Vec<String> {
         use formation_bus::{push_flag, push_opt};
         let mut a = self.bus.to_args();
-        push_flag(&mut a, "id", self.id);
+        push_flag(&mut a, "id", &self.id);
         push_flag(&mut a, "scenario", self.scenario.display());
         a.extend(self.timing.to_args());
         push_flag(&mut a, "neighbour-wait-ms", self.neighbour_wait_ms);
@@ -129,18 +179,24 @@ enum Event {
     Schedule(Box<TenderState>),
 }
 
-/// Runs the agent until shutdown.
+/// Runs the agent (one robot's controller, or a host of several) until shutdown.
 pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let s = formation_bus::load_scenario(&args.scenario)?;
     let n = s.len();
-    let Some(robot) = RobotId::checked(args.id, n) else {
-        bail!("--id {}: the scenario has robots 1..={n}", args.id);
-    };
+    let mut robots = Vec::with_capacity(args.id.0.len());
+    for &i in &args.id.0 {
+        let Some(robot) = RobotId::checked(i, n) else {
+            bail!("--id {}: robot {i} is not in the scenario (robots 1..={n})", args.id);
+        };
+        robots.push(robot);
+    }
+    if robots.is_empty() {
+        bail!("--id: no robot given");
+    }
     let timeout_s = args.neighbour_timeout_s.unwrap_or(s.sim.neighbour_timeout);
     if !(timeout_s.is_finite() && timeout_s > 0.0) {
         bail!("--neighbour-timeout-s {timeout_s}: must be a positive number of seconds");
     }
-    let id = robot.get();
     let mode = args.timing.mode();
     let mut bus = Bus::open(&args.bus, SessionMode::Client).await?;
     bus.set_express(false);
@@ -152,15 +208,20 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         timeout_s,
         checkpoint_every: args.checkpoint_every,
     };
-    let node = Arc::new(Node {
-        machine: Mutex::new(AgentMachine::new(&s, robot, cfg)),
-        torque: bus.publisher(&keys::torque(&p, id), Some(TorqueCommand::SCHEMA)).await?,
-        shared: bus.publisher(&keys::shared(&p, id), Some(SharedData::SCHEMA)).await?,
-        checkpoint: bus.publisher(&keys::checkpoint(&p, id), None).await?,
-        malformed: Throttle::new(),
-        publish_errors: Throttle::new(),
-        refused: Throttle::new(),
-    });
+    let mut nodes = Vec::with_capacity(robots.len());
+    for &robot in &robots {
+        let id = robot.get();
+        nodes.push(Arc::new(Node {
+            machine: Mutex::new(AgentMachine::new(&s, robot, cfg)),
+            torque: bus.publisher(&keys::torque(&p, id), Some(TorqueCommand::SCHEMA)).await?,
+            shared: bus.publisher(&keys::shared(&p, id), Some(SharedData::SCHEMA)).await?,
+            checkpoint: bus.publisher(&keys::checkpoint(&p, id), None).await?,
+            malformed: Throttle::new(),
+            publish_errors: Throttle::new(),
+            refused: Throttle::new(),
+        }));
+    }
+    let nodes = Arc::new(nodes);
 
     // Joining a run under way: the simulator is alive and past tick 0 (at a first start it
     // waits for every agent at tick 0).
@@ -177,13 +238,15 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                 .any(|st| st.tick > 0 || st.done)
         });
     if under_way {
-        node.lock().rejoin();
-        tracing::info!(robot = id, "the simulator is running: joining the run under way");
-        if args.recover == Recover::Checkpoint {
-            recover(&bus, &node, robot, s.sim.ticks as u64).await;
+        tracing::info!(robots = %args.id, "the simulator is running: joining the run under way");
+        for (node, &robot) in nodes.iter().zip(&robots) {
+            node.lock().rejoin();
+            if args.recover == Recover::Checkpoint {
+                recover(&bus, node, robot, s.sim.ticks as u64).await;
+            }
         }
     }
-    let (watch_node, pfx) = (node.clone(), p.clone());
+    let (watch_nodes, pfx, who) = (nodes.clone(), p.clone(), args.id.to_string());
     let sim_gone = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let _services = bus
         .watch_alive(&keys::alive_services(&p), move |s| {
@@ -191,62 +254,99 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             if s.key == keys::alive(&pfx, keys::role::CHAOS, 0) {
                 if !s.put {
                     // Also at every normal end (the fleet stops): information, not a warning.
-                    tracing::info!(robot = id, "the relay is gone: lockstep ticks run with the data held");
+                    tracing::info!(robots = %who, "the relay is gone: lockstep ticks run with the data held");
                 }
-                watch_node.lock().set_relay_alive(s.put);
-                watch_node.drive(Instant::now());
+                for node in watch_nodes.iter() {
+                    node.lock().set_relay_alive(s.put);
+                    node.drive(Instant::now());
+                }
             } else if s.key == keys::alive(&pfx, keys::role::SIMULATOR, 0) {
                 if !s.put {
                     sim_gone.store(true, Relaxed);
                 } else if sim_gone.swap(false, Relaxed) {
-                    tracing::warn!(robot = id, "the simulator is back (the connection was lost): rejoining");
-                    watch_node.lock().rejoin();
+                    tracing::warn!(robots = %who, "the simulator is back (the connection was lost): rejoining");
+                    for node in watch_nodes.iter() {
+                        node.lock().rejoin();
+                    }
                 }
             }
         })
         .await?;
-    let _sensor = subscribe(&bus, &keys::sensor(&p, id), node.clone(), move |b| {
-        let m = SensorSample::decode(b)?;
-        if m.robot != robot {
-            return Err(DecodeError::Range { field: "robot", reason: format!("{} on robot {id}'s key", m.robot) });
-        }
-        Ok(Event::Sensor(m))
-    })
-    .await?;
-    let _inbox = subscribe(&bus, &keys::inbox(&p, id), node.clone(), move |b| {
-        let bd = Bundle::decode(b, n)?;
-        if bd.to != robot {
-            return Err(DecodeError::Range {
-                field: "to",
-                reason: format!("bundle for {} on robot {id}'s inbox", bd.to),
-            });
-        }
-        Ok(Event::Inbox(bd))
-    })
-    .await?;
-    let _schedule = subscribe(&bus, &keys::tender_schedule(&p), node.clone(), |b| {
-        Ok(Event::Schedule(Box::new(decode_json::<TenderState>(b)?)))
-    })
-    .await?;
+    let mut subs = Vec::with_capacity(2 * robots.len() + 1);
+    for (node, &robot) in nodes.iter().zip(&robots) {
+        let id = robot.get();
+        subs.push(
+            subscribe(&bus, &keys::sensor(&p, id), node.clone(), move |b| {
+                let m = SensorSample::decode(b)?;
+                if m.robot != robot {
+                    return Err(DecodeError::Range {
+                        field: "robot",
+                        reason: format!("{} on robot {id}'s key", m.robot),
+                    });
+                }
+                Ok(Event::Sensor(m))
+            })
+            .await?,
+        );
+        subs.push(
+            subscribe(&bus, &keys::inbox(&p, id), node.clone(), move |b| {
+                let bd = Bundle::decode(b, n)?;
+                if bd.to != robot {
+                    return Err(DecodeError::Range {
+                        field: "to",
+                        reason: format!("bundle for {} on robot {id}'s inbox", bd.to),
+                    });
+                }
+                Ok(Event::Inbox(bd))
+            })
+            .await?,
+        );
+    }
+    // One subscription to the schedule for every robot of the host.
+    let sched_nodes = nodes.clone();
+    let _schedule = bus
+        .subscribe(&keys::tender_schedule(&p), move |sample| match decode_json::<TenderState>(&sample.payload) {
+            Ok(st) => {
+                for node in sched_nodes.iter() {
+                    node.on_event(Event::Schedule(Box::new(st.clone())));
+                }
+            }
+            Err(e) => {
+                if let Some(c) = sched_nodes[0].malformed.hit() {
+                    tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed sample");
+                }
+            }
+        })
+        .await?;
 
     let wait = Duration::from_secs_f64(args.wait_s);
     bus.wait_alive(&[keys::alive(&p, keys::role::CHAOS, 0), keys::alive(&p, keys::role::TENDER, 0)], wait, &shutdown)
         .await
         .context("waiting for the relay and the tender-service")?;
     let tender: TenderState = bus.get_json(&keys::tender_state(&p), wait, &shutdown).await?;
-    node.on_event(Event::Schedule(Box::new(tender)));
+    for node in nodes.iter() {
+        node.on_event(Event::Schedule(Box::new(tender.clone())));
+    }
 
     let tasks = Tasks::new(shutdown.child_token());
-    let (st, stray) = (node.clone(), bus.stray());
-    let _state_q = formation_bus::serve_json(&bus, &keys::agent_state(&p, id), &tasks, move || {
-        let mut state = st.lock().state();
-        state.counters.dropped_malformed += st.malformed.count();
-        state.counters.stray = stray.total();
-        Some(state)
-    })
-    .await?;
-    let _token = bus.token(&keys::alive(&p, keys::role::AGENT, id)).await?;
-    tracing::info!(robot = id, mode = mode.as_str(), "agent ready");
+    let mut served = Vec::with_capacity(2 * robots.len());
+    for (node, &robot) in nodes.iter().zip(&robots) {
+        let (st, stray) = (node.clone(), bus.stray());
+        served.push(
+            formation_bus::serve_json(&bus, &keys::agent_state(&p, robot.get()), &tasks, move || {
+                let mut state = st.lock().state();
+                state.counters.dropped_malformed += st.malformed.count();
+                state.counters.stray = stray.total();
+                Some(state)
+            })
+            .await?,
+        );
+    }
+    let mut tokens = Vec::with_capacity(robots.len());
+    for &robot in &robots {
+        tokens.push(bus.token(&keys::alive(&p, keys::role::AGENT, robot.get())).await?);
+    }
+    tracing::info!(robots = %args.id, mode = mode.as_str(), "agent ready");
 
     // The control law runs inside the Zenoh callbacks (lowest latency: no thread hop); this
     // watchdog only releases a lockstep tick whose neighbour data did not come in time.
@@ -256,9 +356,15 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
-            _ = watchdog.tick() => node.drive(Instant::now()),
+            _ = watchdog.tick() => {
+                let now = Instant::now();
+                for node in nodes.iter() {
+                    node.drive(now);
+                }
+            }
         }
     }
+    drop((tokens, served, subs));
     tasks.shutdown(Duration::from_secs(2)).await;
     bus.close().await;
     Ok(())
@@ -387,7 +493,25 @@ where
 mod tests {
     use super::*;
     use clap::Parser;
-    use formation_bus::ToArgs;
+    use formation_bus::{Mode, ToArgs};
+
+    #[test]
+    fn robot_lists_parse_print_and_refuse_what_is_not_one() {
+        assert_eq!(parse_ids("3").unwrap(), Ids(vec![3]));
+        assert_eq!(parse_ids("1-4").unwrap(), Ids(vec![1, 2, 3, 4]));
+        let mixed = parse_ids("1,3,5-8").unwrap();
+        assert_eq!(mixed, Ids(vec![1, 3, 5, 6, 7, 8]));
+        assert_eq!(mixed.to_string(), "1,3,5-8");
+        assert_eq!(parse_ids(&mixed.to_string()).unwrap(), mixed);
+        assert!(parse_ids("0").unwrap_err().contains("from 1"));
+        assert!(parse_ids("4-2").unwrap_err().contains("ranges go up"));
+        assert!(parse_ids("1-3,2").unwrap_err().contains("robot 2 is given twice"));
+        assert!(parse_ids("x").unwrap_err().contains("not a robot number"));
+        let host =
+            Args::host(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), vec![5, 6, 7], Mode::Lockstep);
+        let argv = std::iter::once("agent".to_string()).chain(host.to_args());
+        assert_eq!(Args::try_parse_from(argv).unwrap(), host);
+    }
 
     #[test]
     fn flags_round_trip_through_to_args() {

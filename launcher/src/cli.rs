@@ -313,6 +313,14 @@ pub struct UpArgs {
     /// The window of --restart-limit (s).
     #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub restart_window_s: f64,
+    /// Robots per agent process. 1: a process per robot (each its own certificate under
+    /// --secure, killed, paused and restarted alone). K > 1: agent hosts of K robots each
+    /// (`agent --id 1-K`), one Zenoh session and one thread for all of them, every robot still
+    /// on its own keys, state queryable and liveliness token; fewer processes and wake-ups
+    /// (BENCHMARKS.md "Agent hosts"). A host's crash, pause or restart is all of its robots'.
+    /// Not with --secure.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub agents_per_process: u32,
     /// Directory holding the agent, simulator, tender-service and chaos binaries (default:
     /// next to this `fleet` binary).
     #[arg(long)]

@@ -73,6 +73,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             recover: agent::node::Recover::Checkpoint,
             checkpoint_every: agent::node::CHECKPOINT_EVERY,
             restart_window_s: 60.0,
+            agents_per_process: 1,
             bin_dir: None,
             quiet: true,
             json: false,

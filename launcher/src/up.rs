@@ -100,13 +100,22 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
     s.require_sampled("fleet up").with_context(|| format!("invalid scenario {}", path.display()))?;
-    if s.len() > MAX_FLEET_ROBOTS {
+    let per = a.agents_per_process as usize;
+    let hosts = s.len().div_ceil(per);
+    if hosts > MAX_FLEET_ROBOTS {
         bail!(
             "invalid scenario {}: robots: {} robots would start {} processes; fleet up starts at most {MAX_FLEET_ROBOTS} \
-             agents (~12 MB each); run it in process with `fleet sim`",
+             agent processes (~12 MB each); put several robots in one with --agents-per-process K, or run it in \
+             process with `fleet sim`",
             path.display(),
             s.len(),
-            s.len() + 4
+            hosts + 4
+        );
+    }
+    if per > 1 && a.secure {
+        bail!(
+            "--agents-per-process {per} with --secure is not supported: every agent proves its own robot's identity \
+             (agent-<i>), and a host of several robots would need one certificate for all of them; drop one of the two"
         );
     }
     if !(a.rate.is_finite() && a.rate > 0.0) {
@@ -245,15 +254,16 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
     let tender = tender_service::node::Args::new(as_id("tender".into()), resolved.clone());
     sup.spawn_env("tender", &programs["tender-service"], &tender.to_args(), zrt)?;
-    for id in formation_core::RobotId::all(s.len()) {
-        let agent = agent::node::Args::new(
-            as_id(formation_bus::acl::agent_identity(id.get())),
+    for first in (1..=s.len()).step_by(per) {
+        let ids: Vec<usize> = (first..=(first + per - 1).min(s.len())).collect();
+        let agent = agent::node::Args::host(
+            as_id(formation_bus::acl::agent_identity(first)),
             resolved.clone(),
-            id.get(),
+            ids.clone(),
             a.mode,
         );
         let agent = agent::node::Args { recover: a.recover, checkpoint_every: a.checkpoint_every, ..agent };
-        sup.spawn_env(&format!("agent-{id}"), &programs["agent"], &agent.to_args(), zrt)?;
+        sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), zrt)?;
     }
     let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
     plant.rate = a.rate;
@@ -546,7 +556,7 @@ async fn supervise(
         tokio::select! {
             sig = stop.recv() => return Err(sig.stopped("fleet stopped")),
             n = nrx.recv() => if let Some((req, answer)) = n {
-                let r = req.and_then(|req| nemesis(req, s.len(), sup, restarts, &mut resumes, sim_t));
+                let r = req.and_then(|req| nemesis(req, s.len(), a.agents_per_process as usize, sup, restarts, &mut resumes, sim_t));
                 let _ = answer.send(r);
             },
             _ = poll.tick() => {
@@ -614,10 +624,19 @@ async fn supervise(
     }
 }
 
+/// The name of the agent process that runs robot `i`: `agent-3`, or for a host of `per`
+/// robots `agent-1-4`.
+pub fn agent_process(i: usize, per: usize, robots: usize) -> String {
+    let first = (i - 1) / per * per + 1;
+    let last = (first + per - 1).min(robots);
+    if first == last { format!("agent-{first}") } else { format!("agent-{first}-{last}") }
+}
+
 /// Acts on a nemesis request: the signal to the child, the timed resume, the record.
 fn nemesis(
     req: crate::nemesis::Request,
     robots: usize,
+    per: usize,
     sup: &mut Supervisor,
     restarts: &mut crate::restart::Restarts,
     resumes: &mut crate::nemesis::Resumes,
@@ -625,7 +644,11 @@ fn nemesis(
 ) -> Result<serde_json::Value, String> {
     use crate::nemesis::Action;
     use nix::sys::signal::Signal;
-    let child = req.check(robots)?;
+    let mut child = req.check(robots)?;
+    // `agent-3` is the process that runs robot 3: its host, with --agents-per-process.
+    if let Some(i) = child.strip_prefix("agent-").and_then(|i| i.parse::<usize>().ok()) {
+        child = agent_process(i, per, robots);
+    }
     let signal = match req.action {
         Action::Kill => Signal::SIGKILL,
         Action::Pause => Signal::SIGSTOP,
@@ -723,4 +746,19 @@ fn amend_aborted(out: &Path, reason: &str) {
         let _ = std::fs::write(&report, format!("> **Why the run stopped**: {first_line}.\n\n{text}"));
     }
     tracing::info!(out = %out.display(), "partial outputs kept (outcome aborted)");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::agent_process;
+
+    #[test]
+    fn each_robot_is_in_the_process_of_its_host() {
+        assert_eq!(agent_process(3, 1, 8), "agent-3");
+        assert_eq!(agent_process(3, 3, 8), "agent-1-3");
+        assert_eq!(agent_process(4, 3, 8), "agent-4-6");
+        assert_eq!(agent_process(8, 3, 8), "agent-7-8");
+        assert_eq!(agent_process(7, 3, 7), "agent-7");
+        assert_eq!(agent_process(5, 8, 8), "agent-1-8");
+    }
 }

@@ -37,3 +37,33 @@ fn lockstep_fleet_equals_the_in_process_previous_tick_run() {
     // The run really moved and switched: robots 1-3 tracked, then 4-8.
     assert!(m["formation_error_final"].as_f64().unwrap() > 0.0);
 }
+
+/// Agent hosts (`--agents-per-process 3`: processes of robots 1-3, 4-6 and 7-8, one Zenoh
+/// session each) give the same run, bit for bit; every robot still answers on its own keys
+/// and holds its own liveliness token.
+#[test]
+fn agent_hosts_equal_the_in_process_run() {
+    let scenario = "scenarios/test/switching.toml";
+    let f = Fleet::start("hosts", scenario, &["--agents-per-process", "3", "--horizon", "6", "--no-figures"]);
+    fleet_tests::wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.2));
+    let hosts: Vec<String> = processes_with(&format!("--prefix {}", f.prefix))
+        .into_iter()
+        .filter(|(_, c)| c.split(' ').next().is_some_and(|e| e.ends_with("/agent")))
+        .filter_map(|(_, c)| c.split("--id ").nth(1).and_then(|r| r.split(' ').next()).map(str::to_string))
+        .collect();
+    let mut sorted = hosts.clone();
+    sorted.sort();
+    assert_eq!(sorted, ["1-3", "4-6", "7-8"], "three agent processes: {hosts:?}");
+    let states = f.get("agent/*/state");
+    let mut ids: Vec<u64> = states.iter().filter_map(|s| s["id"].as_u64()).collect();
+    ids.sort_unstable();
+    assert_eq!(ids, (1..=8).collect::<Vec<u64>>(), "every robot answers on its own key");
+    let o = f.cli(&["keys", "--json"]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    for i in 1..=8 {
+        assert!(text.contains(&format!("{}/alive/agent/{i}", f.prefix)), "robot {i}'s token: {text}");
+    }
+    let mut f = f;
+    assert!(f.wait(Duration::from_secs(240)).success(), "{}", f.stderr());
+    assert!(f.equals_in_process("hosts", scenario, "6"), "agent hosts changed the run");
+}
