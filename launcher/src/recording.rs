@@ -194,7 +194,8 @@ enum Class {
 struct File<W: Write + Seek> {
     w: mcap::Writer<W>,
     schemas: HashMap<&'static str, u16>,
-    channels: HashMap<(String, Class), (u16, u32)>,
+    /// Key → its channels by class (looked up by `&str`: no allocation per message).
+    channels: HashMap<String, Vec<(Class, u16, u32)>>,
     summary: Summary,
     first_ns: Option<u64>,
     last_ns: u64,
@@ -257,7 +258,7 @@ impl<W: Write + Seek> File<W> {
         s.path = path.to_path_buf();
         s.queue_full_waits = waits.load(Relaxed);
         s.dropped = dropped.load(Relaxed);
-        s.channels = self.channels.len();
+        s.channels = self.channels.values().map(Vec::len).sum();
         s.span_s = self.first_ns.map_or(0.0, |f| self.last_ns.saturating_sub(f) as f64 * 1e-9);
         s.messages_per_s = if s.span_s > 0.0 { s.messages as f64 / s.span_s } else { 0.0 };
         let counts = BTreeMap::from([
@@ -326,7 +327,12 @@ impl<W: Write + Seek> File<W> {
         let s = &mut self.summary;
         s.messages += 1;
         s.payload_bytes += e.payload.len() as u64;
-        *s.per_topic.entry(e.key.clone()).or_default() += 1;
+        match s.per_topic.get_mut(&e.key) {
+            Some(c) => *c += 1,
+            None => {
+                s.per_topic.insert(e.key.clone(), 1);
+            }
+        }
         self.first_ns.get_or_insert(e.log_ns);
         self.last_ns = self.last_ns.max(e.log_ns);
         Ok(())
@@ -334,7 +340,7 @@ impl<W: Write + Seek> File<W> {
 
     /// The channel of `key` for `class` (added on first use) and the message's number on it.
     fn channel(&mut self, key: &str, class: Class, first: &[u8]) -> Result<(u16, u32)> {
-        if let Some((id, n)) = self.channels.get_mut(&(key.to_string(), class)) {
+        if let Some((_, id, n)) = self.channels.get_mut(key).and_then(|v| v.iter_mut().find(|c| c.0 == class)) {
             *n = n.wrapping_add(1);
             return Ok((*id, *n));
         }
@@ -351,7 +357,7 @@ impl<W: Write + Seek> File<W> {
             }
         };
         let id = self.w.add_channel(schema, key, "json", &BTreeMap::new())?;
-        self.channels.insert((key.to_string(), class), (id, 0));
+        self.channels.entry(key.to_string()).or_default().push((class, id, 0));
         Ok((id, 0))
     }
 }
