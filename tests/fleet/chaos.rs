@@ -305,12 +305,14 @@ fn runtime_plans_are_validated_applied_and_cleared() {
 
 /// The proxy checks itself (as Toxiproxy's tests do): through a realtime proxy with a plan of
 /// 20 ms ± 5 ms delay and 10 % loss, the measured median one-way delay is the configured one
-/// plus what the path adds, within 1 ms, and the measured loss rate's 99 % interval holds 0.1.
+/// plus what the path adds, and the measured loss rate's 99 % interval holds 0.1.
 /// What the path adds is measured in the same run: the proxy path crosses the router twice
 /// (sender → router → proxy → router → receiver), the direct path (interleaved, same router)
-/// once, and the delay line reports how late it woke after each due instant (the machine's
-/// wake-up latency under its load of the moment: CI 2026-12-17 saw the median 2.5 ms over 20 +
-/// direct, on an idle day it is 0.3-0.8 ms).
+/// once, and the delay line reports how late it woke after each due instant. The proxy never
+/// hands a message on early, so the lower bound is tight (1 ms); the upper bound leaves 5 ms
+/// for the machine's scheduling latency beyond what the delay line sees (two CI runs on
+/// 2026-12-17: 23.5 and 24.0 ms against 21.7 ms, idle here 0.2-0.8 ms over), which still
+/// tells the configured delay from none (~1 ms), from twice it (~40 ms) and from a unit slip.
 #[test]
 fn the_proxy_delays_and_loses_what_its_plan_says() {
     fleet_tests::ensure_binaries();
@@ -331,7 +333,7 @@ fn the_proxy_delays_and_loses_what_its_plan_says() {
         r["loss_rate"], ci[0], ci[1], r["processing_us"], r["delay_line_late_us"]
     );
     assert!(f("delay_line_late_us", "count") > 2000.0, "every delivered message went through the delay line");
-    assert!((p50 - expected).abs() < 1.0, "median delay {p50} ms, expected {expected} ms");
+    assert!(expected - 1.0 < p50 && p50 < expected + 5.0, "median delay {p50} ms, expected {expected} ms (-1, +5 ms)");
     assert!(f("proxy_ms", "min") >= 15.0 - 0.5, "uniform jitter of 5 ms never delays less than 15 ms");
     assert!(ci[0] <= 0.1 && 0.1 <= ci[1], "loss {} with 99 % interval {ci:?}", r["loss_rate"]);
     assert_eq!(r["sent"], 3000);
