@@ -7,6 +7,7 @@ mod chaos;
 pub mod children;
 mod cli;
 mod hiccup;
+mod live;
 pub mod nemesis;
 mod netbench;
 mod record;
@@ -63,7 +64,7 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::Bench(a) => bench::run(a),
         Command::Up(a) => {
             let (json, out) = (a.json, a.out.clone());
-            let result = up::run(a).await;
+            let result = up::run(*a).await;
             if json {
                 println!("{}", up::summary(&out, result.as_ref().err()));
             }
@@ -77,6 +78,7 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::Record(a) => record::record(a).await,
         Command::Replay(a) => record::replay(a).await,
         Command::Report(a) => report::run(a),
+        Command::View(a) => live::run(a).await,
         Command::Keys(a) => tools::keys_in_use(a).await,
         Command::Completions(a) => tools::completions(a),
         Command::Tender(a) => tools::tender(a).await,

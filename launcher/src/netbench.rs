@@ -64,6 +64,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,
             record: None,
+            view: None,
             startup_timeout_s: 60.0,
             grace_s: 3.0,
             lockstep_deadline_ms: simulator::LOCKSTEP_DEADLINE_MS,

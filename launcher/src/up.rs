@@ -123,6 +123,11 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
     check_security_flags(&a)?;
+    // A port in use is refused before anything starts.
+    let view_listener = match a.view {
+        Some(addr) => Some(crate::live::bind(addr).await?),
+        None => None,
+    };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let resolved = a.out.join("scenario.toml");
     std::fs::write(&resolved, toml::to_string(&file)?).with_context(|| format!("writing {}", resolved.display()))?;
@@ -224,6 +229,23 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         Some(path) => Some(start_recording(&a, &as_id("operator".into()), path, &file, &s).await?),
         None => None,
     };
+    // The live view reads with the observer's identity (it never commands).
+    let view = match view_listener {
+        Some(l) => {
+            let vbus =
+                Bus::open(&as_id("observer".into()), SessionMode::Client).await.context("the live view's session")?;
+            let v = crate::live::start_live(vbus, l, Some(&s)).await?;
+            let line = format!("live view on http://{}/", v.addr());
+            tracing::info!(addr = %v.addr(), "serving the live view");
+            if a.json {
+                eprintln!("{line}");
+            } else {
+                bar.suspend(|| println!("{line}"));
+            }
+            Some(v)
+        }
+        None => None,
+    };
     tracing::info!(%endpoint, %run_id, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
     // Ready to paste into another shell: every tool (fleet get/sub/keys, agent, ...) reads it.
     let mut export = format!(
@@ -291,6 +313,9 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let pids = sup.pids();
     drop(sup);
     restarts.amend(&a.out);
+    if let Some(v) = view {
+        v.stop().await;
+    }
     if let Some((rbus, live)) = recording {
         // After every child stopped: their last messages and tokens are in.
         let summary = live.finish();

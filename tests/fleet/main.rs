@@ -17,3 +17,4 @@ mod security;
 mod supervision;
 mod tender;
 mod tools;
+mod view;

@@ -113,6 +113,32 @@ fn a_recorded_run_holds_every_message_and_replays() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("robot 3 at tick 101"), "{err}");
 
+    // `fleet view --play` shows what the recording holds: every sensor sample, the last
+    // formation error, the scenario's graph and tender schedule.
+    let addr = format!("127.0.0.1:{}", free_port());
+    let _view = Reaped::spawn(Command::new(bin_dir().join("fleet")).args([
+        "view",
+        "--play",
+        rec.to_str().unwrap(),
+        "--rate",
+        "0",
+        "--listen",
+        &addr,
+    ]));
+    let frame = wait_until(Duration::from_secs(60), "the played recording's last frame", || {
+        fleet_tests::http_get(&addr, "/frame")
+            .and_then(|b| serde_json::from_str::<serde_json::Value>(&b).ok())
+            .filter(|v| v["done"] == true && v["received"]["sensor"] == 8 * ticks)
+    });
+    assert_eq!(frame["robots"], 8, "{frame}");
+    assert_eq!(frame["t"], 2.0, "{frame}");
+    assert!(frame["error"][1].as_f64().is_some_and(|e| e > 0.0), "{frame}");
+    assert!(frame["graph_source"].as_str().unwrap().contains("scenario"), "{frame}");
+    assert!(!frame["edges"].as_array().unwrap().is_empty(), "{frame}");
+    assert!(frame["problems"].as_object().unwrap().is_empty(), "{frame}");
+    let history: serde_json::Value = serde_json::from_str(&fleet_tests::http_get(&addr, "/history").unwrap()).unwrap();
+    assert_eq!(history["trails"].as_array().unwrap().len(), 8);
+
     // 2. `fleet record` against a running fleet, killed with SIGKILL.
     let g = Fleet::start("record-live", BASE, &["--horizon", "6", "--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || g.sim_time().filter(|&t| t > 0.2));

@@ -136,6 +136,19 @@ pub fn fleet_sim_metrics(name: &str, args: &[&str]) -> (serde_json::Value, PathB
     (m, out)
 }
 
+/// `GET path` from the HTTP server at `addr` (`127.0.0.1:PORT`): the body of a 200 reply, None
+/// for anything else (no server yet, another status). Bounded by a 5 s read timeout.
+pub fn http_get(addr: &str, path: &str) -> Option<String> {
+    use std::io::Write;
+    let mut s = std::net::TcpStream::connect(addr).ok()?;
+    s.set_read_timeout(Some(Duration::from_secs(5))).ok()?;
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").ok()?;
+    let mut buf = String::new();
+    s.read_to_string(&mut buf).ok()?;
+    let (head, body) = buf.split_once("\r\n\r\n")?;
+    head.starts_with("HTTP/1.1 200").then(|| body.to_string())
+}
+
 /// A `fleet up` run in its own process group, killed with its children when dropped.
 pub struct Fleet {
     /// The `fleet up` process.

@@ -7,8 +7,10 @@ use std::path::PathBuf;
 
 mod chaos;
 mod recording;
+mod view;
 pub use chaos::*;
 pub use recording::*;
+pub use view::*;
 
 /// Formation fleet: finite-time formation control of 2-link Lagrange arms on signed digraphs.
 ///
@@ -36,7 +38,7 @@ pub enum Command {
     /// Measure simulator performance and print the figures (see BENCHMARKS.md).
     Bench(BenchArgs),
     /// Start the whole fleet as processes (router, relay, tender-service, agents, simulator).
-    Up(UpArgs),
+    Up(Box<UpArgs>),
     /// Run a Zenoh router (the fleet's own; `fleet up` starts one).
     Router(RouterArgs),
     /// Make a certificate authority and a certificate per identity (router, simulator, chaos,
@@ -60,6 +62,10 @@ pub enum Command {
     /// from its recording alone: the plant re-run from the recorded torques, every recorded
     /// state checked against it.
     Report(ReportArgs),
+    /// Serve a live view of a running fleet (or of a recording, --play) to a browser: the arms,
+    /// their trajectories, the formation error, the signed graph, who tracks J(t), the chaos
+    /// proxy's drops.
+    View(ViewArgs),
     /// List the keys in use under the prefix, with who publishes, subscribes, answers queries
     /// and holds liveliness tokens there (from the router's admin space).
     Keys(KeysArgs),
@@ -277,6 +283,10 @@ pub struct UpArgs {
     /// "Recording a run"; open it in Foxglove, replay it with `fleet replay`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Serve the live view of the run (as `fleet view` does) on this address, default
+    /// 127.0.0.1:8080 when the flag has no value; the URL is printed at the start.
+    #[arg(long, value_name = "ADDR:PORT", num_args = 0..=1, default_missing_value = DEFAULT_VIEW_LISTEN)]
+    pub view: Option<std::net::SocketAddr>,
     /// How long the fleet may take to come alive (s).
     #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub startup_timeout_s: f64,
