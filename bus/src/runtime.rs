@@ -15,6 +15,15 @@
 //! thread a blocking put on a full queue would wait for the transmit task of its own thread
 //! (measured: the proxy closed its transport after 9 s), so they keep Zenoh's pools.
 
+/// The most robots an agent host may run on the compact runtime. Each received batch runs one
+/// callback per robot on the one thread, and each puts a shared-data message and a torque; a
+/// host of 256 robots filled its transmit queue inside one batch and, its transmit task being
+/// that same thread, wedged: "Unable to push non droppable network message ... Closing
+/// transport", every controller lost (2026-12-17, generated 256-robot scenario, lockstep).
+/// 128 ran clean; 64 leaves a factor of two. Larger hosts keep Zenoh's pools (256 in one host
+/// ran clean on them).
+pub const COMPACT_MAX_ROBOTS_PER_PROCESS: usize = 64;
+
 /// The environment variable zenoh-runtime reads.
 pub const ENV: &str = "ZENOH_RUNTIME";
 

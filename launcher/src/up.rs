@@ -276,6 +276,20 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
     let tender = tender_service::node::Args::new(as_id("tender".into()), resolved.clone());
     sup.spawn_env("tender", &programs["tender-service"], &tender.to_args(), zrt)?;
+    // Big agent hosts keep Zenoh's pools (formation_bus::runtime::COMPACT_MAX_ROBOTS_PER_PROCESS).
+    let agent_zrt = match per > formation_bus::runtime::COMPACT_MAX_ROBOTS_PER_PROCESS {
+        true => {
+            if zrt.is_some() {
+                tracing::info!(
+                    agents_per_process = per,
+                    max = formation_bus::runtime::COMPACT_MAX_ROBOTS_PER_PROCESS,
+                    "agent hosts this large keep Zenoh's thread pools (the compact runtime wedges them)"
+                );
+            }
+            None
+        }
+        false => zrt,
+    };
     for first in (1..=s.len()).step_by(per) {
         let ids: Vec<usize> = (first..=(first + per - 1).min(s.len())).collect();
         let agent = agent::node::Args::host(
@@ -285,7 +299,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             a.mode,
         );
         let agent = agent::node::Args { recover: a.recover, checkpoint_every: a.checkpoint_every, ..agent };
-        sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), zrt)?;
+        sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), agent_zrt)?;
     }
     let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
     plant.rate = a.rate;

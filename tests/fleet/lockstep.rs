@@ -67,3 +67,41 @@ fn agent_hosts_equal_the_in_process_run() {
     assert!(f.wait(Duration::from_secs(240)).success(), "{}", f.stderr());
     assert!(f.equals_in_process("hosts", scenario, "6"), "agent hosts changed the run");
 }
+
+/// A 256-robot fleet (`fleet generate`: ring plus chords, circle formation) in eight agent
+/// hosts of 32 robots: 12 processes carry 1024 messages a tick, and the run is the in-process
+/// run bit for bit; each of the 256 robots answers its own state query.
+#[test]
+fn a_256_robot_fleet_of_agent_hosts_equals_the_in_process_run() {
+    let dir = fleet_tests::out_dir("big-scenario");
+    let scenario = dir.join("generated-256.toml");
+    let o = std::process::Command::new(fleet_tests::bin_dir().join("fleet"))
+        .args(["generate", "--robots", "256", "--horizon", "0.1", "--out"])
+        .arg(&scenario)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "fleet generate: {}", String::from_utf8_lossy(&o.stderr));
+    let s = scenario.to_str().unwrap();
+    let f = Fleet::start("big", s, &["--agents-per-process", "32", "--record-every", "0.001", "--no-figures"]);
+    fleet_tests::wait_until(Duration::from_secs(120), "the fleet to run", || f.sim_time().filter(|&t| t > 0.01));
+    let states = f.get("agent/*/state");
+    let mut ids: Vec<u64> = states.iter().filter_map(|s| s["id"].as_u64()).collect();
+    ids.sort_unstable();
+    assert_eq!(ids, (1..=256).collect::<Vec<u64>>(), "every robot answers on its own key");
+    let agents = processes_with(&format!("--prefix {}", f.prefix))
+        .into_iter()
+        .filter(|(_, c)| c.split(' ').next().is_some_and(|e| e.ends_with("/agent")))
+        .count();
+    assert_eq!(agents, 8, "eight agent hosts");
+    let mut f = f;
+    assert!(f.wait(Duration::from_secs(300)).success(), "{}", f.stderr());
+    let m = f.metrics();
+    assert_eq!(m["ticks"], 100);
+    println!("256 robots, 8 hosts: {} ticks in {:.1} s", m["ticks"], m["wall_time_s"].as_f64().unwrap());
+    let args = [s, "--neighbour-data", "previous-tick", "--record-every", "0.001"];
+    let (_, inproc) = fleet_sim_metrics("big-inprocess", &args);
+    assert!(
+        fleet_tests::same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")),
+        "the 256-robot fleet differs from the in-process run"
+    );
+}

@@ -333,7 +333,8 @@ pub struct UpArgs {
     /// (`agent --id 1-K`), one Zenoh session and one thread for all of them, every robot still
     /// on its own keys, state queryable and liveliness token; fewer processes and wake-ups
     /// (BENCHMARKS.md "Agent hosts"). A host's crash, pause or restart is all of its robots'.
-    /// Not with --secure.
+    /// Hosts of more than 64 robots keep Zenoh's thread pools whatever --zenoh-runtime says
+    /// (one thread wedged a host of 256). Not with --secure.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub agents_per_process: u32,
     /// Directory holding the agent, simulator, tender-service and chaos binaries (default:
