@@ -1,13 +1,13 @@
 //! `fleet net-bench`: the networked fleet's figures, each next to the network's own cost.
 //!
-//! 0. the machine's own floor (`fleet hiccup`): its pauses, and the deadline misses of a paced
-//!    1 kHz loop with no network;
 //! 1. ping-pong: a 64-byte payload (the size of a sensor sample) through our router and back,
 //!    between two client sessions whose echo path is the agents' own (Zenoh callback -> channel
 //!    -> thread -> blocking put);
 //! 2. the lockstep fleet on the scenario: ticks per wall second;
-//! 3. the real-time fleet at rate 1 (1 kHz for the paper's period): sensor-to-torque latency
-//!    p50 / p99 / max and deadline misses.
+//! 3. the real-time fleet at each `--rates-hz` and `--agents-per-process`: sensor-to-torque
+//!    latency p50 / p99 / max and the ticks missing a torque, each run right after the
+//!    machine's own floor at that period (`fleet hiccup`: its pauses, and the deadline misses
+//!    of a paced loop with no network), and the ratio of the two.
 //!
 //! A lockstep tick has two dependent routed messages (sensor: simulator -> router -> agent,
 //! torque: agent -> router -> simulator), i.e. one ping-pong round trip; the neighbours' data
@@ -22,23 +22,32 @@ use hdrhistogram::Histogram;
 use indicatif::{ProgressBar, ProgressDrawTarget};
 use std::time::{Duration, Instant};
 
+/// One fleet run of the bench.
+struct Row {
+    mode: formation_bus::Mode,
+    rate_hz: f64,
+    per_process: u32,
+    metrics: serde_json::Value,
+    floor: Option<crate::hiccup::HiccupReport>,
+}
+
+/// The scenario `file` with dt and the control period set to 1/`rate_hz` (the recording
+/// period rounded up to a whole number of them).
+fn at_rate(mut file: formation_core::scenario::ScenarioFile, rate_hz: f64) -> formation_core::scenario::ScenarioFile {
+    let period = 1.0 / rate_hz;
+    file.simulation.dt_s = period;
+    file.simulation.control_period_s = period;
+    file.simulation.record_every_s = period * (file.simulation.record_every_s / period - 1e-9).ceil().max(1.0);
+    file
+}
+
 /// `fleet net-bench`.
 pub async fn run(a: NetBenchArgs) -> Result<()> {
     if cfg!(debug_assertions) {
         tracing::warn!("debug build: use `cargo run --release -p launcher -- net-bench`");
     }
-    if a.hiccup_s > 0.0 {
-        let h = crate::cli::HiccupArgs {
-            seconds: a.hiccup_s,
-            threads: None,
-            gap_us: 50,
-            period_us: 1000,
-            work_us: 100,
-            json: false,
-        };
-        let r = tokio::task::spawn_blocking(move || crate::hiccup::measure(&h)).await??;
-        print!("the machine alone (fleet hiccup):\n{}", crate::hiccup::render(&r));
-    }
+    let base = crate::load_scenario(&a.scenario)?;
+    let native_hz = 1.0 / base.file.simulation.control_period_s;
     let rtt = ping_pong(&a).await?;
     println!(
         "ping-pong through the router, 64 B, {} round trips: p50 {} µs, p99 {} µs, max {} µs",
@@ -47,19 +56,49 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
         rtt.value_at_quantile(0.99),
         rtt.max()
     );
-    let mut results = Vec::new();
-    for (mode, name) in [(formation_bus::Mode::Lockstep, "lockstep"), (formation_bus::Mode::Realtime, "realtime")] {
-        let out = a.out.join(name);
+    let first_k = a.agents_per_process.first().copied().unwrap_or(1);
+    let mut plan = vec![(formation_bus::Mode::Lockstep, native_hz, first_k)];
+    for &hz in &a.rates_hz {
+        for &k in &a.agents_per_process {
+            plan.push((formation_bus::Mode::Realtime, hz, k));
+        }
+    }
+    let mut rows = Vec::new();
+    for (mode, hz, k) in plan {
+        let name = format!("{mode}-{hz}hz-k{k}");
+        let out = a.out.join(&name);
+        std::fs::create_dir_all(&out)?;
+        let scenario = out.join("bench-scenario.toml");
+        std::fs::write(&scenario, toml::to_string(&at_rate(base.file.clone(), hz))?)?;
+        let floor = match (mode, a.hiccup_s > 0.0) {
+            (formation_bus::Mode::Realtime, true) => {
+                let h = crate::cli::HiccupArgs {
+                    seconds: a.hiccup_s,
+                    threads: None,
+                    gap_us: 50,
+                    period_us: (1e6 / hz).round() as u64,
+                    work_us: 100,
+                    json: false,
+                };
+                let r = tokio::task::spawn_blocking(move || crate::hiccup::measure(&h)).await??;
+                Some(r)
+            }
+            _ => None,
+        };
+        let horizon = match mode {
+            formation_bus::Mode::Realtime => a.realtime_horizon.unwrap_or(a.horizon),
+            formation_bus::Mode::Lockstep => a.horizon,
+        };
         let up = UpArgs {
-            scenario: Some(a.scenario.clone()),
+            scenario: Some(scenario),
             mode,
             rate: 1.0,
             out: out.clone(),
             listen: None,
             connect: None,
-            prefix: format!("bench{name}"),
+            prefix: format!("bench{}", name.replace(['-', '.'], "")),
             run_id: None,
-            overrides: crate::cli::RunOverrides { horizon: Some(a.horizon), ..Default::default() },
+            overrides: crate::cli::RunOverrides { horizon: Some(horizon), ..Default::default() },
             proxy_hosts_router: false,
             zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,
@@ -74,7 +113,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             recover: agent::node::Recover::Checkpoint,
             checkpoint_every: agent::node::CHECKPOINT_EVERY,
             restart_window_s: 60.0,
-            agents_per_process: 1,
+            agents_per_process: k,
             bin_dir: None,
             quiet: true,
             json: false,
@@ -82,32 +121,67 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             certs: None,
             insecure: false,
         };
-        crate::up::run(up).await.with_context(|| format!("{mode} fleet run"))?;
-        let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json"))?)?;
-        results.push((mode, m));
+        // A run that fails (a diverged law at a rate it was not tuned for) is a row too.
+        if let Err(e) = crate::up::run(up).await {
+            tracing::warn!(run = %name, "{e:#}");
+        }
+        let metrics = std::fs::read_to_string(out.join("metrics.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(serde_json::Value::Null);
+        rows.push(Row { mode, rate_hz: hz, per_process: k, metrics, floor });
     }
     let rtt50 = rtt.value_at_quantile(0.5) as f64;
     println!(
-        "\n| run | ticks | wall (s) | ticks/s | µs per tick | × ping-pong p50 | latency p50 / p99 / max (µs) | deadline misses | formation error at T |"
+        "\n| run | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | outcome | formation error at T |"
     );
-    println!("|---|---:|---:|---:|---:|---:|---|---:|---:|");
-    for (mode, m) in &results {
-        let ticks = m["ticks"].as_f64().unwrap_or(f64::NAN);
+    println!("|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|");
+    for r in &rows {
+        let m = &r.metrics;
+        // A run that diverged or stopped early ran the ticks up to its end.
+        let planned = m["ticks"].as_f64().unwrap_or(f64::NAN);
+        let ran =
+            (m["ended_at_s"].as_f64().unwrap_or(f64::NAN) / m["control_period_s"].as_f64().unwrap_or(f64::NAN)).round();
+        let ticks = if ran.is_finite() { ran.min(planned) } else { planned };
         let wall = m["wall_time_s"].as_f64().unwrap_or(f64::NAN);
         let f = &m["fleet"];
         let lat = &f["sensor_to_torque_latency_us"];
         let us_tick = wall * 1e6 / ticks;
+        let misses = f["deadline_misses"].as_f64().unwrap_or(f64::NAN);
+        let share = misses / ticks;
+        let (floor, ratio) = match &r.floor {
+            Some(h) => (
+                format!("{:.3} %, {}", h.paced.miss_share * 100.0, h.paced.wake_late_us[1]),
+                format!("{:.1}", share / h.paced.miss_share.max(1.0 / h.paced.ticks.max(1) as f64)),
+            ),
+            None => ("-".into(), "-".into()),
+        };
+        let (misses, lat_s) = match r.mode {
+            formation_bus::Mode::Realtime => (
+                format!("{misses} ({:.2} %)", share * 100.0),
+                format!("{} / {} / {}", lat["p50"], lat["p99"], lat["max"]),
+            ),
+            formation_bus::Mode::Lockstep => ("-".into(), "-".into()),
+        };
         println!(
-            "| {mode} | {ticks} | {wall:.2} | {:.0} | {us_tick:.0} | {:.1} | {} / {} / {} | {} | {:.3e} |",
+            "| {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {} | {:.3e} |",
+            r.mode,
+            r.rate_hz,
+            r.per_process,
             ticks / wall,
             us_tick / rtt50,
-            lat["p50"],
-            lat["p99"],
-            lat["max"],
-            f["deadline_misses"],
+            match m["outcome"].as_str() {
+                Some("ok") => "ok".to_string(),
+                Some(o) => format!("{o} at {:.2} s", m["ended_at_s"].as_f64().unwrap_or(f64::NAN)),
+                None => "no metrics".to_string(),
+            },
             m["formation_error_final"].as_f64().unwrap_or(f64::NAN)
         );
     }
+    println!(
+        "\nmisses ÷ floor: the share of the fleet's ticks missing a torque over the share of deadlines the paced loop \
+         missed at the same period just before (at least one miss counted, so a clean floor gives a bound)"
+    );
     Ok(())
 }
 
@@ -179,4 +253,28 @@ async fn ping_pong(a: &NetBenchArgs) -> Result<Histogram<u64>> {
     ponger.close().await;
     let _ = echo_thread.join();
     Ok(h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_scenario_at_another_rate_keeps_its_law_and_validates() {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper/h4-g2-b2.toml")).unwrap();
+        let s = formation_core::scenario::Scenario::from_toml(&text).unwrap();
+        for hz in [1000.0, 250.0, 100.0] {
+            let f = at_rate(s.file.clone(), hz);
+            assert_eq!(f.simulation.dt_s, 1.0 / hz);
+            assert_eq!(f.simulation.control_period_s, 1.0 / hz);
+            let k = f.simulation.record_every_s * hz;
+            assert!(
+                (k - k.round()).abs() < 1e-9 && f.simulation.record_every_s >= s.file.simulation.record_every_s - 1e-12
+            );
+            assert_eq!(f.gains, s.file.gains, "the gains stay");
+            let v = formation_core::scenario::validate(f).unwrap();
+            assert_eq!(v.sim.ticks, (s.file.simulation.horizon_s * hz).round() as usize);
+        }
+    }
 }

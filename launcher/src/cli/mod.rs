@@ -544,9 +544,22 @@ pub struct NetBenchArgs {
     /// Zenoh's thread pools in the fleet's agents, simulator and tender-service (as `fleet up`).
     #[arg(long, default_value = "compact", value_parser = ["compact", "zenoh"])]
     pub zenoh_runtime: String,
-    /// Seconds of each `fleet hiccup` phase run first (the machine's own floor); 0 skips it.
+    /// Seconds of each `fleet hiccup` phase run before each real-time run, its paced loop at
+    /// that run's control period (the machine's own floor, measured beside it); 0 skips it.
     #[arg(long, default_value_t = 10.0, value_parser = formation_bus::non_negative)]
     pub hiccup_s: f64,
+    /// Control rates of the real-time runs (Hz, comma-separated): the scenario's dt and
+    /// control period are set to 1/rate (its gains unchanged).
+    #[arg(long, value_delimiter = ',', default_value = "1000", value_parser = formation_bus::positive)]
+    pub rates_hz: Vec<f64>,
+    /// Robots per agent process of the runs (comma-separated; as `fleet up
+    /// --agents-per-process`): each real-time rate runs once per value, the lockstep run with
+    /// the first.
+    #[arg(long, value_delimiter = ',', default_value = "1", value_parser = clap::value_parser!(u32).range(1..))]
+    pub agents_per_process: Vec<u32>,
+    /// Horizon of the real-time runs (s); default --horizon.
+    #[arg(long, value_parser = formation_bus::positive)]
+    pub realtime_horizon: Option<f64>,
 }
 
 /// `fleet hiccup`.
