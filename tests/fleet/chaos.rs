@@ -24,7 +24,11 @@ struct Run {
 fn fleet_run(name: &str, plan: &str, horizon: f64, extra: &[&str]) -> Run {
     let plan_path = root().join(plan);
     let h = horizon.to_string();
-    let mut args = vec!["--chaos", plan_path.to_str().unwrap(), "--horizon", &h, "--no-figures"];
+    // Two agent hosts of four robots: each robot keeps its keys and its links through the
+    // proxy, and the lockstep run is the same to the bit (lockstep::agent_hosts_equal_the_
+    // in_process_run); 4 agent processes fewer to wake make these long runs ~1.5x faster.
+    let mut args =
+        vec!["--chaos", plan_path.to_str().unwrap(), "--horizon", &h, "--no-figures", "--agents-per-process", "4"];
     args.extend_from_slice(extra);
     let mut f = Fleet::start(name, BASE, &args);
     // Not a timing check: bounds a hung run. Two of these share 2 cores (nextest.toml); on
