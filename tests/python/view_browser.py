@@ -69,9 +69,10 @@ class Driver:
             time.sleep(0.1)
         caps = {"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
             "binary": browser, "args": CHROMIUM_FLAGS + [f"--user-data-dir={self.profile}"]}}}}
-        self.session = self.call("POST", "/session", caps)["value"]["sessionId"]
+        # Starting Chromium beside a running fleet on 2 busy cores took over 30 s once (CI).
+        self.session = self.call("POST", "/session", caps, timeout=180)["value"]["sessionId"]
 
-    def call(self, method, path, body=None, timeout=30):
+    def call(self, method, path, body=None, timeout=60):
         data = None if body is None else json.dumps(body).encode()
         req = urllib.request.Request(self.base + path, data=data, method=method,
                                      headers={"Content-Type": "application/json"})
