@@ -232,11 +232,8 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     // The live view reads with the observer's identity (it never commands).
     let view = match view_listener {
         Some(l) => {
-            let vbus =
-                Bus::open(&as_id("observer".into()), SessionMode::Client).await.context("the live view's session")?;
-            let v = crate::live::start_live(vbus, l, Some(&s)).await?;
+            let v = crate::live::start_for_fleet(&as_id("observer".into()), l, &s).await?;
             let line = format!("live view on http://{}/", v.addr());
-            tracing::info!(addr = %v.addr(), "serving the live view");
             if a.json {
                 eprintln!("{line}");
             } else {

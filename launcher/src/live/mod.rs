@@ -227,6 +227,19 @@ pub async fn start_live(
     Ok(ViewServer { addr, cancel, tasks, subs, bus: Some(bus) })
 }
 
+/// `fleet up --view`: a session of its own on `bus` (the observer's identity on a secure
+/// fleet) and the scenario handed in, so the page knows the graph and the tenders at once.
+pub async fn start_for_fleet(
+    bus: &formation_bus::BusArgs,
+    listener: tokio::net::TcpListener,
+    scenario: &formation_core::scenario::Scenario,
+) -> Result<ViewServer> {
+    let vbus = Bus::open(bus, SessionMode::Client).await.context("the live view's session")?;
+    let v = start_live(vbus, listener, Some(scenario)).await?;
+    tracing::info!(addr = %v.addr(), "serving the live view");
+    Ok(v)
+}
+
 /// Plays `rec` into `model` with its recorded timing at `rate` (0: at once). The resolved
 /// scenario (`fleet up --record` attaches it) and the states `fleet record` attached at the
 /// start (the simulator's, the proxy's, the tender-service's) come first, so the page knows the
