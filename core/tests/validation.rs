@@ -392,7 +392,7 @@ fn too_many_robots_or_a_huge_file_are_refused_before_anything_is_built() {
     let text =
         toml::to_string(&formation_core::scenario::generate(formation_core::scenario::bounds::MAX_ROBOTS + 1, 1.0))
             .unwrap();
-    expect_field(Scenario::from_toml(&text), "robots", "at most 10000");
+    expect_field(Scenario::from_toml(&text), "robots", "at most 32768");
 }
 
 #[test]

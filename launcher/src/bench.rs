@@ -1,10 +1,23 @@
 //! `fleet bench`: wall time of one paper scenario and simulated seconds per wall second for
-//! generated fleets. Single-threaded by construction (one core), run in the release profile.
+//! generated fleets, on each thread count asked for (`--threads`, the sampled loop's robots
+//! spread over them: [`formation_sim::parallel`]), run in the release profile.
 
 use crate::cli::BenchArgs;
 use anyhow::{Context, Result, bail};
 use formation_core::scenario::{generate, validate};
 use formation_sim::RunOptions;
+
+/// Whether two runs of one scenario recorded the same states, torques and errors, bit for bit.
+fn identical(a: &formation_sim::Recording, b: &formation_sim::Recording) -> bool {
+    let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let rows = |r: &formation_sim::Recording| {
+        r.rows
+            .iter()
+            .flat_map(|s| [s.q[0], s.q[1], s.dq[0], s.dq[1], s.tau[0], s.tau[1], s.theta_hat_norm])
+            .collect::<Vec<_>>()
+    };
+    bits(&a.formation_error) == bits(&b.formation_error) && bits(&rows(a)) == bits(&rows(b)) && a.steps == b.steps
+}
 
 /// `fleet bench`.
 pub fn run(a: BenchArgs) -> Result<()> {
@@ -36,19 +49,36 @@ pub fn run(a: BenchArgs) -> Result<()> {
         a.repeat,
         median * 1e9 / (s.sim.ticks * s.len()) as f64
     );
-    println!("\n| robots | simulated s | wall s | sim-s per wall-s | ns per robot-tick |\n|---:|---:|---:|---:|---:|");
+    if a.threads.is_empty() || a.threads.contains(&0) {
+        bail!("--threads: list thread counts of at least 1, e.g. 1,2");
+    }
+    println!(
+        "\n| robots | threads | simulated s | wall s | sim-s per wall-s | ns per robot-tick | speed-up | identical to {} thread(s) |\n|---:|---:|---:|---:|---:|---:|---:|---|",
+        a.threads[0]
+    );
     for &n in &a.robots {
         let file = generate(n, a.sim_seconds);
         let s = validate(file).context("generated scenario")?;
-        let opts = RunOptions { settling_history: false, ..Default::default() };
-        let rec = formation_sim::run(&s, &opts);
-        let ratio = s.sim.horizon / rec.wall_time_s;
-        println!(
-            "| {n} | {} | {:.3} | {ratio:.2} | {:.0} |",
-            s.sim.horizon,
-            rec.wall_time_s,
-            rec.wall_time_s * 1e9 / (s.sim.ticks * n) as f64
-        );
+        let mut first: Option<formation_sim::Recording> = None;
+        for &threads in &a.threads {
+            let opts = RunOptions { settling_history: false, threads, ..Default::default() };
+            let rec = formation_sim::run(&s, &opts);
+            let ratio = s.sim.horizon / rec.wall_time_s;
+            let (speedup, same) = match &first {
+                None => ("1.00".to_string(), "—".to_string()),
+                Some(f) => (format!("{:.2}", f.wall_time_s / rec.wall_time_s), identical(f, &rec).to_string()),
+            };
+            println!(
+                "| {n} | {} | {} | {:.3} | {ratio:.2} | {:.0} | {speedup} | {same} |",
+                rec.threads,
+                s.sim.horizon,
+                rec.wall_time_s,
+                rec.wall_time_s * 1e9 / (s.sim.ticks * n) as f64
+            );
+            if first.is_none() {
+                first = Some(rec);
+            }
+        }
     }
     if a.recorder_messages > 0 {
         recorder(a.recorder_messages)?;

@@ -25,8 +25,9 @@ pub fn read_plan(path: &Path) -> Result<formation_core::faults::ChaosFile> {
         .with_context(|| format!("invalid fault plan {}", path.display()))
 }
 
-/// Runs a validated scenario in process with a progress bar on stderr.
-pub fn run_with_progress(s: &Scenario, label: &str) -> Recording {
+/// Runs a validated scenario in process with a progress bar on stderr, on `threads` threads
+/// (0: every core for large fleets, [`formation_sim::parallel::auto_threads`]).
+pub fn run_with_progress(s: &Scenario, label: &str, threads: usize) -> Recording {
     let bar = ProgressBar::new(s.sim.ticks as u64);
     bar.set_style(
         ProgressStyle::with_template("{prefix:>14} [{bar:30}] {msg} ({elapsed})")
@@ -40,7 +41,7 @@ pub fn run_with_progress(s: &Scenario, label: &str) -> Recording {
         bar.set_position(k as u64);
         bar.set_message(format!("t = {:.1} / {horizon} s", SimClock::new(period).time(k as u64)));
     };
-    let opts = RunOptions { settling_history: true, progress: Some(&update), progress_every: 500 };
+    let opts = RunOptions { settling_history: true, progress: Some(&update), progress_every: 500, threads };
     let rec = formation_sim::run(s, &opts);
     bar.finish_and_clear();
     rec
@@ -70,7 +71,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks,
         controller = s.sim.controller.as_str(), "running in process"
     );
-    let rec = run_with_progress(&s, &s.name);
+    let rec = run_with_progress(&s, &s.name, a.threads);
     let mut metrics = serde_json::to_value(rec.metrics(&s))?;
     if a.compare_accurate {
         let mut acc = file;
@@ -78,7 +79,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         acc.simulation.rtol = 1e-10;
         acc.simulation.atol = 1e-12;
         let sa = validate(acc)?;
-        let ra = run_with_progress(&sa, "accurate");
+        let ra = run_with_progress(&sa, "accurate", a.threads);
         let d = report::max_state_difference(&rec, &ra);
         tracing::info!(
             max_q_difference = d.q,

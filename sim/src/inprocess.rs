@@ -17,29 +17,37 @@
 //! [`run_relayed`] is the in-process twin of a lockstep fleet: [`AgentMachine`]s, the chaos
 //! proxy's [`LockstepRelay`] and the plant links, wired as the processes are.
 
+use crate::parallel::{Robots, Workers};
 use crate::record::{Recorder, Recording};
 use formation_core::control::{Measurement, NeighbourData, Reference};
 use formation_core::faults::Engine;
 use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::state::Mode;
 use formation_core::network::{LockstepRelay, Timeline};
+use formation_core::plant::ArmSpan;
 use formation_core::protocol::{AgentMachine, AgentStep, MachineConfig, Output, PlantTick};
 use formation_core::scenario::{Controller, NeighbourPattern, Scenario, SignalSample};
+use nalgebra::Vector2;
 use std::time::{Duration, Instant};
 
 /// Options of an in-process run.
 pub struct RunOptions<'a> {
     /// Keep q at every tick for the settling times (off for huge benchmark fleets).
     pub settling_history: bool,
-    /// Called every `progress_every` ticks with (tick, total ticks).
-    pub progress: Option<&'a dyn Fn(usize, usize)>,
+    /// Called every `progress_every` ticks with (tick, total ticks), from the run's thread.
+    pub progress: Option<&'a (dyn Fn(usize, usize) + Sync)>,
     /// Ticks between progress calls.
     pub progress_every: usize,
+    /// Threads of the sampled in-process run ([`run`] without faults): 0 = as many as the
+    /// machine has for large fleets, one below [`crate::parallel::AUTO_MIN_ROBOTS`] robots
+    /// ([`crate::parallel::auto_threads`]). Any count gives the same run bit for bit. The
+    /// in-process twin and the continuous law run on one thread.
+    pub threads: usize,
 }
 
 impl Default for RunOptions<'_> {
     fn default() -> Self {
-        Self { settling_history: true, progress: None, progress_every: 1000 }
+        Self { settling_history: true, progress: None, progress_every: 1000, threads: 0 }
     }
 }
 
@@ -53,6 +61,15 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     if !s.chaos.is_transparent() {
         return run_relayed(s, opts);
     }
+    let workers = Workers::new(opts.threads, s.len());
+    let mut rec = workers.install(|| run_sampled(s, opts, &workers));
+    rec.threads = workers.threads();
+    rec
+}
+
+/// The sampled loop of [`run`] on `w`'s threads (see [`crate::parallel`] for why any split of
+/// the robots computes the same run).
+fn run_sampled(s: &Scenario, opts: &RunOptions<'_>, w: &Workers) -> Recording {
     let start = Instant::now();
     let n = s.len();
     let clock = SimClock::new(s.sim.control_period);
@@ -63,14 +80,20 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     let mut shared = vec![NeighbourData::default(); n];
     let mut previous = vec![NeighbourData::default(); n];
     let mut meas = vec![Measurement::default(); n];
+    let mut taus = vec![Vector2::zeros(); n];
     for k in 0..s.sim.ticks {
         let t = clock.time(k as u64);
         // One J(t) for the fleet (every robot's schedule is the scenario's).
         let j = s.reference_at(t, &mut b);
-        for (i, m) in plant.sense(k as u64).iter().enumerate() {
-            meas[i] = Measurement { q: m.q, dq: m.dq };
-            shared[i] = steps[i].share(k as u64, &meas[i], &reference(b[i], &j)).data;
-        }
+        let samples = plant.sense(k as u64);
+        // Every robot's measurement and the data it shares at t_k.
+        w.each(Robots::all(&mut meas, &mut shared), &|p: Robots<'_, Measurement, NeighbourData>| {
+            for (x, (m, sh)) in p.a.iter_mut().zip(p.b.iter_mut()).enumerate() {
+                let i = p.first + x;
+                *m = Measurement { q: samples[i].q, dq: samples[i].dq };
+                *sh = steps[i].share(k as u64, m, &reference(b[i], &j)).data;
+            }
+        });
         if k == 0 {
             previous.copy_from_slice(&shared);
         }
@@ -80,14 +103,19 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
         };
         // Weights of the graph in force at the consuming tick t_k (ERRATA 2: j -> i).
         let graph = &s.topology_at(t).graph;
-        for (i, step) in steps.iter_mut().enumerate() {
-            let nbrs = graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
-            let st = step.step(&meas[i], &reference(b[i], &j), nbrs);
-            plant.command(i, st.out.tau);
+        w.each(Robots::all(&mut steps, &mut taus), &|p: Robots<'_, AgentStep, Vector2<f64>>| {
+            for (x, (step, tau)) in p.a.iter_mut().zip(p.b.iter_mut()).enumerate() {
+                let i = p.first + x;
+                let nbrs = graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
+                *tau = step.step(&meas[i], &reference(b[i], &j), nbrs).out.tau;
+            }
+        });
+        for (i, tau) in taus.iter().enumerate() {
+            plant.command(i, *tau);
         }
         plant.actuate(k as u64);
         rec.observe(k, plant.arms(), Some(plant.applied()), |i| steps[i].controller().theta_hat.norm(), &b, &j);
-        plant.advance();
+        w.each(plant.advance_parts(), &|p: ArmSpan<'_>| p.advance());
         if let Some(d) = plant.check(k as u64 + 1) {
             // Diverged: record the state found, end the run here (an outcome, not a success).
             rec.diverged(d);
@@ -241,4 +269,49 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
         progress(opts, k as usize, s.sim.ticks);
     }
     pr.finish(start.elapsed().as_secs_f64())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper(name: &str) -> Scenario {
+        let path = format!("{}/../scenarios/paper/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        Scenario::from_toml(&std::fs::read_to_string(path).expect("paper scenario")).expect("valid")
+    }
+
+    fn bits(r: &Recording) -> Vec<u64> {
+        let rows = r.rows.iter().flat_map(|s| [s.q[0], s.q[1], s.dq[0], s.dq[1], s.tau[0], s.tau[1], s.theta_hat_norm]);
+        rows.chain(r.formation_error.iter().copied()).chain(r.times.iter().copied()).map(f64::to_bits).collect()
+    }
+
+    /// Tender tracking with its phase switch, a graph switch, both information patterns and
+    /// the adaptive plant, with the 8 robots split down to one per part on 2 and 3 threads:
+    /// the same run, bit for bit, as on one thread.
+    #[test]
+    fn any_split_of_the_robots_over_threads_is_the_same_run() {
+        for (name, pattern, dopri) in [
+            ("h4-g2-b2", NeighbourPattern::SameTick, false),
+            ("h4-g2-b2", NeighbourPattern::PreviousTick, false),
+            ("h4-g1-ft", NeighbourPattern::SameTick, true),
+        ] {
+            let mut s = paper(name);
+            s.sim.neighbour_pattern = pattern;
+            if dopri {
+                s.sim.integrator = formation_core::scenario::Integrator::Dopri5 { rtol: 1e-9, atol: 1e-11 };
+            }
+            s.sim.ticks = s.sim.ticks.min(20_000);
+            let opts = RunOptions::default();
+            let one = Workers::with_grain(1, 1);
+            let base = one.install(|| run_sampled(&s, &opts, &one));
+            assert!(base.end.is_none() && base.formation_error.len() > 100, "{name}");
+            for threads in [2, 3] {
+                let w = Workers::with_grain(threads, 1);
+                assert_eq!(w.threads(), threads);
+                let r = w.install(|| run_sampled(&s, &opts, &w));
+                assert!(bits(&r) == bits(&base), "{name} {pattern:?} on {threads} threads differs");
+                assert_eq!(r.steps, base.steps);
+            }
+        }
+    }
 }

@@ -5,6 +5,7 @@
 //!   protocol types as the processes ([`formation_core::protocol`]), with the information
 //!   pattern of the scenario, and the in-process twin of a lockstep fleet under chaos;
 //! - [`continuous`]: the same law in continuous time (the fleet's closed loop as one ODE);
+//! - [`parallel`]: a tick's robots over threads for large fleets (identical results);
 //! - [`record`]: what a run records and the metrics of `metrics.json`;
 //! - [`study`]: sampled against continuous (the sampling study);
 //! - [`output`]: trajectory.csv, metrics.json, PNG/SVG figures and report.md of a run.
@@ -14,6 +15,7 @@
 pub mod continuous;
 pub mod inprocess;
 pub mod output;
+pub mod parallel;
 pub mod record;
 pub mod study;
 

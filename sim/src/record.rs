@@ -242,6 +242,7 @@ impl Recorder {
             tracking: self.phases,
             steps,
             wall_time_s,
+            threads: 1,
             end: self.end,
         }
     }
@@ -356,6 +357,8 @@ pub struct Recording {
     pub steps: u64,
     /// Wall time of the run (s).
     pub wall_time_s: f64,
+    /// Threads the run's loop used (1 unless the in-process run spread a large fleet over them).
+    pub threads: usize,
     /// How the run ended before its horizon, if it did.
     pub end: Option<End>,
 }
@@ -421,6 +424,7 @@ impl Recording {
             steps: self.steps,
             ticks: s.sim.ticks,
             wall_time_s: self.wall_time_s,
+            threads: self.threads,
             formation_error_initial: self.formation_error.first().copied().unwrap_or(f64::NAN),
             formation_error_final: self.formation_error_final,
             max_speed_final,
@@ -481,6 +485,8 @@ pub struct Metrics {
     pub ticks: usize,
     /// Wall time (s).
     pub wall_time_s: f64,
+    /// Threads of the run's loop.
+    pub threads: usize,
     /// The same at t = 0.
     pub formation_error_initial: f64,
     /// max over edges of ‖φ_i r̄_i(T) − φ_j r̄_j(T)‖₂.

@@ -29,22 +29,44 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+/// Allocations counted between ticks `from` and `to` of a run of `s` on `threads` threads.
+fn allocations_between(
+    s: &formation_core::scenario::Scenario,
+    threads: usize,
+    from: usize,
+    to: usize,
+    history: bool,
+) -> usize {
+    let marks = Mutex::new(Vec::with_capacity(2)); // sized up front: recording a mark allocates nothing
+    let progress = |k: usize, _| {
+        if k == from || k == to {
+            let n = ALLOCATIONS.load(Ordering::Relaxed);
+            marks.lock().unwrap().push(n);
+        }
+    };
+    let opts = formation_sim::RunOptions {
+        settling_history: history,
+        progress: Some(&progress),
+        progress_every: 100,
+        threads,
+    };
+    let rec = formation_sim::run(s, &opts);
+    assert!(rec.end.is_none() && rec.formation_error.len() > 5);
+    assert_eq!(rec.threads, threads);
+    let m = marks.lock().unwrap().clone();
+    assert_eq!(m.len(), 2);
+    m[1] - m[0]
+}
+
+/// One test (the counter is global: two tests of this binary running at once would count
+/// each other's allocations).
 #[test]
 fn control_and_plant_loop_allocates_nothing() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper/h4-g2-b2.toml");
     let mut s = formation_core::scenario::Scenario::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
     s.sim.ticks = 20_000; // 20 s: crosses the tender switch at 15 s
-    let marks = Mutex::new(Vec::with_capacity(2)); // sized up front: recording a mark allocates nothing
-    let progress = |k: usize, _| {
-        if k == 2_000 || k == 19_000 {
-            let n = ALLOCATIONS.load(Ordering::Relaxed);
-            marks.lock().unwrap().push(n);
-        }
-    };
-    let opts = formation_sim::RunOptions { settling_history: true, progress: Some(&progress), progress_every: 1000 };
-    let rec = formation_sim::run(&s, &opts);
-    let m = marks.lock().unwrap().clone();
-    assert_eq!(m.len(), 2);
-    assert_eq!(m[1] - m[0], 0, "allocations in 17 000 ticks of the loop");
-    assert!(rec.formation_error.len() > 1000);
+    assert_eq!(allocations_between(&s, 1, 2_000, 19_000, true), 0, "allocations in 17 000 ticks of the loop");
+    // A large fleet with its robots spread over two threads: the hand-over allocates nothing either.
+    let g = formation_core::scenario::validate(formation_core::scenario::generate(512, 0.6)).unwrap();
+    assert_eq!(allocations_between(&g, 2, 100, 500, false), 0, "allocations in 400 ticks on 2 threads");
 }

@@ -8,7 +8,7 @@
 //! | `agent` process | one [`AgentMachine`] (Zenoh callbacks feed it, its outputs are published) |
 //! | `simulator` process | one [`PlantTick`] (sensor samples published, torques offered) |
 //! | in-process twin (`fleet sim` with chaos) | one [`PlantTick`], n [`AgentMachine`]s and the relay |
-//! | in-process run (`fleet sim`) | one [`PlantTick`], n [`AgentStep`]s fed from the graph |
+//! | in-process run (`fleet sim`) | one [`PlantTick`], n [`AgentStep`]s fed from the graph (large fleets: their phases split over threads, [`PlantTick::advance_parts`]) |
 //!
 //! One tick's data path: sensor ([`PlantTick::sense`]) -> agent step ([`AgentMachine::poll`]:
 //! torque, shared data) -> torque ([`PlantTick::offer`] / [`PlantTick::command`]) -> plant tick

@@ -26,7 +26,7 @@ use crate::faults::engine::LinkCounters;
 use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_sim::TorqueCommand;
 use crate::messages::sim_to_agent::SensorSample;
-use crate::plant::{ArmState, Divergence, Plant};
+use crate::plant::{ArmSpan, ArmState, Divergence, Plant};
 use crate::scenario::{ActuatorWatchdog, ControllerLoss, Scenario};
 use nalgebra::Vector2;
 
@@ -90,6 +90,9 @@ pub struct PlantTick {
     /// their next torque, and the brake's damping (`plant.brake_damping`).
     lost_brake: Vec<bool>,
     brake_damping: Vector2<f64>,
+    /// Per robot over the current tick: the brake's damping if it is braked (scratch of
+    /// [`Self::advance_parts`]).
+    brake_now: Vec<Option<Vector2<f64>>>,
 }
 
 impl PlantTick {
@@ -110,6 +113,7 @@ impl PlantTick {
             watchdog: None,
             lost_brake: vec![false; n],
             brake_damping: s.watchdog.damping,
+            brake_now: vec![None; n],
         }
     }
 
@@ -150,7 +154,7 @@ impl PlantTick {
 
     /// Accepted integration steps so far.
     pub fn steps(&self) -> u64 {
-        self.plant.steps
+        self.plant.steps()
     }
 
     /// b_i of the torque each robot's plant holds (what the agent used).
@@ -272,11 +276,30 @@ impl PlantTick {
         &self.applied
     }
 
-    /// Step 4: one control period of every arm under its applied torque.
+    /// Step 4: one control period of every arm under its applied torque (or its brake).
     pub fn advance(&mut self) {
-        for i in 0..self.applied.len() {
-            self.advance_span(i, 1.0);
+        self.advance_parts().advance();
+    }
+
+    /// Step 4 as parts for threads: every arm as one [`ArmSpan`], to split and advance on any
+    /// threads (all of it, exactly once). Each arm's period depends on that arm alone, so the
+    /// plant ends bit for bit where [`Self::advance`] takes it.
+    pub fn advance_parts(&mut self) -> ArmSpan<'_> {
+        for i in 0..self.brake_now.len() {
+            self.brake_now[i] = self.brake_of(i);
         }
+        self.plant.span(&self.applied, &self.brake_now, self.clock.period)
+    }
+
+    /// The damping robot `i` is braked with over the current tick, if it is braked.
+    fn brake_of(&self, i: usize) -> Option<Vector2<f64>> {
+        if !self.brakes(i) {
+            return None;
+        }
+        Some(match &self.watchdog {
+            Some(w) if w.braked[i] => w.damping,
+            _ => self.brake_damping,
+        })
     }
 
     /// The first arm out of the finite numbers or [`crate::plant::STATE_BOUND`], at tick k
@@ -288,11 +311,7 @@ impl PlantTick {
     /// Real time: `fraction` of a control period of arm `i` under its applied torque (or its
     /// brake). A whole period (`fraction` 1, unbraked) is exactly [`Self::advance`]'s step.
     pub fn advance_span(&mut self, i: usize, fraction: f64) {
-        if self.brakes(i) {
-            let d = match &self.watchdog {
-                Some(w) if w.braked[i] => w.damping,
-                _ => self.brake_damping,
-            };
+        if let Some(d) = self.brake_of(i) {
             self.plant.advance_arm_braked(i, &d, fraction * self.clock.period);
         } else if fraction == 1.0 {
             let a = self.applied[i];

@@ -619,6 +619,11 @@ pub struct SimArgs {
     /// Also run the accurate mode (dopri5, rtol 1e-10) and report the largest state difference.
     #[arg(long)]
     pub compare_accurate: bool,
+    /// Threads of the sampled run (0: every core for fleets of 128 robots or more, else one).
+    /// Any count gives the same run bit for bit; runs with `[chaos]` faults and the
+    /// continuous controller use one.
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
 }
 
 /// `fleet reproduce`.
@@ -688,7 +693,7 @@ pub struct BenchArgs {
     #[arg(long, default_value = "scenarios/paper/h4-g2-b2.toml")]
     pub scenario: PathBuf,
     /// Generated fleet sizes for the sim-seconds-per-wall-second figure.
-    #[arg(long, value_delimiter = ',', default_value = "8,64,512,1024,4096")]
+    #[arg(long, value_delimiter = ',', default_value = "8,64,512,1024,4096,16384")]
     pub robots: Vec<usize>,
     /// Simulated seconds per generated fleet.
     #[arg(long, default_value_t = 2.0, value_parser = formation_bus::positive)]
@@ -696,6 +701,10 @@ pub struct BenchArgs {
     /// Repetitions of the paper scenario (the median is reported).
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
+    /// Thread counts each generated fleet is timed with (its figures side by side, and whether
+    /// the runs are identical).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub threads: Vec<usize>,
     /// Messages pushed through the flight recorder's writer (decode, JSON, zstd, file) as fast
     /// as it takes them, for its throughput (0: skip).
     #[arg(long, default_value_t = 400_000)]
