@@ -1,5 +1,6 @@
 //! The Zenoh session and the typed operations the fleet uses.
 
+pub use crate::alive::TOKEN_LOSS_GRACE;
 use crate::args::{BusArgs, SessionMode};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashSet};
@@ -497,25 +498,22 @@ impl Bus {
     }
 
     /// Watches liveliness tokens under `key_expr`: the callback gets every appearance (put)
-    /// and disappearance (delete), starting with the tokens alive now.
+    /// and disappearance (delete), starting with the tokens alive now. A token that comes
+    /// back within [`TOKEN_LOSS_GRACE`] never left (no delete, no put): a router's death
+    /// deletes every token of its clients, which re-declare them on the other router of
+    /// `fleet up --routers 2` a few milliseconds later. So a killed process is reported
+    /// [`TOKEN_LOSS_GRACE`] after its socket closed.
     pub async fn watch_alive<F>(&self, key_expr: &str, f: F) -> Result<WatchedSub, BusError>
     where
         F: Fn(Incoming) + Send + Sync + 'static,
     {
+        let grace = Arc::new(crate::alive::Grace::new(TOKEN_LOSS_GRACE, f));
         let sub = self
             .session
             .liveliness()
             .declare_subscriber(key_expr.to_string())
             .history(true)
-            .callback(move |s| {
-                f(Incoming {
-                    key: s.key_expr().as_str().to_string(),
-                    payload: Vec::new(),
-                    encoding: String::new(),
-                    put: s.kind() == SampleKind::Put,
-                    timestamp_ns: None,
-                })
-            })
+            .callback(move |s| grace.on(s.key_expr().as_str(), s.kind() == SampleKind::Put))
             .await
             .map_err(|e| op("declare liveliness subscriber", key_expr, e))?;
         Ok(WatchedSub { _sub: None, _queryable: None, _liveliness: Some(sub) })

@@ -12,6 +12,7 @@
 //!   stderr.
 
 pub mod acl;
+mod alive;
 mod args;
 mod bus;
 mod process;
@@ -23,7 +24,9 @@ pub use args::{
     SESSION_ENV, ScenarioLoadError, SessionMode, ToArgs, identity, is_loopback_endpoint, load_scenario, new_run_id,
     non_negative, positive, push_flag, push_opt, push_switch, read_scenario, run_id,
 };
-pub use bus::{Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, StrayCounts, Token, WatchedSub};
+pub use bus::{
+    Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, StrayCounts, TOKEN_LOSS_GRACE, Token, WatchedSub,
+};
 pub use process::{Tasks, Throttle, serve, serve_command, serve_json};
 pub use shutdown::{EXIT_DIVERGED, WATCH_PARENT_ENV, cancel_on_signals, init_tracing, signal_exit_code, stop_signal};
 pub use tokio_util::sync::CancellationToken;
