@@ -15,6 +15,7 @@ pub mod recording;
 mod report;
 mod reproduce;
 pub mod restart;
+mod routers;
 mod sim;
 mod tools;
 pub mod up;

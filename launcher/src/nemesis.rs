@@ -27,7 +27,8 @@ pub enum Action {
 pub struct Request {
     /// What to do.
     pub action: Action,
-    /// Which process: `agent/<i>` (or `agent-<i>`), `simulator`, `chaos`, `tender`, `router`.
+    /// Which process: `agent/<i>` (or `agent-<i>`), `simulator`, `chaos`, `tender`, `router`
+    /// (the first), `router/<n>` (`fleet up --routers 2`).
     pub process: String,
     /// Pause only: resume after this many seconds (wall clock).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -51,8 +52,9 @@ pub struct Event {
 }
 
 impl Request {
-    /// The child name of `process` in a fleet of `robots` robots, or why it names none.
-    pub fn child(&self, robots: usize) -> Result<String, String> {
+    /// The child name of `process` in a fleet of `robots` robots and `routers` routers
+    /// started by `fleet up` (`router` is the first of two: `router-1`), or why it names none.
+    pub fn child(&self, robots: usize, routers: usize) -> Result<String, String> {
         let p = self.process.trim();
         if let Some(id) = p.strip_prefix("agent/").or_else(|| p.strip_prefix("agent-")) {
             return match id.parse::<usize>() {
@@ -60,14 +62,26 @@ impl Request {
                 _ => Err(format!("process `{p}`: the fleet has agents 1..={robots}")),
             };
         }
+        if let Some(n) = p.strip_prefix("router") {
+            let n = match n.trim_start_matches(['/', '-']) {
+                "" => 1,
+                n => n.parse::<usize>().map_err(|_| format!("process `{p}`: expected router or router/<n>"))?,
+            };
+            return match (routers, n) {
+                (0, _) => Err("this fleet uses an existing router (fleet up --connect): it did not start one".into()),
+                (1, 1) => Ok("router".into()),
+                (r, n) if (1..=r).contains(&n) => Ok(format!("router-{n}")),
+                (r, _) => Err(format!("process `{p}`: the fleet has router(s) 1..={r}")),
+            };
+        }
         match p {
-            "simulator" | "chaos" | "tender" | "router" => Ok(p.to_string()),
-            _ => Err(format!("process `{p}`: expected agent/<i>, simulator, chaos, tender or router")),
+            "simulator" | "chaos" | "tender" => Ok(p.to_string()),
+            _ => Err(format!("process `{p}`: expected agent/<i>, simulator, chaos, tender, router or router/<n>")),
         }
     }
 
     /// Checks the request as a whole (the child, a positive finite `for_s` only with a pause).
-    pub fn check(&self, robots: usize) -> Result<String, String> {
+    pub fn check(&self, robots: usize, routers: usize) -> Result<String, String> {
         match (self.action, self.for_s) {
             (Action::Pause, Some(s)) if !(s.is_finite() && s > 0.0 && s <= 3600.0) => {
                 return Err(format!("for_s {s}: must be a positive number of seconds, at most 3600"));
@@ -75,7 +89,7 @@ impl Request {
             (Action::Kill | Action::Resume, Some(_)) => return Err("for_s goes with a pause only".into()),
             _ => {}
         }
-        self.child(robots)
+        self.child(robots, routers)
     }
 }
 
@@ -110,13 +124,25 @@ mod tests {
 
     #[test]
     fn requests_name_a_process_of_the_fleet_and_say_why_not() {
-        assert_eq!(req(r#"{"action":"kill","process":"agent/3"}"#).check(8).unwrap(), "agent-3");
-        assert_eq!(req(r#"{"action":"pause","process":"agent-8","for_s":2}"#).check(8).unwrap(), "agent-8");
-        assert_eq!(req(r#"{"action":"resume","process":"chaos"}"#).check(8).unwrap(), "chaos");
-        assert!(req(r#"{"action":"kill","process":"agent/9"}"#).check(8).unwrap_err().contains("1..=8"));
-        assert!(req(r#"{"action":"kill","process":"robot"}"#).check(8).unwrap_err().contains("expected"));
-        assert!(req(r#"{"action":"pause","process":"agent/1","for_s":-1}"#).check(8).unwrap_err().contains("for_s"));
-        assert!(req(r#"{"action":"kill","process":"agent/1","for_s":1}"#).check(8).unwrap_err().contains("pause only"));
+        assert_eq!(req(r#"{"action":"kill","process":"agent/3"}"#).check(8, 1).unwrap(), "agent-3");
+        assert_eq!(req(r#"{"action":"pause","process":"agent-8","for_s":2}"#).check(8, 1).unwrap(), "agent-8");
+        assert_eq!(req(r#"{"action":"resume","process":"chaos"}"#).check(8, 1).unwrap(), "chaos");
+        assert!(req(r#"{"action":"kill","process":"agent/9"}"#).check(8, 1).unwrap_err().contains("1..=8"));
+        assert!(req(r#"{"action":"kill","process":"robot"}"#).check(8, 1).unwrap_err().contains("expected"));
+        assert!(req(r#"{"action":"pause","process":"agent/1","for_s":-1}"#).check(8, 1).unwrap_err().contains("for_s"));
+        assert!(
+            req(r#"{"action":"kill","process":"agent/1","for_s":1}"#).check(8, 1).unwrap_err().contains("pause only")
+        );
+        let kill = |p: &str, routers| req(&format!(r#"{{"action":"kill","process":"{p}"}}"#)).check(8, routers);
+        assert_eq!(kill("router", 1).unwrap(), "router");
+        assert_eq!(kill("router/1", 1).unwrap(), "router");
+        assert!(kill("router/2", 1).unwrap_err().contains("1..=1"));
+        assert_eq!(kill("router", 2).unwrap(), "router-1");
+        assert_eq!(kill("router-2", 2).unwrap(), "router-2");
+        assert_eq!(kill("router/2", 2).unwrap(), "router-2");
+        assert!(kill("router/3", 2).unwrap_err().contains("1..=2"));
+        assert!(kill("router/x", 2).unwrap_err().contains("expected"));
+        assert!(kill("router", 0).unwrap_err().contains("--connect"));
         assert!(serde_json::from_str::<Request>(r#"{"action":"explode","process":"agent/1"}"#).is_err());
         assert!(serde_json::from_str::<Request>(r#"{"action":"kill","process":"agent/1","x":1}"#).is_err());
     }

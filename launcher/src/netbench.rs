@@ -96,6 +96,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             out: out.clone(),
             listen: None,
             connect: None,
+            routers: 1,
             prefix: format!("bench{}", name.replace(['-', '.'], "")),
             run_id: None,
             overrides: crate::cli::RunOverrides { horizon: Some(horizon), ..Default::default() },

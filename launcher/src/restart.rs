@@ -6,8 +6,9 @@
 //! rejoins at the tick under way (it sees the simulator alive: `AgentMachine::rejoin`); while
 //! it is down the simulator and the relay, which watch its liveliness token, do not wait for
 //! it, its robot gets the scenario's `faults.on_controller_loss` (torque held, or zero) and
-//! its neighbours see it silent. The other roles hold state a restart would lose, so they
-//! stop the fleet, naming themselves.
+//! its neighbours see it silent. With `fleet up --routers 2` a router restarts too (it holds
+//! no state; its clients carry on through the other one meanwhile). The other roles hold
+//! state a restart would lose, so they stop the fleet, naming themselves.
 
 use anyhow::{Result, bail};
 use std::collections::{HashMap, VecDeque};
@@ -46,8 +47,13 @@ fn cannot_restart(role: &str) -> Option<&'static str> {
              would not replay",
         ),
         "tender" => Some("the tender-service holds the runtime awards, which are not durable"),
-        _ => Some("the router is the fleet's only one: its clients' sessions end with it"),
+        _ => Some("the router is the fleet's only one: its clients' sessions end with it (--routers 2 starts two)"),
     }
+}
+
+/// Why `role` cannot restart in a fleet of `routers` routers (None: it can).
+fn cannot_restart_with(role: &str, routers: usize) -> Option<&'static str> {
+    if role == "router" && routers >= 2 { None } else { cannot_restart(role) }
 }
 
 /// `--restart-role ROLE=POLICY`.
@@ -63,7 +69,9 @@ pub fn parse_role_policy(s: &str) -> Result<(String, RestartPolicy), String> {
         "on-failure" => RestartPolicy::OnFailure,
         p => return Err(format!("`{p}`: unknown policy (never or on-failure)")),
     };
+    // A router's restart is checked against --routers when the fleet starts (Restarts::new).
     if policy == RestartPolicy::OnFailure
+        && role != "router"
         && let Some(why) = cannot_restart(role)
     {
         return Err(format!("{role}=on-failure: {why}; only agents restart"));
@@ -103,6 +111,7 @@ pub struct Restarts {
     per_role: HashMap<String, RestartPolicy>,
     limit: u32,
     window: Duration,
+    routers: usize,
     started: Instant,
     recent: HashMap<String, VecDeque<Instant>>,
     pending: Vec<(String, Instant, usize)>,
@@ -131,21 +140,31 @@ pub enum Decision {
 }
 
 impl Restarts {
-    /// The book for `--restart`, `--restart-role`, `--restart-limit`, `--restart-window-s`.
+    /// The book for `--restart`, `--restart-role`, `--restart-limit`, `--restart-window-s`
+    /// in a fleet of `routers` routers started by `fleet up`.
     pub fn new(
         default: RestartPolicy,
         per_role: &[(String, RestartPolicy)],
         limit: u32,
         window_s: f64,
+        routers: usize,
     ) -> Result<Self> {
         if limit == 0 {
             bail!("--restart-limit 0: must be at least 1 (use --restart never for no restarts)");
+        }
+        for (role, policy) in per_role {
+            if *policy == RestartPolicy::OnFailure
+                && let Some(why) = cannot_restart_with(role, routers)
+            {
+                bail!("--restart-role {role}=on-failure: {why}");
+            }
         }
         Ok(Self {
             default,
             per_role: per_role.iter().cloned().collect(),
             limit,
             window: Duration::from_secs_f64(window_s),
+            routers,
             started: Instant::now(),
             recent: HashMap::new(),
             pending: Vec::new(),
@@ -154,15 +173,21 @@ impl Restarts {
         })
     }
 
-    /// The policy of a child: its role's override, else `--restart` for roles that can
-    /// restart, else `never`.
+    /// The policy of a child: its role's override, else `--restart` for agents, `on-failure`
+    /// for one of two routers (surviving a router is what `--routers 2` is for), else `never`.
     pub fn policy(&self, child: &str) -> RestartPolicy {
         let role = role_of(child);
         match self.per_role.get(role) {
             Some(p) => *p,
+            None if role == "router" && self.routers >= 2 => RestartPolicy::OnFailure,
             None if cannot_restart(role).is_none() => self.default,
             None => RestartPolicy::Never,
         }
+    }
+
+    /// How many routers `fleet up` started (0 with `--connect`).
+    pub fn routers(&self) -> usize {
+        self.routers
     }
 
     /// A child died (`failed`: non-zero exit or a signal) at sim time `sim_s`.
@@ -269,24 +294,39 @@ mod tests {
     fn only_agents_restart_and_the_others_say_why() {
         assert_eq!(parse_role_policy("agent=on-failure").unwrap().1, RestartPolicy::OnFailure);
         assert_eq!(parse_role_policy("simulator=never").unwrap().1, RestartPolicy::Never);
-        for role in ["simulator", "chaos", "tender", "router"] {
+        for role in ["simulator", "chaos", "tender"] {
             let e = parse_role_policy(&format!("{role}=on-failure")).unwrap_err();
             assert!(e.contains(role) && e.contains("only agents restart"), "{e}");
         }
+        // A router restarts only when it has a twin.
+        let router = [parse_role_policy("router=on-failure").unwrap()];
+        let e = Restarts::new(RestartPolicy::Never, &router, 5, 60.0, 1).err().unwrap().to_string();
+        assert!(e.contains("--routers 2"), "{e}");
+        let r = Restarts::new(RestartPolicy::Never, &router, 5, 60.0, 2).unwrap();
+        assert_eq!(r.policy("router-1"), RestartPolicy::OnFailure);
+        let r = Restarts::new(RestartPolicy::Never, &[], 5, 60.0, 2).unwrap();
+        assert_eq!((r.policy("router-2"), r.policy("agent-1")), (RestartPolicy::OnFailure, RestartPolicy::Never));
+        let r = Restarts::new(RestartPolicy::Never, &[], 5, 60.0, 1).unwrap();
+        assert_eq!(r.policy("router"), RestartPolicy::Never);
+        let never = [("router".to_string(), RestartPolicy::Never)];
+        assert_eq!(
+            Restarts::new(RestartPolicy::Never, &never, 5, 60.0, 2).unwrap().policy("router-1"),
+            RestartPolicy::Never
+        );
         assert!(parse_role_policy("robot=never").unwrap_err().contains("unknown role"));
         assert!(parse_role_policy("agent=always").unwrap_err().contains("unknown policy"));
         assert!(parse_role_policy("agent").unwrap_err().contains("ROLE=POLICY"));
-        let r = Restarts::new(RestartPolicy::OnFailure, &[], 5, 60.0).unwrap();
+        let r = Restarts::new(RestartPolicy::OnFailure, &[], 5, 60.0, 1).unwrap();
         assert_eq!(r.policy("agent-3"), RestartPolicy::OnFailure);
         assert_eq!(r.policy("simulator"), RestartPolicy::Never);
-        let r = Restarts::new(RestartPolicy::OnFailure, &[("agent".into(), RestartPolicy::Never)], 5, 60.0).unwrap();
+        let r = Restarts::new(RestartPolicy::OnFailure, &[("agent".into(), RestartPolicy::Never)], 5, 60.0, 1).unwrap();
         assert_eq!(r.policy("agent-3"), RestartPolicy::Never);
-        assert!(Restarts::new(RestartPolicy::OnFailure, &[], 0, 60.0).is_err());
+        assert!(Restarts::new(RestartPolicy::OnFailure, &[], 0, 60.0, 1).is_err());
     }
 
     #[test]
     fn back_off_doubles_and_the_limit_stops_the_fleet() {
-        let mut r = Restarts::new(RestartPolicy::OnFailure, &[], 3, 60.0).unwrap();
+        let mut r = Restarts::new(RestartPolicy::OnFailure, &[], 3, 60.0, 1).unwrap();
         assert!(matches!(r.died("agent-1", false, "exit code 0", 1.0), Decision::Stop), "a clean exit is no failure");
         assert!(matches!(r.died("simulator", true, "killed by SIGKILL", 1.0), Decision::Stop));
         let mut backoffs = Vec::new();

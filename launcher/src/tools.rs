@@ -19,6 +19,7 @@ pub async fn router(a: RouterArgs) -> Result<()> {
     }
     let args = BusArgs {
         listen: a.listen.clone(),
+        connect: a.connect.clone(),
         zenoh_config: a.zenoh_config.clone(),
         session_mode: Some(SessionMode::Router),
         identity: a.certs.as_ref().map(|_| "router".to_string()),
@@ -31,7 +32,7 @@ pub async fn router(a: RouterArgs) -> Result<()> {
         extra.push(("access_control", text));
     }
     let bus = Bus::open_with(&args, SessionMode::Router, &extra).await?;
-    tracing::info!(listen = ?a.listen, tls = a.certs.is_some(), access_control = ?a.access_control, "router up");
+    tracing::info!(listen = ?a.listen, connect = ?a.connect, tls = a.certs.is_some(), access_control = ?a.access_control, "router up");
     let shutdown = formation_bus::cancel_on_signals();
     shutdown.cancelled().await;
     bus.close().await;

@@ -123,6 +123,10 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
     check_security_flags(&a)?;
+    let (routers, endpoints) = crate::routers::Routers::choose(&a)?;
+    let routers_n = if a.connect.is_some() { 0 } else { usize::from(a.routers) };
+    let mut restarts =
+        crate::restart::Restarts::new(a.restart, &a.restart_role, a.restart_limit, a.restart_window_s, routers_n)?;
     // A port in use is refused before anything starts.
     let view_listener = match a.view {
         Some(addr) => Some(crate::live::bind(addr).await?),
@@ -156,14 +160,6 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     bar.set_message("starting");
     let started = Instant::now();
     let mut sup = Supervisor::new(&a.out.join("logs"), bar.clone(), a.quiet || a.json)?;
-    let endpoint = match (&a.connect, &a.listen) {
-        (Some(c), _) => c.clone(),
-        (None, Some(l)) => l.clone(),
-        (None, None) => match a.secure {
-            true => format!("quic/127.0.0.1:{}", free_udp_port()?),
-            false => format!("tcp/127.0.0.1:{}", free_port()?),
-        },
-    };
     // Every child is started from its own typed flags (`ToArgs`), never from strings.
     let run_id = a.run_id.clone().unwrap_or_else(formation_bus::new_run_id);
     let run_file = a.out.join("run_id");
@@ -172,10 +168,13 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let bus = BusArgs {
         run_id: Some(run_id.clone()),
         certs: secure.as_ref().map(|(dir, _)| dir.clone()),
-        ..BusArgs::client(&endpoint, &a.prefix)
+        connect: endpoints.clone(),
+        ..BusArgs::client(&endpoints[0], &a.prefix)
     };
     // Each child proves its own identity (the launcher's own sessions are the operator's).
     let as_id = |id: String| BusArgs { identity: bus.certs.as_ref().map(|_| id), ..bus.clone() };
+    // Comma-separated, as --connect and FLEET_CONNECT take them.
+    let endpoint = endpoints.join(",");
     let endpoint_file = a.out.join("endpoint");
     std::fs::write(&endpoint_file, format!("{endpoint}\n"))
         .with_context(|| format!("writing {}", endpoint_file.display()))?;
@@ -189,23 +188,11 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             ..Default::default()
         };
         sup.spawn("chaos", &programs["chaos"], &chaos::relay::Args::new(listen, resolved.clone(), a.mode).to_args())?;
-    } else if a.connect.is_none() {
-        let mut router = crate::cli::RouterArgs::on(&endpoint);
-        if let Some((certs, acl)) = &secure {
-            router.certs = Some(certs.clone());
-            router.access_control = Some(acl.clone());
+        if let Some(addr) = tcp_addr(&endpoint) {
+            wait_port(addr, Duration::from_secs(15), &mut sup)?;
         }
-        router.insecure = a.insecure;
-        sup.spawn("router", &fleet, &router.to_args())?;
-    }
-    if a.connect.is_none() {
-        match tcp_addr(&endpoint) {
-            Some(addr) => wait_port(addr, Duration::from_secs(15), &mut sup)?,
-            // QUIC (UDP): nothing to connect to without a handshake; the router says when it
-            // listens.
-            None if !a.proxy_hosts_router => wait_line(&mut sup, "router", "router up", Duration::from_secs(15))?,
-            None => {}
-        }
+    } else {
+        routers.start(&mut sup, &fleet, secure.as_ref(), a.insecure)?;
     }
     if a.connect.is_some() {
         // One run per prefix: on a shared router, a second fleet on the same prefix would
@@ -306,7 +293,6 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     plant.no_figures = a.no_figures;
     sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
 
-    let mut restarts = crate::restart::Restarts::new(a.restart, &a.restart_role, a.restart_limit, a.restart_window_s)?;
     let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar).await;
     if let Err(e) = &result
         && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
@@ -463,7 +449,7 @@ pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
 }
 
 /// Waits until child `name` has printed a line containing `needle` (bounded; fails if it exits).
-fn wait_line(sup: &mut Supervisor, name: &str, needle: &str, timeout: Duration) -> Result<()> {
+pub(crate) fn wait_line(sup: &mut Supervisor, name: &str, needle: &str, timeout: Duration) -> Result<()> {
     let deadline = Instant::now() + timeout;
     while !sup.tail(name).iter().any(|l| l.contains(needle)) {
         if let Some((who, st)) = sup.poll() {
@@ -583,7 +569,7 @@ async fn supervise(
             },
         }
     }
-    tracing::info!(processes = total + usize::from(a.connect.is_none()), "fleet alive");
+    tracing::info!(processes = total + restarts.routers(), "fleet alive");
     let period = s.sim.control_period;
     let horizon = s.sim.horizon;
     let mut done = false;
@@ -680,7 +666,7 @@ fn nemesis(
 ) -> Result<serde_json::Value, String> {
     use crate::nemesis::Action;
     use nix::sys::signal::Signal;
-    let mut child = req.check(robots)?;
+    let mut child = req.check(robots, restarts.routers())?;
     // `agent-3` is the process that runs robot 3: its host, with --agents-per-process.
     if let Some(i) = child.strip_prefix("agent-").and_then(|i| i.parse::<usize>().ok()) {
         child = agent_process(i, per, robots);

@@ -127,3 +127,46 @@ fn the_nemesis_pauses_and_kills_processes_of_a_running_fleet() {
     assert_eq!(fl["deadline_misses"], 0);
     assert!(m["agents"][2]["recovered_from"].is_u64());
 }
+
+/// `--routers 2`, kill -9 of router 1 mid-run in lockstep: every process opens a session to
+/// router 2 within milliseconds, the liveliness grace hides the tokens' blip, and the lockstep
+/// re-requests recover what was in flight, so the trajectory is exactly the undisturbed
+/// in-process run's. Router 1 is restarted on its port and used again: router 2 is killed
+/// next, everybody moves back to router 1, and the run still equals the in-process one.
+#[test]
+fn a_killed_router_of_two_changes_nothing_in_lockstep() {
+    let scenario = "scenarios/test/switching.toml";
+    let args = ["--routers", "2", "--horizon", "6", "--record-every", "0.001", "--no-figures"];
+    let mut f = Fleet::start("router-failover", scenario, &args);
+    let eps = f.endpoints();
+    assert_eq!(eps.len(), 2, "OUT/endpoint: {eps:?}");
+    wait_until(Duration::from_secs(60), "sim time to pass 0.5 s", || f.sim_time().filter(|&t| t > 0.5));
+    let first = f.router_pid(&eps[0]);
+    kill(Pid::from_raw(first), Signal::SIGKILL).unwrap();
+    let back = wait_until(Duration::from_secs(30), "router 1 to be restarted", || {
+        Some(f.router_pid(&eps[0])).filter(|&p| p != first)
+    });
+    let t1 = wait_until(Duration::from_secs(60), "the run to go on after router 1", || f.sim_time());
+    // Give the restarted router a moment to link with router 2, then take router 2 away.
+    std::thread::sleep(Duration::from_millis(500));
+    kill(Pid::from_raw(f.router_pid(&eps[1])), Signal::SIGKILL).unwrap();
+    let st = f.wait(Duration::from_secs(300));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    println!("router 1 (pid {first}) killed, back as pid {back}; sim time {t1} s when router 2 was killed");
+    assert!(t1 < 5.5, "the run was nearly over before router 2 was killed (t = {t1} s, horizon 6 s)");
+
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    assert_eq!(fl["restarts"]["per_process"]["router-1"], 1, "{}", fl["restarts"]);
+    assert_eq!(fl["restarts"]["per_process"]["router-2"], 1, "{}", fl["restarts"]);
+    assert_eq!(fl["controller_loss"]["losses"], serde_json::json!([0, 0, 0, 0, 0, 0, 0, 0]), "a failover is no loss");
+    assert_eq!(fl["deadline_misses"], 0);
+    let (_, inproc) = fleet_sim(
+        "router-failover-inprocess",
+        &[scenario, "--horizon", "6", "--neighbour-data", "previous-tick", "--record-every", "0.001"],
+    );
+    assert!(
+        same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")),
+        "a router failover changed the lockstep trajectory"
+    );
+}

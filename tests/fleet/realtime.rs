@@ -161,3 +161,39 @@ fn realtime_fleet_restarts_a_killed_agent_from_its_checkpoint() {
     let fin = m["formation_error_final"].as_f64().unwrap();
     assert!(fin < 2e-2, "formation error {fin} at 60 s");
 }
+
+/// Real time with `--routers 2` (issue 16, item 4): kill -9 of router 1 once the run passes
+/// 4 s. Every process moves to router 2 and the run goes on at the wall clock: no agent is
+/// counted lost (the liveliness grace), router 1 is restarted, the run ends `ok`. What the
+/// failover costs is the torques lost in flight, printed beside the run's own misses
+/// (measured 2026-12-17: 30 torques, about 4 ticks of the 8 robots, against 1523 missing in an
+/// undisturbed 20 s run on that noisy day: the machine's pauses cost more than the failover).
+#[test]
+fn realtime_fleet_carries_on_through_the_second_router() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    let scenario = "scenarios/test/h1-100hz.toml";
+    let args = ["--mode", "realtime", "--rate", "1", "--horizon", "12", "--routers", "2", "--no-figures"];
+    let mut f = Fleet::start("rt-router-failover", scenario, &args);
+    let eps = f.endpoints();
+    wait_until(Duration::from_secs(60), "sim time to pass 4 s", || f.sim_time().filter(|&t| t > 4.0));
+    kill(Pid::from_raw(f.router_pid(&eps[0])), Signal::SIGKILL).unwrap();
+    let st = f.wait(Duration::from_secs(120));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    let lat = &fl["sensor_to_torque_latency_us"];
+    println!(
+        "router 1 killed at 4 s: {} of {} torques answered, {} missing, {} deadline misses; error at T {}",
+        lat["samples"],
+        8 * 1200,
+        fl["missing_torques"],
+        fl["deadline_misses"],
+        m["formation_error_final"]
+    );
+    assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
+    assert_eq!(fl["restarts"]["per_process"]["router-1"], 1, "{}", fl["restarts"]);
+    assert_eq!(fl["controller_loss"]["losses"], serde_json::json!([0, 0, 0, 0, 0, 0, 0, 0]), "a failover is no loss");
+    let fin = m["formation_error_final"].as_f64().unwrap();
+    assert!(fin.is_finite() && fin < m["formation_error_initial"].as_f64().unwrap() / 10.0, "error at T {fin}");
+}

@@ -277,6 +277,27 @@ impl Fleet {
         parse_replies(&String::from_utf8_lossy(&o.stdout))
     }
 
+    /// The pid of the router listening on `endpoint` (`fleet up --routers 2` writes every
+    /// router's endpoint, comma-separated, to OUT/endpoint).
+    pub fn router_pid(&self, endpoint: &str) -> i32 {
+        let needle = format!("router --listen {endpoint} ");
+        wait_until(Duration::from_secs(10), &format!("the router on {endpoint}"), || {
+            processes_with(&needle).into_iter().map(|(pid, _)| pid).next()
+        })
+    }
+
+    /// Every router endpoint of this fleet (OUT/endpoint), waiting up to 30 s for the file.
+    pub fn endpoints(&self) -> Vec<String> {
+        let path = self.out.join("endpoint");
+        wait_until(Duration::from_secs(30), "OUT/endpoint", || {
+            std::fs::read_to_string(&path).ok().filter(|s| s.ends_with('\n'))
+        })
+        .trim()
+        .split(',')
+        .map(str::to_string)
+        .collect()
+    }
+
     /// Sim time of the running fleet, if the simulator answers.
     pub fn sim_time(&self) -> Option<f64> {
         self.get("sim/state").first().and_then(|v| v["t"].as_f64())
@@ -352,9 +373,11 @@ impl Drop for Fleet {
             let _ = child.wait();
         }
         // Children of `fleet up` live in their own process groups: kill any left behind (the
-        // router is started with the fleet's endpoint, every other child with its prefix).
+        // router is started with the fleet's endpoint, the second of `--routers 2` linked to
+        // it, every other child with its prefix).
         let mut left = processes_with(&format!("--prefix {}", self.prefix));
         left.extend(processes_with(&format!("--listen {} ", self.endpoint)));
+        left.extend(processes_with(&format!("--connect {} ", self.endpoint)));
         for (pid, _) in left {
             let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
         }

@@ -40,7 +40,7 @@ pub enum ChaosAction {
 /// `fleet chaos kill|resume PROCESS`.
 #[derive(Debug, Args)]
 pub struct NemesisArgs {
-    /// `agent/<i>`, `simulator`, `chaos`, `tender` or `router`.
+    /// `agent/<i>`, `simulator`, `chaos`, `tender`, `router` or `router/<n>` (`--routers 2`).
     pub process: String,
     /// Connection (as the operator: the launcher serves `{p}/launcher/nemesis`).
     #[command(flatten)]
@@ -50,7 +50,7 @@ pub struct NemesisArgs {
 /// `fleet chaos pause PROCESS [--for S]`.
 #[derive(Debug, Args)]
 pub struct NemesisPauseArgs {
-    /// `agent/<i>`, `simulator`, `chaos`, `tender` or `router`.
+    /// `agent/<i>`, `simulator`, `chaos`, `tender`, `router` or `router/<n>` (`--routers 2`).
     pub process: String,
     /// Resume after this many seconds (wall clock); without it, until `fleet chaos resume`.
     #[arg(long = "for", value_parser = formation_bus::positive)]

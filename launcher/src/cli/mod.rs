@@ -238,9 +238,17 @@ pub struct UpArgs {
     /// Endpoint for our own router to listen on (default: tcp/127.0.0.1 on a free port).
     #[arg(long, conflicts_with = "connect")]
     pub listen: Option<String>,
-    /// Use an existing router (e.g. zenohd) at this endpoint instead of starting one.
+    /// Use an existing router (e.g. zenohd) at this endpoint instead of starting one
+    /// (several, comma-separated: every process gets all of them and fails over).
     #[arg(long)]
     pub connect: Option<String>,
+    /// Routers to start: 1, or 2 linked ones on two loopback ports for failover. With 2,
+    /// every process gets both endpoints and, when its router dies, carries on through the
+    /// other within milliseconds (liveliness is given `TOKEN_LOSS_GRACE`, 200 ms, to come
+    /// back; lockstep re-requests what was lost in flight); a dead router restarts on its
+    /// port. The children are `router-1` and `router-2` (`fleet chaos kill router/2`).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub routers: u8,
     /// Mutual TLS on every link and the router's access control (default deny, each process
     /// only its job; README "Security"): certificates from --certs, or made into OUT/certs.
     #[arg(long)]
@@ -309,8 +317,9 @@ pub struct UpArgs {
     #[arg(long, value_enum, default_value_t = crate::restart::RestartPolicy::Never)]
     pub restart: crate::restart::RestartPolicy,
     /// Per-role restart policy, ROLE=POLICY (repeatable), overriding --restart: agent=never or
-    /// agent=on-failure; simulator, chaos, tender and router accept only `never` (each holds
-    /// state a restart would lose; the error says which).
+    /// agent=on-failure; simulator, chaos and tender accept only `never` (each holds state a
+    /// restart would lose; the error says which); router=on-failure (the default for it) only
+    /// with --routers 2, router=never stops the fleet when one of the two dies.
     #[arg(long = "restart-role", value_name = "ROLE=POLICY", value_parser = crate::restart::parse_role_policy)]
     pub restart_role: Vec<(String, crate::restart::RestartPolicy)>,
     /// Where a restarted agent's controller state comes from: `checkpoint` (the newest one the
@@ -356,6 +365,11 @@ pub struct RouterArgs {
     /// Endpoint to listen on (`tls/HOST:PORT` with --certs).
     #[arg(long, default_value = "tcp/127.0.0.1:7447")]
     pub listen: Vec<String>,
+    /// Other routers to link with (repeatable): the routers form one Zenoh network, and a
+    /// client of either reaches everything (`fleet up --routers 2`). Retried in the
+    /// background until the other router is up.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
     /// A Zenoh configuration file (JSON5) instead of the defaults.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
@@ -376,7 +390,14 @@ pub struct RouterArgs {
 impl RouterArgs {
     /// A router listening on `endpoint`.
     pub fn on(endpoint: &str) -> Self {
-        Self { listen: vec![endpoint.into()], zenoh_config: None, certs: None, access_control: None, insecure: false }
+        Self {
+            listen: vec![endpoint.into()],
+            connect: Vec::new(),
+            zenoh_config: None,
+            certs: None,
+            access_control: None,
+            insecure: false,
+        }
     }
 
     /// `router` and its flags, for starting `fleet router` as a child.
@@ -384,6 +405,9 @@ impl RouterArgs {
         let mut a = vec!["router".to_string()];
         for l in &self.listen {
             formation_bus::push_flag(&mut a, "listen", l);
+        }
+        for c in &self.connect {
+            formation_bus::push_flag(&mut a, "connect", c);
         }
         formation_bus::push_opt(&mut a, "zenoh-config", self.zenoh_config.as_ref().map(|p| p.display()));
         formation_bus::push_opt(&mut a, "certs", self.certs.as_ref().map(|p| p.display()));
