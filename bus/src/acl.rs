@@ -237,6 +237,25 @@ pub fn access_control(p: &str, robots: usize) -> Value {
     ));
     grant("observer", observer, &mut subjects);
 
+    // The other router of `fleet up --routers 2`: it forwards only what its own access control
+    // (this one) let its clients do, so the link carries everything, both ways.
+    let every = [
+        "put",
+        "delete",
+        "declare_subscriber",
+        "query",
+        "declare_queryable",
+        "reply",
+        "liveliness_token",
+        "declare_liveliness_subscriber",
+        "liveliness_query",
+    ];
+    let link = vec![
+        r.add("router link: in".into(), "allow", "ingress", &every, vec![all.clone(), "@/**".into()]),
+        r.add("router link: out".into(), "allow", "egress", &every, vec![all.clone(), "@/**".into()]),
+    ];
+    grant("router", link, &mut subjects);
+
     json!({
         "enabled": true,
         "default_permission": "deny",
@@ -295,9 +314,20 @@ mod tests {
         assert_eq!(ids.len(), n, "rule ids are unique");
         assert_eq!(
             acl["subjects"].as_array().unwrap().len(),
-            3 + 5,
-            "3 agents, simulator, chaos, tender, operator, observer"
+            3 + 6,
+            "3 agents, simulator, chaos, tender, operator, observer, the other router"
         );
+        // Only a router may do everything (the link between the two of `--routers 2`).
+        for name in ["agent-1", "simulator", "chaos", "tender", "operator", "observer"] {
+            assert!(
+                !policy(&acl, name).iter().any(|r| r["key_exprs"].as_array().unwrap().contains(&json!("fleet/**"))
+                    && r["flows"][0] == "ingress"
+                    && r["messages"].as_array().unwrap().contains(&json!("put"))),
+                "{name} may put anywhere"
+            );
+        }
+        let link = policy(&acl, "router");
+        assert!(link.iter().any(|r| r["flows"][0] == "ingress" && r["messages"].as_array().unwrap().len() == 9));
     }
 
     #[test]

@@ -45,8 +45,11 @@ impl Routers {
                 Some("with --proxy-hosts-router the chaos proxy is the router, and a second proxy would not replay")
             } else if a.secure {
                 Some(
-                    "the access control of --secure has no rule for a router-to-router link yet; run the two routers \
-                     with `fleet router --certs --access-control` and your own rule, and join them with --connect A,B",
+                    "over QUIC a client whose router died first waits for a handshake with the dead one to time out \
+                     before it tries the other, longer than the 200 ms liveliness grace (measured: 4 of 8 agents \
+                     counted lost and braked); the two routers' access control does allow their link (`fleet acl`), \
+                     so two `fleet router --certs --access-control --connect` joined with --connect A,B work, \
+                     without that guarantee",
                 )
             } else {
                 None

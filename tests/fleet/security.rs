@@ -117,5 +117,6 @@ fn open_listeners_are_refused_without_secure_and_certificates_are_not_overwritte
     let acl = fleet(&["acl", "--prefix", "p9"]);
     let v: serde_json::Value = serde_json::from_slice(&acl.stdout).unwrap();
     assert_eq!(v["default_permission"], "deny");
-    assert_eq!(v["subjects"].as_array().unwrap().len(), 8 + 5);
+    // 8 agents, simulator, chaos, tender, operator, observer and the router (the link between two).
+    assert_eq!(v["subjects"].as_array().unwrap().len(), 8 + 6);
 }
