@@ -7,9 +7,9 @@
 //! that is really gone (killed, its session closed) is reported once the grace has passed.
 
 use crate::bus::Incoming;
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 
 /// How long a liveliness token may be away before its process counts as gone.
 pub const TOKEN_LOSS_GRACE: Duration = Duration::from_millis(200);
@@ -22,51 +22,104 @@ struct Entry {
     pending: bool,
 }
 
-/// The callback of a liveliness watch behind the grace.
+#[derive(Default)]
+struct State {
+    keys: HashMap<String, Entry>,
+    /// Deletes waiting for their grace to pass, oldest first (one grace for all: FIFO order
+    /// is deadline order): (deadline, key, generation).
+    due: VecDeque<(Instant, String, u64)>,
+    /// A worker thread is delivering `due` (it ends when `due` is empty).
+    worker: bool,
+}
+
+struct Shared<F> {
+    state: Mutex<State>,
+    f: F,
+}
+
+impl<F> Shared<F> {
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+/// The callback of a liveliness watch behind the grace. One short-lived worker thread per
+/// watch delivers the deletes whose grace has passed, however many tokens go at once (a
+/// router's death takes all of a large fleet's tokens).
 pub(crate) struct Grace<F> {
     grace: Duration,
-    f: Arc<F>,
-    keys: Arc<Mutex<HashMap<String, Entry>>>,
+    shared: Arc<Shared<F>>,
 }
 
 impl<F: Fn(Incoming) + Send + Sync + 'static> Grace<F> {
     pub fn new(grace: Duration, f: F) -> Self {
-        Self { grace, f: Arc::new(f), keys: Arc::default() }
+        Self { grace, shared: Arc::new(Shared { state: Mutex::default(), f }) }
     }
 
-    /// A token under watch appeared (`put`) or went away.
+    /// A token under watch appeared (`put`) or went away. The callback runs under the lock, so
+    /// that what it sees of one key is in order.
     pub fn on(&self, key: &str, put: bool) {
-        let mut keys = self.keys.lock().unwrap_or_else(|e| e.into_inner());
-        let e = keys.entry(key.to_string()).or_default();
+        let mut st = self.shared.lock();
+        let e = st.keys.entry(key.to_string()).or_default();
         e.generation += 1;
         if put {
             if std::mem::take(&mut e.pending) {
                 tracing::debug!(key, "liveliness token back within the grace: it never left");
                 return;
             }
-            (self.f)(incoming(key, true));
+            (self.shared.f)(incoming(key, true));
             return;
         }
         e.pending = true;
-        let (generation, grace, owned) = (e.generation, self.grace, key.to_string());
-        let (shared, f) = (self.keys.clone(), self.f.clone());
-        // Deletions are rare (a process gone, a router failover): one short-lived thread each.
-        let spawned = std::thread::Builder::new().name("alive-grace".into()).spawn(move || {
-            std::thread::sleep(grace);
-            let mut keys = shared.lock().unwrap_or_else(|e| e.into_inner());
-            if let Some(e) = keys.get_mut(&owned)
-                && e.generation == generation
-                && std::mem::take(&mut e.pending)
-            {
-                // Under the lock, so that a put that comes later is delivered after it.
-                f(incoming(&owned, false));
-            }
-        });
-        if let Err(err) = spawned {
-            tracing::warn!(key, error = %err, "no thread for the grace: the token counts as gone now");
-            e.pending = false;
-            (self.f)(incoming(key, false));
+        let generation = e.generation;
+        st.due.push_back((Instant::now() + self.grace, key.to_string(), generation));
+        if st.worker {
+            return;
         }
+        let shared = self.shared.clone();
+        let spawned = std::thread::Builder::new().name("alive-grace".into()).spawn(move || deliver(&shared));
+        match spawned {
+            Ok(_) => st.worker = true,
+            Err(err) => {
+                tracing::warn!(key, error = %err, "no thread for the grace: the tokens count as gone now");
+                for (_, key, generation) in std::mem::take(&mut st.due) {
+                    report(&mut st, &self.shared.f, &key, generation);
+                }
+            }
+        }
+    }
+}
+
+/// The worker: delivers each delete once its grace has passed, unless its token came back.
+fn deliver<F: Fn(Incoming)>(shared: &Shared<F>) {
+    let mut st = shared.lock();
+    loop {
+        let Some((deadline, _, _)) = st.due.front() else {
+            st.worker = false;
+            return;
+        };
+        let now = Instant::now();
+        if *deadline > now {
+            // Whatever is queued meanwhile is due later than the front (one grace for all).
+            let wait = *deadline - now;
+            drop(st);
+            std::thread::sleep(wait);
+            st = shared.lock();
+            continue;
+        }
+        if let Some((_, key, generation)) = st.due.pop_front() {
+            report(&mut st, &shared.f, &key, generation);
+        }
+    }
+}
+
+/// Reports `key` gone if nothing happened to it since the delete of `generation`.
+fn report<F: Fn(Incoming)>(st: &mut State, f: &F, key: &str, generation: u64) {
+    if let Some(e) = st.keys.get_mut(key)
+        && e.generation == generation
+        && std::mem::take(&mut e.pending)
+    {
+        f(incoming(key, false));
     }
 }
 
@@ -116,5 +169,38 @@ mod tests {
         g.on("a", false);
         assert_eq!(rx.recv_timeout(Duration::from_secs(5)).unwrap(), ("a".into(), false));
         assert!(rx.recv_timeout(Duration::from_millis(300)).is_err(), "one delete for a");
+    }
+
+    #[test]
+    fn a_thousand_tokens_gone_at_once_are_reported_once_each_by_one_worker() {
+        let (g, rx) = watch(50);
+        let keys: Vec<String> = (0..1000).map(|i| format!("alive/agent/{i}")).collect();
+        for k in &keys {
+            g.on(k, true);
+        }
+        for k in &keys {
+            g.on(k, false);
+        }
+        // Half of them come back within the grace (a failover), the rest stay away.
+        for k in keys.iter().step_by(2) {
+            g.on(k, true);
+        }
+        let mut seen: Vec<(String, bool)> =
+            (0..1500).map(|_| rx.recv_timeout(Duration::from_secs(5)).unwrap()).collect();
+        assert!(rx.recv_timeout(Duration::from_millis(200)).is_err(), "nothing more");
+        assert!(seen[..1000].iter().all(|(_, put)| *put));
+        let mut gone: Vec<String> = seen
+            .split_off(1000)
+            .into_iter()
+            .map(|(k, put)| {
+                assert!(!put);
+                k
+            })
+            .collect();
+        gone.sort();
+        let mut expected: Vec<String> = keys.iter().skip(1).step_by(2).cloned().collect();
+        expected.sort();
+        assert_eq!(gone, expected);
+        assert!(!g.shared.lock().worker, "the worker ends when nothing is due");
     }
 }
