@@ -124,9 +124,13 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
     check_security_flags(&a)?;
     let (routers, endpoints) = crate::routers::Routers::choose(&a)?;
-    let routers_n = if a.connect.is_some() { 0 } else { usize::from(a.routers) };
-    let mut restarts =
-        crate::restart::Restarts::new(a.restart, &a.restart_role, a.restart_limit, a.restart_window_s, routers_n)?;
+    let mut restarts = crate::restart::Restarts::new(
+        a.restart,
+        &a.restart_role,
+        a.restart_limit,
+        a.restart_window_s,
+        routers.endpoints.len(),
+    )?;
     // A port in use is refused before anything starts.
     let view_listener = match a.view {
         Some(addr) => Some(crate::live::bind(addr).await?),
