@@ -42,23 +42,6 @@ use std::time::{Duration, Instant};
 /// Default of `--tick-deadline-ms`: a minute (a hang guard).
 pub const TICK_DEADLINE_MS: u64 = 60_000;
 
-/// Whether the relay waits for a robot's data (lockstep).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Presence {
-    /// Its agent is alive and sends data from this tick on (0 from the start).
-    From(u64),
-    /// Its agent's liveliness token went away.
-    Gone,
-    /// Its token is back but no data came yet.
-    Joining,
-}
-
-impl Presence {
-    fn awaited(self, k: u64) -> bool {
-        matches!(self, Presence::From(f) if f <= k)
-    }
-}
-
 /// Bundles re-sent to one robot at most this often.
 const RESEND_EVERY: Duration = Duration::from_millis(100);
 
@@ -151,13 +134,12 @@ struct Core {
     waiting_since: Option<(u64, Instant)>,
     /// Time from a shared-data message's arrival in the callback to its last delivery (µs).
     processing: hdrhistogram::Histogram<u64>,
-    /// Lockstep: per robot, whether its data is waited for.
-    presence: Vec<Presence>,
+    /// Per robot, whether its agent's liveliness token is gone.
+    gone: Vec<bool>,
     /// Lockstep: per robot, the newest bundle sent and when it was last sent again.
     last_bundle: Vec<Option<Bundle>>,
     last_resend: Vec<Option<Instant>>,
     resent_bundles: u64,
-    routed_without_absent: u64,
 }
 
 impl Core {
@@ -229,37 +211,17 @@ impl Core {
         self.resent_bundles += 1;
     }
 
-    /// Lockstep: routes, in order, every oldest tick whose missing robots are all absent (gone,
-    /// or back but not sending yet) and that has someone's data.
-    fn route_past_absent(&mut self) {
-        loop {
-            let Router::Lockstep(r) = &mut self.router else { return };
-            let k = r.next_tick();
-            if self.presence.iter().all(|p| p.awaited(k)) {
-                return;
-            }
-            let missing = r.missing(k);
-            if missing.len() == self.presence.len() || missing.iter().any(|j| self.presence[j.index()].awaited(k)) {
-                return;
-            }
-            tracing::debug!(tick = k, absent = ?missing, "routing a tick without the robots whose agent is absent");
-            self.routed_without_absent += 1;
+    /// Robot i's agent appeared or went away (lockstep: the relay stops or resumes waiting
+    /// for its data, [`LockstepRelay::set_alive`]).
+    fn on_alive(&mut self, i: usize, up: bool) {
+        let changed = self.gone[i] == up;
+        self.gone[i] = !up;
+        if let Router::Lockstep(r) = &mut self.router {
             self.bundles.clear();
-            r.force_next(&mut self.bundles);
-            r.drain(&mut self.bundles);
+            r.set_alive(i, up, &mut self.bundles);
             self.publish_pending();
         }
-    }
-
-    /// Lockstep: robot i's agent appeared or went away.
-    fn on_alive(&mut self, i: usize, up: bool) {
-        let was = self.presence[i];
-        self.presence[i] = match (up, was) {
-            (true, Presence::Gone) => Presence::Joining,
-            (true, p) => p,
-            (false, _) => Presence::Gone,
-        };
-        if was != self.presence[i] {
+        if changed {
             if up {
                 tracing::info!(robot = i + 1, "the agent is back: waiting for its data from the next tick it sends");
             } else {
@@ -267,7 +229,6 @@ impl Core {
                 tracing::info!(robot = i + 1, "the agent is gone: routing without it");
             }
         }
-        self.route_past_absent();
     }
 
     fn on_shared(&mut self, m: SharedData) {
@@ -282,11 +243,7 @@ impl Core {
         match &mut self.router {
             Router::Lockstep(r) => {
                 let i = m.robot.index();
-                let routed = m.tick < r.next_tick();
-                // A robot that came back is waited for from the first tick it sends.
-                if self.presence[i] == Presence::Joining {
-                    self.presence[i] = Presence::From(m.tick.max(r.next_tick()));
-                }
+                let (routed, m_tick) = (m.tick < r.next_tick(), m.tick);
                 let offered = r.offer(m);
                 self.bundles.clear();
                 r.drain(&mut self.bundles);
@@ -304,9 +261,20 @@ impl Core {
                         }
                     }
                     Offer::OutOfWindow => self.out_of_window += 1,
+                    Offer::Joined => {
+                        tracing::info!(
+                            robot = i + 1,
+                            tick = m_tick,
+                            "first data of the agent back dropped: waited for from the next tick"
+                        );
+                    }
                 }
                 self.publish_pending();
-                self.route_past_absent();
+                self.bundles.clear();
+                if let Router::Lockstep(r) = &mut self.router {
+                    r.route_past_absent(&mut self.bundles);
+                }
+                self.publish_pending();
             }
             Router::Realtime { timeline, engine, seq } => {
                 let t = SimClock::new(self.period).time(m.tick);
@@ -404,9 +372,12 @@ impl Core {
             duplicate_offers: self.duplicate_offers,
             out_of_window: self.out_of_window,
             forced_ticks: self.forced_ticks,
-            routed_without_absent: self.routed_without_absent,
+            routed_without_absent: match &self.router {
+                Router::Lockstep(r) => r.routed_without_absent(),
+                Router::Realtime { .. } => 0,
+            },
             resent_bundles: self.resent_bundles,
-            absent: (0..self.presence.len()).filter(|&i| self.presence[i] == Presence::Gone).map(|i| i + 1).collect(),
+            absent: (0..self.gone.len()).filter(|&i| self.gone[i]).map(|i| i + 1).collect(),
             delay_line_late_us: self.delay_line.lateness(),
             unrouted: match &self.router {
                 Router::Lockstep(r) => r.unrouted(),
@@ -543,11 +514,10 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         plan_version: 1,
         waiting_since: None,
         processing: hdrhistogram::Histogram::new_with_bounds(1, 10_000_000, 3)?,
-        presence: vec![Presence::From(0); n],
+        gone: vec![false; n],
         last_bundle: vec![None; n],
         last_resend: vec![None; n],
         resent_bundles: 0,
-        routed_without_absent: 0,
     }));
     let line = {
         let (dl, ib, stop) = (delay_line.clone(), inbox.clone(), shutdown.clone());

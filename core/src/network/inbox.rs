@@ -171,6 +171,17 @@ impl Inbox {
         self.applied_through = Some(self.applied_through.map_or(k, |a| a.max(k)));
     }
 
+    /// Lockstep, an agent joining a run under way at tick `k`: drops every stashed bundle up
+    /// to tick `k` unapplied (whether one came before the join depends on timing alone) and
+    /// refuses any that comes later. Returns how many were dropped.
+    pub fn skip_through(&mut self, k: u64) -> usize {
+        let kept = self.stash.split_off(&(k + 1));
+        let dropped = std::mem::replace(&mut self.stash, kept).len();
+        self.bundles_refused += dropped as u64;
+        self.applied_through = Some(self.applied_through.map_or(k, |a| a.max(k)));
+        dropped
+    }
+
     /// The neighbour terms for the agent's tick at sim time `t`: (a_ij, data) of every
     /// in-neighbour whose newest data is at most `timeout_s` old, into `out` (cleared first).
     /// Returns how many in-neighbours were left out (silent past the timeout, or never heard).

@@ -31,6 +31,10 @@ pub enum Offer {
     Duplicate,
     /// Tick outside [next, next + WINDOW] or after the horizon.
     OutOfWindow,
+    /// The first data of a robot whose agent came back: dropped (whether it came before or
+    /// after its tick was routed past the robot depends on timing alone); the robot is waited
+    /// for from the next tick on.
+    Joined,
 }
 
 /// One message routed in realtime ([`route_now`]).
@@ -42,6 +46,26 @@ pub struct Routed {
     pub to: RobotId,
     /// What the engine decided.
     pub verdict: Verdict,
+}
+
+/// Whether the lockstep relay waits for a robot's data: its agent's liveliness as the relay
+/// sees it (the `chaos` process from the agent's token, the in-process twin from the plan's
+/// process faults).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Presence {
+    /// Its agent is alive and sends data from this tick on (0 from the start).
+    From(u64),
+    /// Its agent is gone.
+    Gone,
+    /// Its agent is back but sent no data yet.
+    Joining,
+}
+
+impl Presence {
+    /// Whether data of tick k is waited for.
+    pub fn awaited(self, k: u64) -> bool {
+        matches!(self, Presence::From(f) if f <= k)
+    }
 }
 
 /// The lockstep relay.
@@ -57,6 +81,8 @@ pub struct LockstepRelay {
     queues: Vec<BTreeMap<u64, Vec<Item>>>,
     seq: Vec<u64>,
     unrouted: u64,
+    presence: Vec<Presence>,
+    routed_without_absent: u64,
 }
 
 /// The consuming tick of data of tick k without delay.
@@ -78,6 +104,8 @@ impl LockstepRelay {
             queues: vec![BTreeMap::new(); n],
             seq: vec![0; n],
             unrouted: 0,
+            presence: vec![Presence::From(0); n],
+            routed_without_absent: 0,
         }
     }
 
@@ -106,8 +134,58 @@ impl LockstepRelay {
         self.unrouted
     }
 
-    /// Offers one robot's shared data (robot checked in 1..=n by the caller).
+    /// Robot `i`'s (0-based) presence.
+    pub fn presence(&self, i: usize) -> Presence {
+        self.presence[i]
+    }
+
+    /// Ticks routed without the robots whose agent was absent ([`Self::route_past_absent`]).
+    pub fn routed_without_absent(&self) -> u64 {
+        self.routed_without_absent
+    }
+
+    /// Robot `i`'s (0-based) agent appeared (`up`) or went away; then routes past the absent
+    /// ([`Self::route_past_absent`], bundles appended to `out`). True when its presence changed.
+    /// An agent that comes back is waited for from the first tick it sends.
+    pub fn set_alive(&mut self, i: usize, up: bool, out: &mut Vec<Bundle>) -> bool {
+        let was = self.presence[i];
+        self.presence[i] = match (up, was) {
+            (true, Presence::Gone) => Presence::Joining,
+            (true, p) => p,
+            (false, _) => Presence::Gone,
+        };
+        self.route_past_absent(out);
+        was != self.presence[i]
+    }
+
+    /// Routes, in order, every oldest tick whose missing robots are all absent (gone, or back
+    /// but not sending yet) and that has someone's data; its bundles are appended to `out`.
+    pub fn route_past_absent(&mut self, out: &mut Vec<Bundle>) {
+        loop {
+            let k = self.next;
+            if k > self.last_tick || self.presence.iter().all(|p| p.awaited(k)) {
+                return;
+            }
+            let missing = self.missing(k);
+            if missing.len() == self.n || missing.iter().any(|j| self.presence[j.index()].awaited(k)) {
+                return;
+            }
+            self.routed_without_absent += 1;
+            self.force_next(out);
+            self.drain(out);
+        }
+    }
+
+    /// Offers one robot's shared data (robot checked in 1..=n by the caller). The first data
+    /// of a robot whose agent came back is dropped ([`Offer::Joined`]) and the robot is waited
+    /// for from the tick after it: so whether its join tick is routed with it never depends on
+    /// which message came first.
     pub fn offer(&mut self, m: SharedData) -> Offer {
+        let i = m.robot.index();
+        if self.presence[i] == Presence::Joining {
+            self.presence[i] = Presence::From((m.tick + 1).max(self.next));
+            return Offer::Joined;
+        }
         if m.tick < self.next || m.tick > self.next + WINDOW || m.tick > self.last_tick {
             return if m.tick < self.next { Offer::Duplicate } else { Offer::OutOfWindow };
         }
@@ -303,6 +381,47 @@ mod tests {
         assert_eq!(to2[5], (5, vec![1]));
         assert_eq!(to2[10], (10, vec![6]));
         assert_eq!(out.iter().find(|b| b.to == RobotId::of(3) && b.tick == 10).map(|b| b.items.len()), Some(2));
+    }
+
+    #[test]
+    fn an_absent_robot_is_routed_past_and_a_returning_one_waited_for_after_its_first_data() {
+        let mut r = relay(vec![]);
+        let mut out = Vec::new();
+        for k in 0..3 {
+            for j in 1..=3 {
+                r.offer(data(j, k));
+            }
+        }
+        r.drain(&mut out);
+        assert_eq!(r.next_tick(), 3);
+        // Robot 2's agent dies at the boundary of tick 3: tick 3 goes without it once the
+        // others' data is in, and so do the ticks while it is away.
+        assert!(r.set_alive(1, false, &mut out));
+        assert_eq!(r.presence(1), Presence::Gone);
+        out.clear();
+        r.offer(data(1, 3));
+        r.offer(data(3, 3));
+        r.drain(&mut out);
+        assert!(out.is_empty(), "drain alone waits for every robot");
+        r.route_past_absent(&mut out);
+        assert_eq!((r.next_tick(), r.routed_without_absent()), (4, 1));
+        // Back at tick 4: its first data is dropped whether it came first or last, and tick 4
+        // goes without it; from tick 5 on it is waited for.
+        assert!(r.set_alive(1, true, &mut out));
+        assert_eq!(r.presence(1), Presence::Joining);
+        assert_eq!(r.offer(data(2, 4)), Offer::Joined);
+        assert_eq!(r.presence(1), Presence::From(5));
+        r.offer(data(1, 4));
+        r.offer(data(3, 4));
+        r.route_past_absent(&mut out);
+        assert_eq!(r.next_tick(), 5, "tick 4 routed without robot 2's dropped data");
+        r.offer(data(1, 5));
+        r.offer(data(3, 5));
+        r.route_past_absent(&mut out);
+        assert_eq!(r.next_tick(), 5, "tick 5 waits for robot 2");
+        assert_eq!(r.offer(data(2, 5)), Offer::Accepted);
+        r.drain(&mut out);
+        assert_eq!(r.next_tick(), 6);
     }
 
     #[test]

@@ -348,7 +348,8 @@ impl AgentMachine {
     /// was lost for a while): its next sensor sample may be of any later tick up to the
     /// horizon (not only the next one, or within a second of it in real time), and in
     /// lockstep that tick runs at once with the neighbour data held (the bundle of a tick
-    /// routed before this agent listened cannot come); samples still pending are dropped.
+    /// routed before this agent listened may or may not have come: it is dropped either way,
+    /// so the join is the same whatever the timing); samples still pending are dropped.
     /// Later ticks keep the usual pattern.
     pub fn rejoin(&mut self) {
         self.rejoin = true;
@@ -493,7 +494,11 @@ impl AgentMachine {
             let r = self.step.reference(t);
             // s̄ of tick k is the integral up to t_k: share it before the step advances it.
             let own = self.step.share(k, &meas, &r);
-            if lockstep {
+            if lockstep && self.join_tick == Some(k) {
+                // The bundle of the join tick may or may not have come before this agent
+                // listened: dropped either way, so a rejoin does not depend on timing.
+                self.inbox.skip_through(k);
+            } else if lockstep {
                 self.inbox.apply_through(k);
             }
             if k == self.ticks {
