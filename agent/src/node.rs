@@ -69,9 +69,9 @@ pub struct Args {
     #[arg(long, default_value_t = WAIT_S, value_parser = formation_bus::positive)]
     pub wait_s: f64,
     /// Put the controller state (θ̂, s̄, torque) on `{p}/agent/{i}/checkpoint` after every
-    /// this many ticks (0: never). The simulator keeps the newest.
-    #[arg(long, default_value_t = CHECKPOINT_EVERY)]
-    pub checkpoint_every: u64,
+    /// this many ticks (0: never); default: the scenario's `faults.checkpoint_every` (10).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
     /// Joining a run under way (a restart): `checkpoint` resumes θ̂, s̄ and the torque from
     /// the newest checkpoint the simulator holds (cold if there is none); `cold` starts from
     /// the scenario's θ̂(0) and s̄ = 0.
@@ -122,10 +122,6 @@ pub fn parse_ids(s: &str) -> Result<Ids, String> {
     Ok(Ids(out))
 }
 
-/// Default of `--checkpoint-every`: 10 ticks (10 ms of plant time at 1 kHz; 8 robots add 0.8
-/// messages a tick to the 32 of the protocol).
-pub const CHECKPOINT_EVERY: u64 = 10;
-
 /// `--recover`: where a restarted agent's controller state comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Recover {
@@ -151,7 +147,7 @@ impl Args {
             neighbour_wait_ms: NEIGHBOUR_WAIT_MS,
             neighbour_timeout_s: None,
             wait_s: WAIT_S,
-            checkpoint_every: CHECKPOINT_EVERY,
+            checkpoint_every: None,
             recover: Recover::Checkpoint,
         }
     }
@@ -167,7 +163,7 @@ impl formation_bus::ToArgs for Args {
         push_flag(&mut a, "neighbour-wait-ms", self.neighbour_wait_ms);
         push_opt(&mut a, "neighbour-timeout-s", self.neighbour_timeout_s);
         push_flag(&mut a, "wait-s", self.wait_s);
-        push_flag(&mut a, "checkpoint-every", self.checkpoint_every);
+        push_opt(&mut a, "checkpoint-every", self.checkpoint_every);
         push_flag(&mut a, "recover", if self.recover == Recover::Cold { "cold" } else { "checkpoint" });
         a
     }
@@ -206,7 +202,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         mode,
         wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3),
         timeout_s,
-        checkpoint_every: args.checkpoint_every,
+        checkpoint_every: args.checkpoint_every.unwrap_or(s.checkpoint_every),
     };
     let mut nodes = Vec::with_capacity(robots.len());
     for &robot in &robots {
@@ -518,7 +514,7 @@ mod tests {
         let mut a =
             Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), 3, formation_bus::Mode::Realtime);
         a.neighbour_timeout_s = Some(0.25);
-        (a.checkpoint_every, a.recover) = (3, Recover::Cold);
+        (a.checkpoint_every, a.recover) = (Some(3), Recover::Cold);
         let argv = std::iter::once("agent".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["agent", "--id", "3", "--scenario", "s.toml"]).unwrap();

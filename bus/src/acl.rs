@@ -140,9 +140,16 @@ pub fn access_control(p: &str, robots: usize) -> Value {
             "allow",
             "ingress",
             &["declare_subscriber"],
-            vec![torques.clone(), keys::all_checkpoints(p)],
+            vec![torques.clone(), keys::all_checkpoints(p), keys::all_shared(p)],
         ),
-        r.add("simulator receives".into(), "allow", "egress", &["put"], vec![torques, keys::all_checkpoints(p)]),
+        // The shared data: the agents' messages of the tick before a planned crash must be out.
+        r.add(
+            "simulator receives".into(),
+            "allow",
+            "egress",
+            &["put"],
+            vec![torques, keys::all_checkpoints(p), keys::all_shared(p)],
+        ),
         r.add(
             "simulator serves".into(),
             "allow",
@@ -155,7 +162,8 @@ pub fn access_control(p: &str, robots: usize) -> Value {
             "allow",
             "ingress",
             &["query"],
-            vec![keys::chaos_state(p), keys::all_agent_states(p)],
+            // The nemesis: the scenario's planned process faults ([[chaos.process]]).
+            vec![keys::chaos_state(p), keys::all_agent_states(p), keys::nemesis(p)],
         ),
         r.add(
             "simulator is alive".into(),

@@ -1,8 +1,8 @@
-//! `fleet chaos apply | clear | state | probe | sweep`.
+//! `fleet chaos apply | clear | state | probe | sweep | kill | pause | resume | crash | start`.
 
 use crate::children::Supervisor;
 use crate::cli::{ChaosAction, ChaosApplyArgs, ChaosArgs, ChaosProbeArgs, ChaosSweepArgs, ToolBus};
-use crate::nemesis::Action;
+use crate::nemesis::{Action, Request};
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, SessionMode};
 use formation_core::faults::{ChaosFile, ChaosPlan, FaultFile};
@@ -26,15 +26,24 @@ pub async fn run(a: ChaosArgs) -> Result<()> {
         ChaosAction::State(st) => query_print(&st.bus, keys::chaos_state, None, "state", st.json).await,
         ChaosAction::Probe(a) => probe(a).await,
         ChaosAction::Sweep(a) => sweep(a),
-        ChaosAction::Kill(n) => nemesis(&n.bus, Action::Kill, n.process, None).await,
-        ChaosAction::Pause(n) => nemesis(&n.bus, Action::Pause, n.process, n.for_s).await,
-        ChaosAction::Resume(n) => nemesis(&n.bus, Action::Resume, n.process, None).await,
+        ChaosAction::Kill(n) => nemesis(&n.bus, Request::new(Action::Kill, n.process)).await,
+        ChaosAction::Pause(n) => {
+            nemesis(&n.bus, Request { for_s: n.for_s, ..Request::new(Action::Pause, n.process) }).await
+        }
+        ChaosAction::Resume(n) => nemesis(&n.bus, Request::new(Action::Resume, n.process)).await,
+        ChaosAction::Crash(n) => nemesis(&n.bus, Request::new(Action::Crash, n.process)).await,
+        ChaosAction::Start(n) => {
+            let recover = n.recover.as_deref().map(|r| match r {
+                "cold" => formation_core::faults::Recovery::Cold,
+                _ => formation_core::faults::Recovery::Checkpoint,
+            });
+            nemesis(&n.bus, Request { recover, ..Request::new(Action::Start, n.process) }).await
+        }
     }
 }
 
 /// `fleet chaos kill|pause|resume`: a query to the launcher's nemesis.
-async fn nemesis(b: &ToolBus, action: Action, process: String, for_s: Option<f64>) -> Result<()> {
-    let req = crate::nemesis::Request { action, process, for_s };
+async fn nemesis(b: &ToolBus, req: Request) -> Result<()> {
     query_print(b, keys::nemesis, Some(serde_json::to_vec(&req)?), "nemesis", false).await
 }
 
@@ -446,7 +455,7 @@ fn sweep_point(base: &ScenarioFile, a: &ChaosSweepArgs, delay_ms: f64, loss: f64
     if loss > 0.0 {
         faults.push(FaultFile { kind: "loss".into(), until_s: a.until_s, rate: Some(loss), ..Default::default() });
     }
-    f.chaos = Some(ChaosFile { seed: a.seed, fault: faults, switch: Vec::new() });
+    f.chaos = Some(ChaosFile { seed: a.seed, fault: faults, switch: Vec::new(), process: Vec::new() });
     // Keep the relay path even for the fault-free corner, so every point runs the same code.
     f.simulation.neighbour_data = "previous-tick".into();
     let s = validate(f).with_context(|| format!("grid point delay {delay_ms} ms, loss {loss}"))?;

@@ -78,20 +78,55 @@ impl Supervisor {
     /// Starts an exited child again, the same way (its log goes on, after a marker line).
     /// Returns its new process id.
     pub fn restart(&mut self, name: &str, why: &str) -> Result<u32> {
+        self.restart_with(name, why, &[])
+    }
+
+    /// [`Self::restart`] with flag `set[0]` given the value `set[1]` for this start only
+    /// (replacing it on the command line, or added), e.g. `["--recover", "cold"]`.
+    pub fn restart_with(&mut self, name: &str, why: &str, set: &[&str]) -> Result<u32> {
         let i = self
             .procs
             .iter()
             .position(|p| p.name == name && p.status.is_some())
             .with_context(|| format!("no exited child named {name}"))?;
-        let (program, args, env) =
+        let (program, mut args, env) =
             (self.procs[i].program.clone(), self.procs[i].args.clone(), self.procs[i].env.clone());
+        if let [flag, value] = set {
+            match args.iter().position(|a| a == flag) {
+                Some(x) if x + 1 < args.len() => args[x + 1] = value.to_string(),
+                _ => args.extend([flag.to_string(), value.to_string()]),
+            }
+        }
+        let kept = self.procs[i].args.clone();
         if let Ok(mut f) = std::fs::OpenOptions::new().append(true).open(self.log_dir.join(format!("{name}.log"))) {
             let _ = writeln!(f, "---- restarted by fleet up: {why} ----");
         }
-        let p = self.start(name, &program, &args, env, true)?;
+        let mut p = self.start(name, &program, &args, env, true)?;
+        // A later restart starts it as it was first started.
+        p.args = kept;
         let pid = p.child.id();
         self.procs[i] = p;
         Ok(pid)
+    }
+
+    /// Waits up to `timeout` for child `name` to exit and records its status (true: it has
+    /// exited, now or before).
+    pub fn reap(&mut self, name: &str, timeout: Duration) -> bool {
+        let deadline = std::time::Instant::now() + timeout;
+        let Some(p) = self.procs.iter_mut().find(|p| p.name == name) else { return false };
+        loop {
+            if p.status.is_some() {
+                return true;
+            }
+            if let Ok(Some(st)) = p.child.try_wait() {
+                p.status = Some(st);
+                return true;
+            }
+            if std::time::Instant::now() >= deadline {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
     }
 
     fn start(

@@ -112,7 +112,6 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             restart_role: Vec::new(),
             restart_limit: 5,
             recover: agent::node::Recover::Checkpoint,
-            checkpoint_every: agent::node::CHECKPOINT_EVERY,
             restart_window_s: 60.0,
             agents_per_process: k,
             bin_dir: None,

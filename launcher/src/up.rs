@@ -124,6 +124,8 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
     check_security_flags(&a)?;
     let (routers, endpoints) = crate::routers::Routers::choose(&a)?;
+    crate::nemesis::check_plan(&s.process_faults, per, routers.endpoints.len())
+        .with_context(|| format!("invalid scenario {}", path.display()))?;
     let mut restarts = crate::restart::Restarts::new(
         a.restart,
         &a.restart_role,
@@ -286,7 +288,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             ids.clone(),
             a.mode,
         );
-        let agent = agent::node::Args { recover: a.recover, checkpoint_every: a.checkpoint_every, ..agent };
+        let agent = agent::node::Args { recover: a.recover, ..agent };
         sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), agent_zrt)?;
     }
     let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
@@ -549,6 +551,11 @@ async fn supervise(
     })
     .await?;
     let mut resumes = crate::nemesis::Resumes::default();
+    let mut crashed = crate::nemesis::Crashed::default();
+    let recover = match a.recover {
+        agent::node::Recover::Checkpoint => formation_core::faults::Recovery::Checkpoint,
+        agent::node::Recover::Cold => formation_core::faults::Recovery::Cold,
+    };
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(a.startup_timeout_s);
     let mut poll = tokio::time::interval(Duration::from_millis(50));
     let total = need.len();
@@ -582,7 +589,16 @@ async fn supervise(
         tokio::select! {
             sig = stop.recv() => return Err(sig.stopped("fleet stopped")),
             n = nrx.recv() => if let Some((req, answer)) = n {
-                let r = req.and_then(|req| nemesis(req, s.len(), a.agents_per_process as usize, sup, restarts, &mut resumes, sim_t));
+                let mut fleet = crate::nemesis::Fleet {
+                    robots: s.len(),
+                    per: a.agents_per_process as usize,
+                    sup: &mut *sup,
+                    restarts: &mut *restarts,
+                    resumes: &mut resumes,
+                    crashed: &mut crashed,
+                    recover,
+                };
+                let r = req.and_then(|req| crate::nemesis::act(req, &mut fleet, sim_t));
                 let _ = answer.send(r);
             },
             _ = poll.tick() => {
@@ -605,6 +621,10 @@ async fn supervise(
                             tracing::warn!("the simulator ended before announcing the horizon");
                         }
                         return Ok(());
+                    }
+                    if crashed.contains(&name) {
+                        tracing::warn!(child = %name, status = %describe(&st), sim_time_s = sim_t, "child down as asked (crash): it stays down until a start");
+                        continue;
                     }
                     if !done && name != "simulator" {
                         use crate::restart::Decision;
@@ -656,40 +676,6 @@ pub fn agent_process(i: usize, per: usize, robots: usize) -> String {
     let first = (i - 1) / per * per + 1;
     let last = (first + per - 1).min(robots);
     if first == last { format!("agent-{first}") } else { format!("agent-{first}-{last}") }
-}
-
-/// Acts on a nemesis request: the signal to the child, the timed resume, the record.
-fn nemesis(
-    req: crate::nemesis::Request,
-    robots: usize,
-    per: usize,
-    sup: &mut Supervisor,
-    restarts: &mut crate::restart::Restarts,
-    resumes: &mut crate::nemesis::Resumes,
-    sim_t: f64,
-) -> Result<serde_json::Value, String> {
-    use crate::nemesis::Action;
-    use nix::sys::signal::Signal;
-    let mut child = req.check(robots, restarts.routers())?;
-    // `agent-3` is the process that runs robot 3: its host, with --agents-per-process.
-    if let Some(i) = child.strip_prefix("agent-").and_then(|i| i.parse::<usize>().ok()) {
-        child = agent_process(i, per, robots);
-    }
-    let signal = match req.action {
-        Action::Kill => Signal::SIGKILL,
-        Action::Pause => Signal::SIGSTOP,
-        Action::Resume => Signal::SIGCONT,
-    };
-    let pid = sup.signal(&child, signal).map_err(|e| format!("{e:#}"))?;
-    tracing::warn!(%child, pid, action = ?req.action, for_s = ?req.for_s, sim_time_s = sim_t, "nemesis: {signal}");
-    if let (Action::Pause, Some(s)) = (req.action, req.for_s) {
-        resumes.push(child.clone(), Duration::from_secs_f64(s));
-    }
-    let reply = serde_json::json!({
-        "ok": true, "action": req.action, "process": req.process, "child": child, "pid": pid, "sim_time_s": sim_t,
-    });
-    restarts.record_nemesis(req, &child, pid, sim_t);
-    Ok(reply)
 }
 
 /// SIGINT, SIGTERM and SIGHUP to `fleet up`: each stops the fleet and sets the exit code.

@@ -20,8 +20,11 @@
 use crate::parallel::{Robots, Workers};
 use crate::record::{Recorder, Recording};
 use formation_core::control::{Measurement, NeighbourData, Reference};
-use formation_core::faults::Engine;
+use formation_core::faults::process::{Boundary, agent_outages, boundary};
+use formation_core::faults::{Engine, Recovery};
 use formation_core::ids::{RobotId, SimClock};
+use formation_core::messages::agent_to_agent::Bundle;
+use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::state::Mode;
 use formation_core::network::{LockstepRelay, Timeline};
 use formation_core::plant::ArmSpan;
@@ -58,7 +61,7 @@ pub fn run(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     if s.sim.controller == Controller::Continuous {
         return crate::continuous::run_continuous(s, opts);
     }
-    if !s.chaos.is_transparent() {
+    if !s.chaos.is_transparent() || !s.process_faults.is_empty() {
         return run_relayed(s, opts);
     }
     let workers = Workers::new(opts.threads, s.len());
@@ -210,6 +213,13 @@ impl<'a> RecordedPlant<'a> {
 /// [`PlantTick`] fed with the machines' torque messages, as in the `simulator` process. So a
 /// lockstep fleet run equals this run bit for bit. The information pattern is previous-tick
 /// whatever `simulation.neighbour_data` says. Allocates per tick (the messages).
+///
+/// Planned agent crashes (`[[chaos.process]]`) are modelled as the fleet lives them at the
+/// tick boundary k the simulator holds: the robot gets `faults.on_controller_loss`, the relay
+/// routes without it, and nothing of its agent runs over [k, k + d); at k + d a new machine
+/// starts, from the newest checkpoint its predecessor emitted (every
+/// `faults.checkpoint_every` ticks, as the simulator's store holds it) or cold, and rejoins
+/// ([`AgentMachine::rejoin`]). Pauses and router crashes leave a lockstep run unchanged.
 pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     let start = Instant::now();
     let n = s.len();
@@ -220,30 +230,58 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     // The wall clock never matters here: every bundle is in before its tick is polled, so
     // one instant serves as "now" for the whole run and no wait can expire.
     let now = Instant::now();
+    let crashes = agent_outages(&s.process_faults).next().is_some();
     let cfg = MachineConfig {
         mode: Mode::Lockstep,
         wait: Duration::from_secs(3600),
         timeout_s: s.sim.neighbour_timeout,
-        checkpoint_every: 0,
+        // Checkpoints matter only to a restarted agent.
+        checkpoint_every: if crashes { s.checkpoint_every } else { 0 },
     };
-    let mut agents: Vec<AgentMachine> = RobotId::all(n)
-        .map(|id| {
-            let mut m = AgentMachine::new(s, id, cfg);
-            m.set_tracking(s.tracking.clone());
-            m
-        })
-        .collect();
+    let machine = |id: RobotId| {
+        let mut m = AgentMachine::new(s, id, cfg);
+        m.set_tracking(s.tracking.clone());
+        m
+    };
+    let mut agents: Vec<AgentMachine> = RobotId::all(n).map(machine).collect();
+    let mut up = vec![true; n];
+    let mut store: Vec<Option<Checkpoint>> = vec![None; n];
     let mut bundles = Vec::new();
     for k in 0..=ticks {
+        // The boundary of tick k (the order the simulator carries it out in).
+        for e in boundary(&s.process_faults, k) {
+            match e {
+                Boundary::Start(o) => {
+                    let i = o.robot - 1;
+                    let mut m = machine(RobotId::from_index(i));
+                    m.rejoin();
+                    if let (Recovery::Checkpoint, Some(c)) = (o.recover, &store[i]) {
+                        m.restore(c);
+                    }
+                    agents[i] = m;
+                    up[i] = true;
+                    relay.set_alive(i, true, &mut bundles);
+                }
+                Boundary::Fault(f) => {
+                    if let Some(o) = f.outage() {
+                        let i = o.robot - 1;
+                        up[i] = false;
+                        pr.plant.controller_lost(i, s.controller_loss);
+                        relay.set_alive(i, false, &mut bundles);
+                    }
+                }
+            }
+        }
+        deliver(&mut agents, &up, &mut bundles);
         let plant = &mut pr.plant;
         let samples = plant.sense(k);
-        for (a, m) in agents.iter_mut().zip(samples) {
+        for ((a, m), _) in agents.iter_mut().zip(samples).zip(&up).filter(|(_, u)| **u) {
             a.on_sensor(*m, now);
         }
         // Poll every agent; at tick 0 each shares first and waits for the bundle of tick 0,
         // so the relay routes and every agent is polled once more.
         for round in 0..2 {
-            for a in agents.iter_mut() {
+            for (a, _) in agents.iter_mut().zip(&up).filter(|(_, u)| **u) {
                 a.poll(now, &mut |o| match o {
                     Output::Shared(d) => {
                         relay.offer(d);
@@ -251,14 +289,13 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
                     Output::Torque(c) => {
                         plant.offer(&c, k + 1);
                     }
-                    Output::LateBundle { .. } | Output::Refused { .. } | Output::Checkpoint(_) => {}
+                    Output::Checkpoint(c) => store[c.robot.index()] = Some(c),
+                    Output::LateBundle { .. } | Output::Refused { .. } => {}
                 });
             }
             relay.drain(&mut bundles);
-            for bd in bundles.drain(..) {
-                let to = bd.to;
-                agents[to.index()].on_bundle(bd);
-            }
+            relay.route_past_absent(&mut bundles);
+            deliver(&mut agents, &up, &mut bundles);
             if k != 0 || round == 1 {
                 break;
             }
@@ -271,6 +308,17 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
     pr.finish(start.elapsed().as_secs_f64())
 }
 
+/// Hands each bundle to its robot's machine (a bundle for a robot whose agent is down is lost,
+/// as on the network).
+fn deliver(agents: &mut [AgentMachine], up: &[bool], bundles: &mut Vec<Bundle>) {
+    for bd in bundles.drain(..) {
+        let i = bd.to.index();
+        if up[i] {
+            agents[i].on_bundle(bd);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -278,6 +326,67 @@ mod tests {
     fn paper(name: &str) -> Scenario {
         let path = format!("{}/../scenarios/paper/{name}.toml", env!("CARGO_MANIFEST_DIR"));
         Scenario::from_toml(&std::fs::read_to_string(path).expect("paper scenario")).expect("valid")
+    }
+
+    /// switching.toml with these planned process faults and controller-loss policy.
+    fn planned(process: &str, loss: &str) -> Scenario {
+        let path = format!("{}/../scenarios/test/switching.toml", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(path).expect("switching.toml");
+        let text = format!("{text}\n[faults]\non_controller_loss = \"{loss}\"\n[chaos]\n{process}");
+        Scenario::from_toml(&text).expect("valid")
+    }
+
+    fn crash(at: f64, for_s: f64, recover: &str) -> String {
+        format!(
+            "[[chaos.process]]\naction = \"crash\"\nprocess = \"agent/3\"\nat_s = {at}\nfor_s = {for_s}\nrecover = \"{recover}\"\n"
+        )
+    }
+
+    /// Tick k's row of a run recorded every tick: its q (state at t_k) and applied τ.
+    fn row(r: &Recording, robot: usize, k: usize) -> [f64; 4] {
+        let x = &r.rows[k * 8 + robot - 1];
+        [x.q[0], x.q[1], x.tau[0], x.tau[1]]
+    }
+
+    /// A planned crash of agent 3 over [0.8 s, 1.3 s): the twin is the undisturbed relayed
+    /// run up to the boundary, then robot 3 holds (or gets zero) torque for exactly the
+    /// outage's ticks, and the run is reproducible; hold, zero, checkpoint and cold differ.
+    #[test]
+    fn a_planned_crash_starts_at_its_boundary_and_holds_or_zeroes_the_torque() {
+        let mut base = planned("", "hold");
+        base.sim.record_every = 1;
+        let opts = RunOptions::default();
+        let undisturbed = run_relayed(&base, &opts);
+        let runs: Vec<Recording> = [("hold", "checkpoint"), ("zero", "checkpoint"), ("hold", "cold")]
+            .iter()
+            .map(|(loss, rec)| {
+                let mut s = planned(&crash(0.8, 0.5, rec), loss);
+                s.sim.record_every = 1;
+                assert_eq!(agent_outages(&s.process_faults).next().unwrap().until_tick, Some(1300));
+                let r = run(&s, &opts);
+                assert!(bits(&r) == bits(&run(&s, &opts)), "{loss} {rec}: not reproducible");
+                assert!(r.end.is_none() && r.formation_error_final.is_finite(), "{loss} {rec}");
+                r
+            })
+            .collect();
+        let (hold, zero, cold) = (&runs[0], &runs[1], &runs[2]);
+        for k in [0, 400, 799] {
+            assert_eq!(row(hold, 3, k), row(&undisturbed, 3, k), "tick {k}: before the crash nothing changes");
+            assert_eq!(row(zero, 3, k), row(&undisturbed, 3, k), "tick {k}");
+        }
+        // Over the outage robot 3 holds its torque of tick 799, or gets zero.
+        let held = row(&undisturbed, 3, 799);
+        for k in [800, 1000, 1299] {
+            assert_eq!(row(hold, 3, k)[2..], held[2..], "tick {k}: the held torque");
+            assert_eq!(row(zero, 3, k)[2..], [0.0, 0.0], "tick {k}: zero torque");
+        }
+        assert_ne!(row(hold, 3, 1300)[2..], held[2..], "at 1.3 s the agent is back and commands again");
+        assert_ne!(row(hold, 3, 1000)[..2], row(&undisturbed, 3, 1000)[..2], "the outage moved robot 3");
+        // Cold: θ̂(0) again from tick 1300 (the held ‖θ̂‖ of the plant is the checkpoint's or θ̂(0)'s).
+        let theta = |r: &Recording, k: usize| r.rows[k * 8 + 2].theta_hat_norm;
+        assert_eq!(theta(cold, 1299), theta(hold, 1299));
+        assert_ne!(theta(cold, 1300), theta(hold, 1300), "cold and checkpoint recoveries differ");
+        assert!(bits(hold) != bits(zero) && bits(hold) != bits(cold));
     }
 
     fn bits(r: &Recording) -> Vec<u64> {

@@ -1,5 +1,6 @@
 //! Which agents are alive for the plant loop, and what their losses did.
 
+use formation_bus::Throttle;
 use formation_core::protocol::PlantTick;
 use formation_core::scenario::ControllerLoss;
 
@@ -43,5 +44,26 @@ impl Controllers {
             );
         }
         up
+    }
+}
+
+/// Logs the robots the actuator watchdog starts or stops braking at tick k (throttled).
+pub(crate) fn watch_brakes(plant: &PlantTick, was: &mut [bool], k: u64, log: &Throttle, after_s: f64) {
+    for (i, w) in was.iter_mut().enumerate() {
+        let now = plant.braked(i);
+        if now != *w && log.hit().is_some() {
+            let robot = i + 1;
+            if now {
+                tracing::warn!(
+                    tick = k,
+                    robot,
+                    after_s,
+                    "no torque for a recent measurement: the watchdog brakes robot"
+                );
+            } else {
+                tracing::info!(tick = k, robot, "a fresh torque arrived: brake released");
+            }
+        }
+        *w = now;
     }
 }

@@ -23,12 +23,13 @@
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
 use formation_core::ids::{RobotId, SimClock};
+use formation_core::messages::agent_to_agent::SharedData;
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
-use formation_core::protocol::{Offered, PlantTick};
+use formation_core::protocol::PlantTick;
 use formation_core::scenario::Scenario;
 use formation_sim::output;
 use formation_sim::record::{End, Recorder};
@@ -39,7 +40,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 mod controllers;
-use controllers::Controllers;
+mod latency;
+mod planned;
+use controllers::{Controllers, watch_brakes};
+use latency::{LatencyBook, RING};
 
 /// Default of `--lockstep-deadline-ms`: a minute (a hang guard, not a timing parameter).
 pub const LOCKSTEP_DEADLINE_MS: f64 = 60_000.0;
@@ -52,6 +56,8 @@ enum Inbound {
     Torque(TorqueCommand, Instant),
     /// Robot i's (0-based) agent appeared (true) or went away (false).
     Alive(usize, bool),
+    /// Robot i's (0-based) shared data of a tick was seen (robots with a planned crash).
+    Shared(usize, u64),
 }
 
 /// Flags of the `simulator` process.
@@ -182,7 +188,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
 
     let dropped = Arc::new(Throttle::new());
     let (tx, rx) = std::sync::mpsc::channel::<Inbound>();
-    let (pfx, drop_count, tx_alive) = (p.clone(), dropped.clone(), tx.clone());
+    let (pfx, drop_count, tx_alive, tx_shared) = (p.clone(), dropped.clone(), tx.clone(), tx.clone());
     let _torques = bus
         .subscribe(&keys::all_torques(&p), move |sample| match decode_torque(&pfx, &sample.key, &sample.payload, n) {
             Ok(cmd) => {
@@ -206,6 +212,23 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         })
         .await?;
 
+    // Planned crashes: the plant sees the crashing agents' shared data, to hold the boundary
+    // until their messages of the tick before are out.
+    let mut _shared = Vec::new();
+    for r in planned::Planned::watched(&s.process_faults) {
+        let tx = tx_shared.clone();
+        _shared.push(
+            bus.subscribe(&keys::shared(&p, r), move |sample| {
+                if let Ok(d) = SharedData::decode(&sample.payload)
+                    && d.robot.get() == r
+                {
+                    let _ = tx.send(Inbound::Shared(r - 1, d.tick));
+                }
+            })
+            .await?,
+        );
+    }
+    drop(tx_shared);
     let state = Arc::new(Mutex::new(SimState {
         scenario: s.name.clone(),
         t: 0.0,
@@ -274,6 +297,14 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     bus.wait_alive(&need, Duration::from_secs_f64(args.wait_fleet_s), &shutdown)
         .await
         .context("waiting for the fleet")?;
+    let (calls_tx, mut calls_rx) = tokio::sync::mpsc::unbounded_channel();
+    let calls = if s.process_faults.is_empty() {
+        None
+    } else {
+        planned::probe(&bus).await?;
+        tracing::info!(faults = s.process_faults.len(), "planned process faults: fleet up's nemesis answers");
+        Some(calls_tx)
+    };
     tracing::info!(ticks = s.sim.ticks, horizon_s = s.sim.horizon, "fleet alive: running");
 
     let timing = Timing {
@@ -282,17 +313,19 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         lockstep_deadline: Duration::from_secs_f64(args.lockstep_deadline_ms * 1e-3),
         resend: Duration::from_secs_f64(args.resend_ms * 1e-3),
         deadline_fraction: args.deadline_fraction,
+        planned: planned::Planned::new(&s, mode, calls, store.clone()),
     };
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
     let (s2, st2, sd) = (s.clone(), state.clone(), shutdown.clone());
     std::thread::Builder::new()
         .name("plant".into())
         .spawn(move || {
-            let r = run_loop(&s2, &timing, &sensors, &progress, &rx, &st2, &sd);
+            let r = run_loop(&s2, timing, &sensors, &progress, &rx, &st2, &sd);
             let _ = done_tx.send(r);
         })
         .context("starting the plant thread")?;
-    let out = done_rx.await.context("the plant thread ended without a result")??;
+    // The plant thread's requests to the nemesis (planned process faults) are served here.
+    let out = planned::serve(&bus, &mut calls_rx, done_rx).await??;
 
     let mut metrics = serde_json::to_value(out.rec.metrics(&s))?;
     metrics["fleet"] = serde_json::json!({
@@ -318,6 +351,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         "ticks_per_running_second": s.sim.ticks as f64 / (out.rec.wall_time_s - out.stalled_s).max(1e-9),
         "stalls": { "count": out.stalls, "wall_s": out.stalled_s },
         "resent_samples": out.controllers.resent,
+        "planned": out.planned,
         "controller_loss": {
             "policy": s.controller_loss.as_str(),
             "losses": out.controllers.losses,
@@ -409,43 +443,13 @@ pub enum RunEnd {
     Aborted,
 }
 
-/// Sensor send times kept to measure sensor-to-torque latency.
-const RING: u64 = 64;
-
-/// Sensor send times (to measure sensor-to-torque latency) and the latency figures.
-struct LatencyBook {
-    sent: [(u64, Instant); RING as usize],
-    hist: Histogram<u64>,
-    /// Torques older than the one held when they arrived.
-    late: u64,
-}
-
-impl LatencyBook {
-    /// Offers a received torque to the plant (answering a tick before `before`) and records
-    /// its latency; true when the plant now holds it.
-    fn offer(&mut self, plant: &mut PlantTick, cmd: &TorqueCommand, at: Instant, before: u64) -> bool {
-        let held = match plant.offer(cmd, before) {
-            Offered::Future | Offered::Stale => return false,
-            Offered::Late => {
-                self.late += 1;
-                false
-            }
-            Offered::Held => true,
-        };
-        let (tick, sent) = self.sent[(cmd.tick % RING) as usize];
-        if tick == cmd.tick {
-            self.hist.saturating_record(at.saturating_duration_since(sent).as_micros().max(1) as u64);
-        }
-        held
-    }
-}
-
 struct Timing {
     mode: Mode,
     rate: f64,
     lockstep_deadline: Duration,
     resend: Duration,
     deadline_fraction: f64,
+    planned: planned::Planned,
 }
 
 struct LoopOut {
@@ -468,6 +472,8 @@ struct LoopOut {
     /// Real time: what the actuator watchdog did.
     watchdog: Option<formation_core::protocol::WatchdogCounts>,
     controllers: Controllers,
+    /// The planned process faults carried out.
+    planned: Vec<serde_json::Value>,
 }
 
 /// Stopped early (a signal, or the launcher stopping the fleet): keep what the run has, up to
@@ -479,33 +485,12 @@ fn abort_at(rec: &mut Recorder, plant: &PlantTick, s: &Scenario, k: u64, b: &mut
     rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
 }
 
-/// Logs the robots the actuator watchdog starts or stops braking at tick k (throttled).
-fn watch_brakes(plant: &PlantTick, was: &mut [bool], k: u64, log: &Throttle, after_s: f64) {
-    for (i, w) in was.iter_mut().enumerate() {
-        let now = plant.braked(i);
-        if now != *w && log.hit().is_some() {
-            let robot = i + 1;
-            if now {
-                tracing::warn!(
-                    tick = k,
-                    robot,
-                    after_s,
-                    "no torque for a recent measurement: the watchdog brakes robot"
-                );
-            } else {
-                tracing::info!(tick = k, robot, "a fresh torque arrived: brake released");
-            }
-        }
-        *w = now;
-    }
-}
-
 /// Drives the plant's tick ([`PlantTick`]): publish the sensor samples, collect torques until
 /// the tick's deadline (lockstep: every torque or the wall-clock deadline; realtime: the end
 /// of the wall period, applying each torque from its arrival), record, advance.
 fn run_loop(
     s: &Scenario,
-    timing: &Timing,
+    mut timing: Timing,
     sensors: &[Publisher],
     progress: &Publisher,
     rx: &Receiver<Inbound>,
@@ -513,6 +498,7 @@ fn run_loop(
     shutdown: &CancellationToken,
 ) -> Result<LoopOut> {
     let n = s.len();
+    let planned = &mut timing.planned;
     let clock = SimClock::new(s.sim.control_period);
     let wall_period = Duration::from_secs_f64(clock.period / timing.rate);
     let mut plant = PlantTick::new(s);
@@ -570,6 +556,10 @@ fn run_loop(
                 );
             }
         }
+        // Planned process faults of this boundary (at the horizon only a start, whose agent
+        // answers the final sample as in the twin).
+        let mut lp = planned::Loop { plant: &mut plant, ctl: &mut ctl, book: &mut book, rx, shutdown };
+        planned.at_boundary(k, &mut lp)?;
         let publish_start = Instant::now();
         if realtime && publish_start > anchor + wall_period.mul_f64(k as f64 + timing.deadline_fraction) {
             overruns += 1;
@@ -612,6 +602,7 @@ fn run_loop(
                         }
                         book.offer(&mut plant, &cmd, at, k + 1);
                     }
+                    Ok(Inbound::Shared(i, tick)) => planned.saw_shared(i, tick),
                     Ok(Inbound::Alive(i, up)) => {
                         if ctl.change(&mut plant, s.controller_loss, i, up, k) && !fresh[i] {
                             sensors[i].put_blocking(plant.sensed()[i].encode())?;
@@ -662,6 +653,7 @@ fn run_loop(
                     break;
                 }
                 match rx.recv_timeout(tick_end - now) {
+                    Ok(Inbound::Shared(i, tick)) => planned.saw_shared(i, tick),
                     Ok(Inbound::Alive(i, up)) => {
                         ctl.change(&mut plant, s.controller_loss, i, up, k);
                     }
@@ -768,6 +760,7 @@ fn run_loop(
         stalled_s: stalled.as_secs_f64(),
         watchdog: plant.watchdog_counts(),
         controllers: ctl,
+        planned: std::mem::take(&mut planned.done),
         latency: book.hist,
         publish,
         plant_links: plant.link_counters(),

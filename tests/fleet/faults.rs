@@ -170,3 +170,128 @@ fn a_killed_router_of_two_changes_nothing_in_lockstep() {
         "a router failover changed the lockstep trajectory"
     );
 }
+
+/// Writes a fault plan (`[[process]]` entries) for test `name` and returns its path.
+fn plan_file(name: &str, text: &str) -> String {
+    let path = fleet_tests::out_dir(&format!("{name}-plan")).join("plan.toml");
+    std::fs::write(&path, text).unwrap();
+    path.to_str().unwrap().to_string()
+}
+
+/// Runs `fleet up switching.toml --chaos PLAN` with `extra` in lockstep and its twin `fleet
+/// sim switching.toml --chaos PLAN` with `twin`; asserts both succeed and returns the fleet's
+/// metrics and whether the trajectories are the same (difference 0).
+fn planned_run(name: &str, plan: &str, extra: &[&str], twin: &[&str]) -> (serde_json::Value, bool) {
+    let scenario = "scenarios/test/switching.toml";
+    let plan = plan_file(name, plan);
+    let mut args = vec!["--chaos", plan.as_str(), "--record-every", "0.001", "--no-figures"];
+    args.extend_from_slice(extra);
+    let mut f = Fleet::start(name, scenario, &args);
+    let st = f.wait(Duration::from_secs(240));
+    assert!(st.success(), "fleet up {name} failed: {}", f.stderr());
+    let mut sim = vec![scenario, "--chaos", plan.as_str(), "--record-every", "0.001"];
+    sim.extend_from_slice(twin);
+    let (o, inproc) = fleet_sim(&format!("{name}-twin"), &sim);
+    assert!(o.status.success(), "fleet sim: {}", String::from_utf8_lossy(&o.stderr));
+    (f.metrics(), same_trajectory(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv")))
+}
+
+/// A planned crash of agent 3 for 0.5 s at 0.8 s (`hold`, resumed from its checkpoint), a
+/// 1 s pause of agent 5 and a cold restart of agent 6: the simulator holds each tick boundary
+/// while fleet up acts, so the outage covers exactly ticks [800, 1300) and the lockstep run
+/// equals the in-process twin that models it, to 0. None of it is a failure to restart for.
+#[test]
+fn a_planned_crash_in_lockstep_equals_its_in_process_twin() {
+    let plan = "[[process]]\naction = \"crash\"\nprocess = \"agent/3\"\nat_s = 0.8\nfor_s = 0.5\n\
+                [[process]]\naction = \"pause\"\nprocess = \"agent/5\"\nat_s = 1.6\nfor_s = 1.0\n\
+                [[process]]\naction = \"restart\"\nprocess = \"agent/6\"\nat_s = 2.0\nrecover = \"cold\"\n";
+    let hold = ["--on-controller-loss", "hold"];
+    let (m, same) = planned_run("planned-crash", plan, &hold, &hold);
+    let fl = &m["fleet"];
+    println!("planned: {}", fl["planned"]);
+    assert!(same, "the lockstep run with planned crashes differs from its twin");
+    let loss = &fl["controller_loss"];
+    assert_eq!(loss["policy"], "hold");
+    assert_eq!(loss["lost_ticks"], serde_json::json!([0, 0, 500, 0, 0, 0, 0, 0]), "exactly [800, 1300)");
+    assert_eq!(loss["losses"], serde_json::json!([0, 0, 1, 0, 0, 1, 0, 0]), "{loss}");
+    assert_eq!(loss["returns"], loss["losses"]);
+    assert_eq!(fl["restarts"]["total"], 0, "a planned crash is not a failure: {}", fl["restarts"]);
+    assert_eq!(fl["deadline_misses"], 0);
+    let done: Vec<(u64, &str, &str)> = fl["planned"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| (e["at_tick"].as_u64().unwrap(), e["process"].as_str().unwrap(), e["action"].as_str().unwrap()))
+        .collect();
+    assert_eq!(
+        done,
+        [
+            (800, "agent/3", "crash"),
+            (1300, "agent/3", "start"),
+            (1600, "agent/5", "pause"),
+            (2000, "agent/6", "crash"),
+            (2000, "agent/6", "start")
+        ]
+    );
+    // Checkpoints every 10 ticks: the newest before tick 800 is tick 799's.
+    assert_eq!(m["agents"][2]["recovered_from"], 799);
+    assert!(m["agents"][5]["recovered_from"].is_null(), "agent 6 restarted cold");
+    assert!(m["wall_time_s"].as_f64().unwrap() >= 1.0, "the 1 s pause of agent 5 held the run");
+}
+
+/// The same crash under `zero`, restarted cold, with a planned crash of router 1 of two: the
+/// fleet carries on through router 2 and the run still equals the twin (which a router's
+/// crash leaves unchanged); the twin differs with `hold`, so the policy is what the plant
+/// applied.
+#[test]
+fn a_planned_cold_crash_under_zero_and_a_router_crash_equal_the_twin() {
+    let plan = "[[process]]\naction = \"crash\"\nprocess = \"agent/3\"\nat_s = 0.8\nfor_s = 0.5\nrecover = \"cold\"\n\
+                [[process]]\naction = \"crash\"\nprocess = \"router/1\"\nat_s = 1.5\n";
+    let zero = ["--on-controller-loss", "zero"];
+    let (m, same) = planned_run("planned-zero", plan, &["--routers", "2", "--on-controller-loss", "zero"], &zero);
+    assert!(same, "the lockstep run with a cold crash under zero differs from its twin");
+    let fl = &m["fleet"];
+    assert_eq!(fl["controller_loss"]["lost_ticks"][2], 500);
+    assert_eq!(fl["restarts"]["per_process"]["router-1"], 1, "{}", fl["restarts"]);
+    assert!(m["agents"][2]["recovered_from"].is_null(), "restarted cold");
+    // With hold the twin is another run: the policy reached the plant.
+    let plan = plan_file("planned-zero-hold", plan);
+    let (_, a) = fleet_sim(
+        "planned-zero-a",
+        &["scenarios/test/switching.toml", "--chaos", &plan, "--on-controller-loss", "zero"],
+    );
+    let (_, b) = fleet_sim(
+        "planned-zero-b",
+        &["scenarios/test/switching.toml", "--chaos", &plan, "--on-controller-loss", "hold"],
+    );
+    assert!(!same_trajectory(&a.join("trajectory.csv"), &b.join("trajectory.csv")));
+}
+
+/// Planned process faults the fleet cannot carry out exactly are refused before anything
+/// starts, naming the entry: a crash of the simulator, a crash of an agent that shares its
+/// process with others, a router the fleet does not have.
+#[test]
+fn planned_faults_the_fleet_cannot_carry_out_are_refused_before_it_starts() {
+    let cases = [
+        ("[[process]]\naction = \"crash\"\nprocess = \"simulator\"\nat_s = 1\n", vec![], "plan a pause instead"),
+        (
+            "[[process]]\naction = \"crash\"\nprocess = \"agent/3\"\nat_s = 1\n",
+            vec!["--agents-per-process", "2"],
+            "one robot per process",
+        ),
+        ("[[process]]\naction = \"crash\"\nprocess = \"router\"\nat_s = 1\n", vec![], "--routers 2"),
+        ("[[process]]\naction = \"pause\"\nprocess = \"agent/3\"\nat_s = 1\nfor_s = 20\n", vec![], "lease"),
+    ];
+    for (k, (plan, extra, why)) in cases.into_iter().enumerate() {
+        let name = format!("planned-refused-{k}");
+        let plan = plan_file(&name, plan);
+        let mut args = vec!["--chaos", plan.as_str()];
+        args.extend(extra);
+        let mut f = Fleet::start(&name, "scenarios/test/switching.toml", &args);
+        let st = f.wait(Duration::from_secs(60));
+        let err = f.stderr();
+        assert!(!st.success(), "case {k} started");
+        assert!(err.contains("chaos.process[0]") && err.contains(why), "case {k}: {err}");
+        assert!(!err.contains("fleet alive"), "case {k}: refused only after starting: {err}");
+    }
+}

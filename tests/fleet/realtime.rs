@@ -197,3 +197,41 @@ fn realtime_fleet_carries_on_through_the_second_router() {
     let fin = m["formation_error_final"].as_f64().unwrap();
     assert!(fin.is_finite() && fin < m["formation_error_initial"].as_f64().unwrap() / 10.0, "error at T {fin}");
 }
+
+/// Real time, planned process faults (`[[process]]` in a `--chaos` plan): agent 3 crashes at
+/// 2 s for 1 s and the simulator is paused for 1 s at 4 s. The requests go out at their ticks
+/// without holding them: robot 3 runs about 100 ticks of 10 ms without its controller (braked),
+/// its agent is started again from its checkpoint, the simulator's stop is one stall resumed at
+/// the wall clock, and the run ends `ok` with every fault in metrics.json.
+#[test]
+fn realtime_fleet_carries_out_its_planned_process_faults() {
+    let plan = fleet_tests::out_dir("rt-planned-plan").join("plan.toml");
+    std::fs::write(
+        &plan,
+        "[[process]]\naction = \"crash\"\nprocess = \"agent/3\"\nat_s = 2.0\nfor_s = 1.0\n\
+         [[process]]\naction = \"pause\"\nprocess = \"simulator\"\nat_s = 4.0\nfor_s = 1.0\n",
+    )
+    .unwrap();
+    let args =
+        ["--mode", "realtime", "--rate", "1", "--horizon", "8", "--no-figures", "--chaos", plan.to_str().unwrap()];
+    let mut f = Fleet::start("rt-planned", "scenarios/test/h1-100hz.toml", &args);
+    let st = f.wait(Duration::from_secs(120));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    println!(
+        "planned in real time: {}; controller loss {}; stalls {}",
+        fl["planned"], fl["controller_loss"], fl["stalls"]
+    );
+    assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
+    assert!(m["formation_error_final"].as_f64().unwrap().is_finite());
+    let actions: Vec<&str> = fl["planned"].as_array().unwrap().iter().map(|e| e["action"].as_str().unwrap()).collect();
+    assert_eq!(actions, ["crash", "start", "pause"]);
+    let lost = fl["controller_loss"]["lost_ticks"][2].as_u64().unwrap();
+    let braked = fl["watchdog"]["braked_ticks"][2].as_u64().unwrap();
+    assert!((60..=200).contains(&braked), "robot 3 braked {braked} ticks over its 1 s outage (lost {lost})");
+    assert_eq!(fl["controller_loss"]["returns"][2], 1);
+    assert_eq!(fl["restarts"]["total"], 0, "a planned crash is not a failure");
+    assert!(m["agents"][2]["recovered_from"].is_u64(), "resumed from a checkpoint");
+    assert!(fl["stalls"]["count"].as_u64().unwrap() >= 1, "{}", fl["stalls"]);
+}

@@ -6,14 +6,18 @@
 //! - [`engine`]: delay, loss (Bernoulli, Gilbert-Elliott), duplication, reordering, partition,
 //!   per directed link, from per-link ChaCha8 streams;
 //! - [`plant_links`]: sensor and actuator faults (the agent holds its last measurement, the
-//!   plant its last torque).
+//!   plant its last torque);
+//! - [`process`]: planned process faults (crash, restart, pause of a named process at a sim
+//!   time), carried out by `fleet up`.
 //!
 //! How the agents' data is routed and received (with or without faults) is [`crate::network`].
 
 pub mod engine;
 pub mod plan;
 pub mod plant_links;
+pub mod process;
 
 pub use engine::{Engine, Verdict};
 pub use plan::{Channel, ChaosFile, ChaosPlan, Effect, Fault, FaultFile, Jitter, Scope};
 pub use plant_links::PlantLinks;
+pub use process::{AgentOutage, Process, ProcessAction, ProcessFault, Recovery};

@@ -42,6 +42,11 @@ pub struct ChaosFile {
     /// formation error under the graph in force, so it must know them from the start.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub switch: Vec<crate::scenario::TopologySwitchFile>,
+    /// Planned process faults (`[[chaos.process]]`, [`super::process`]): crash, restart or
+    /// pause of one of the fleet's processes at a sim time. Only in a scenario file: the
+    /// simulator holds the tick boundary while `fleet up` acts.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub process: Vec<super::process::ProcessFaultFile>,
 }
 
 /// One `[[chaos.fault]]` as written (see the module doc for the fields of each kind).
@@ -261,6 +266,13 @@ impl ChaosPlan {
                 "topology switches belong in the scenario's [chaos] or [[topology.switch]] \
                  (the simulator measures the formation error under them); a runtime plan carries \
                  network faults only",
+            ));
+        }
+        if !file.process.is_empty() {
+            return Err(invalid(
+                "process",
+                "planned process faults belong in the scenario's [chaos] (the simulator holds the tick \
+                 boundary for them); at runtime use `fleet chaos kill|pause|resume`",
             ));
         }
         let plan = Self::from_file(&file, n, "")?;

@@ -52,6 +52,11 @@ pub struct FaultsFile {
     /// its last torque, or `"zero"` torque.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub on_controller_loss: Option<super::ControllerLoss>,
+    /// Every how many ticks an agent puts its controller state on
+    /// `{p}/agent/{i}/checkpoint` (default 10; 0: never). A restarted agent resumes from the
+    /// newest; the in-process twin of a planned crash uses the same one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_every: Option<u64>,
 }
 
 impl ScenarioFile {

@@ -12,7 +12,7 @@ pub use file::*;
 pub use generate::generate;
 pub use signal::{DampedSine, Signal, SignalSample};
 pub use tender::{TenderPhase, TenderSchedule};
-pub use validate::{ConfigError, validate, validate_tracking};
+pub use validate::{CHECKPOINT_EVERY, ConfigError, validate, validate_tracking};
 
 use crate::control::{Gains, Protocol};
 use crate::dynamics::{ArmParams, Theta};
@@ -181,6 +181,10 @@ pub struct Scenario {
     pub sim: SimSettings,
     /// The network faults of `[chaos]` (transparent when absent).
     pub chaos: crate::faults::ChaosPlan,
+    /// The planned process faults of `[chaos]` (`[[chaos.process]]`), in time order.
+    pub process_faults: Vec<crate::faults::ProcessFault>,
+    /// `faults.checkpoint_every`: ticks between an agent's checkpoints (0: never).
+    pub checkpoint_every: u64,
     /// The file as read, echoed into metrics.json so a result carries what produced it.
     pub file: ScenarioFile,
 }

@@ -181,7 +181,20 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         None => crate::faults::ChaosPlan::default(),
         Some(c) => crate::faults::ChaosPlan::from_file(c, n, "chaos.")?,
     };
-    if sim.controller == Controller::Continuous && !chaos.is_transparent() {
+    let process_faults = match &file.chaos {
+        None => Vec::new(),
+        Some(c) => {
+            crate::faults::process::validate_processes(&c.process, n, sim.control_period, sim.ticks as u64, "chaos.")?
+        }
+    };
+    let checkpoint_every = file.faults.as_ref().and_then(|f| f.checkpoint_every).unwrap_or(CHECKPOINT_EVERY);
+    if checkpoint_every > sim.ticks as u64 {
+        return Err(invalid(
+            "faults.checkpoint_every",
+            format!("{checkpoint_every} ticks is longer than the run ({} ticks)", sim.ticks),
+        ));
+    }
+    if sim.controller == Controller::Continuous && !(chaos.is_transparent() && process_faults.is_empty()) {
         return Err(invalid(
             "simulation.controller",
             "\"continuous\" has no messages for `[chaos]` to delay, drop or corrupt: network faults need the \
@@ -201,11 +214,17 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         torque_limit,
         watchdog,
         controller_loss: file.faults.as_ref().and_then(|f| f.on_controller_loss).unwrap_or_default(),
+        checkpoint_every,
         sim,
         chaos,
+        process_faults,
         file,
     })
 }
+
+/// Default of `faults.checkpoint_every`: 10 ticks (10 ms of plant time at 1 kHz; 8 robots add
+/// 0.8 messages per tick, BENCHMARKS.md "Checkpoint cost").
+pub const CHECKPOINT_EVERY: u64 = 10;
 
 /// `plant.actuator_watchdog_s` (at least one control period, at most an hour) and
 /// `plant.brake_damping` (non-negative, bounded like a gain).

@@ -35,6 +35,25 @@ pub enum ChaosAction {
     Pause(NemesisPauseArgs),
     /// Resume a paused process (SIGCONT).
     Resume(NemesisArgs),
+    /// Crash an agent of a running `fleet up` (SIGKILL): it stays down, whatever --restart
+    /// says, until `fleet chaos start` (its robot gets `faults.on_controller_loss` meanwhile).
+    Crash(NemesisArgs),
+    /// Start an agent that `fleet chaos crash` took down; it rejoins the run under way.
+    Start(NemesisStartArgs),
+}
+
+/// `fleet chaos start agent/<i> [--recover checkpoint|cold]`.
+#[derive(Debug, Args)]
+pub struct NemesisStartArgs {
+    /// `agent/<i>`.
+    pub process: String,
+    /// Where its controller state comes from: `checkpoint` (the newest the simulator holds)
+    /// or `cold` (θ̂(0), s̄ = 0); default: `fleet up --recover`.
+    #[arg(long, value_parser = ["checkpoint", "cold"])]
+    pub recover: Option<String>,
+    /// Connection.
+    #[command(flatten)]
+    pub bus: ToolBus,
 }
 
 /// `fleet chaos kill|resume PROCESS`.

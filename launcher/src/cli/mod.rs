@@ -170,8 +170,10 @@ pub struct RunOverrides {
     #[arg(long, value_parser = formation_bus::positive)]
     pub record_every: Option<f64>,
     /// Replace the scenario's `[chaos]` with this fault plan (`seed`, `[[fault]]`, `[[switch]]`:
-    /// the format of `fleet chaos apply`). In process the run then goes through the relay's
-    /// fault engine with the lockstep fleet's information pattern.
+    /// the format of `fleet chaos apply`; and `[[process]]`, planned crashes, restarts and
+    /// pauses of the fleet's own processes, which `fleet up` carries out). In process the run
+    /// then goes through the relay's fault engine with the lockstep fleet's information
+    /// pattern, and models the planned agent crashes as the fleet lives them.
     #[arg(long)]
     pub chaos: Option<PathBuf>,
     /// Override the seed of the fault plan (replay a chaos run with it).
@@ -181,6 +183,11 @@ pub struct RunOverrides {
     /// is gone (fleet runs; an in-process run has no processes to lose).
     #[arg(long, value_enum)]
     pub on_controller_loss: Option<ControllerLossArg>,
+    /// Override `faults.checkpoint_every`: every agent puts its controller state on
+    /// `{p}/agent/{i}/checkpoint` after every this many ticks (0: never, so a restart is
+    /// cold). The in-process twin of a planned crash resumes from the same checkpoint.
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
 }
 
 /// `--on-controller-loss`.
@@ -216,6 +223,9 @@ impl RunOverrides {
                 ControllerLossArg::Hold => ControllerLoss::Hold,
                 ControllerLossArg::Zero => ControllerLoss::Zero,
             });
+        }
+        if let Some(c) = self.checkpoint_every {
+            file.faults.get_or_insert_with(Default::default).checkpoint_every = Some(c);
         }
         Ok(file)
     }
@@ -323,14 +333,10 @@ pub struct UpArgs {
     #[arg(long = "restart-role", value_name = "ROLE=POLICY", value_parser = crate::restart::parse_role_policy)]
     pub restart_role: Vec<(String, crate::restart::RestartPolicy)>,
     /// Where a restarted agent's controller state comes from: `checkpoint` (the newest one the
-    /// simulator holds: θ̂, s̄ and the torque, at most --checkpoint-every ticks old) or `cold`
+    /// simulator holds: θ̂, s̄ and the torque, at most `faults.checkpoint_every` ticks old) or `cold`
     /// (the scenario's θ̂(0), s̄ = 0: how the adaptive law recovers from a reset).
     #[arg(long, value_enum, default_value_t = agent::node::Recover::Checkpoint)]
     pub recover: agent::node::Recover,
-    /// Every agent puts its controller state on `{p}/agent/{i}/checkpoint` after every this
-    /// many ticks (0: never, so a restart is cold).
-    #[arg(long, default_value_t = agent::node::CHECKPOINT_EVERY)]
-    pub checkpoint_every: u64,
     /// More restarts than this of one child within --restart-window-s stop the fleet, naming it.
     #[arg(long, default_value_t = 5)]
     pub restart_limit: u32,
