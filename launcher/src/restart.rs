@@ -2,13 +2,16 @@
 //! supervisor do it): which children come back when they die, how soon, how often, and the
 //! record of every restart that goes into metrics.json.
 //!
-//! Only agents restart. A restarted agent starts cold (θ̂(0), s̄ = 0, no torque history) and
+//! Only agents restart. A restarted agent resumes from its newest checkpoint (`--recover
+//! checkpoint`, the default; cold, θ̂(0) and s̄ = 0, under `--recover cold` or without one) and
 //! rejoins at the tick under way (it sees the simulator alive: `AgentMachine::rejoin`); while
 //! it is down the simulator and the relay, which watch its liveliness token, do not wait for
-//! it, its robot gets the scenario's `faults.on_controller_loss` (torque held, or zero) and
+//! it, its robot gets the scenario's `faults.on_controller_loss` (braked, torque held, or zero) and
 //! its neighbours see it silent. With `fleet up --routers 2` a router restarts too (it holds
 //! no state; its clients carry on through the other one meanwhile). The other roles hold
-//! state a restart would lose, so they stop the fleet, naming themselves.
+//! state a restart would lose, so they stop the fleet, naming themselves. An agent taken down
+//! by a `crash` of the nemesis (`fleet chaos crash`, a planned crash) is not restarted here: it
+//! stays down until a `start` (`crate::nemesis`).
 
 use anyhow::{Result, bail};
 use std::collections::{HashMap, VecDeque};

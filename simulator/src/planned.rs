@@ -131,7 +131,7 @@ impl Planned {
                     let payload = serde_json::json!({
                         "action": "start", "process": format!("agent/{}", o.robot), "recover": o.recover.as_str(),
                     });
-                    let acted = self.call(payload, lockstep.then_some((o.robot, false)), lockstep)?;
+                    let acted = self.call(payload, lockstep.then_some((o.robot, false)), lockstep, lp.shutdown)?;
                     let seen = if lockstep {
                         self.wait(lp, k, "its liveliness token back", |_, c| c.alive[i])?;
                         Some(ms(started.elapsed()))
@@ -191,7 +191,7 @@ impl Planned {
             Process::Agent(r) if lockstep && action == "crash" => Some((r, true)),
             _ => None,
         };
-        let acted = self.call(payload, relay_sees, lockstep && !router)?;
+        let acted = self.call(payload, relay_sees, lockstep && !router, lp.shutdown)?;
         let seen = match (f.process, f.action, lockstep) {
             (Process::Agent(r), ProcessAction::Crash { .. }, true) => {
                 let i = r - 1;
@@ -208,7 +208,13 @@ impl Planned {
     }
 
     /// Sends one request; `hold`: waits for the answer (ms it took), else returns at once.
-    fn call(&self, payload: serde_json::Value, relay_sees: Option<(usize, bool)>, hold: bool) -> Result<f64> {
+    fn call(
+        &self,
+        payload: serde_json::Value,
+        relay_sees: Option<(usize, bool)>,
+        hold: bool,
+        shutdown: &CancellationToken,
+    ) -> Result<f64> {
         let Some(calls) = &self.calls else { bail!("planned process faults need fleet up's nemesis") };
         let started = Instant::now();
         let timeout = EFFECT_WAIT + Duration::from_secs_f64(payload["for_s"].as_f64().unwrap_or(0.0));
@@ -221,10 +227,18 @@ impl Planned {
         if !hold {
             return Ok(0.0);
         }
-        match reply.recv_timeout(timeout + Duration::from_secs(1)) {
-            Ok(Ok(())) => Ok(ms(started.elapsed())),
-            Ok(Err(e)) => bail!("planned process fault {what}: {e}"),
-            Err(_) => bail!("planned process fault {what}: no answer from fleet up within {timeout:?}"),
+        // In slices, so that a shutdown is seen within 50 ms.
+        let deadline = started + timeout + Duration::from_secs(1);
+        loop {
+            match reply.recv_timeout(Duration::from_millis(50)) {
+                Ok(Ok(())) => return Ok(ms(started.elapsed())),
+                Ok(Err(e)) => bail!("planned process fault {what}: {e}"),
+                Err(_) if shutdown.is_cancelled() => bail!("stopped while waiting for the answer to {what}"),
+                Err(_) if Instant::now() >= deadline => {
+                    bail!("planned process fault {what}: no answer from fleet up within {timeout:?}")
+                }
+                Err(_) => {}
+            }
         }
     }
 

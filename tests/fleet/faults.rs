@@ -98,10 +98,11 @@ fn a_killed_agent_restarted_cold_finishes_the_run_far_from_the_formation() {
     assert!(settled.is_infinite());
 }
 
-/// The process nemesis at runtime (`fleet chaos pause|kill`, served by `fleet up` on
-/// `{p}/launcher/nemesis`): a timed pause of agent 5 and a kill of agent 3 of a running
-/// lockstep fleet; the pause only slows it, the kill is restarted, both are in metrics.json;
-/// a process the fleet does not have is refused, naming the range.
+/// The process nemesis at runtime (`fleet chaos pause|kill|crash|start`, served by `fleet up`
+/// on `{p}/launcher/nemesis`): a timed pause of agent 5, a kill of agent 3 and a crash of
+/// agent 2 started again cold a second of sim time later, in a running lockstep fleet; the
+/// pause only slows it, the kill is restarted, the crash is not (until the start), all are in
+/// metrics.json; a process the fleet does not have is refused, naming the range.
 #[test]
 fn the_nemesis_pauses_and_kills_processes_of_a_running_fleet() {
     let args = ["--horizon", "12", "--restart", "on-failure", "--no-figures"];
@@ -115,13 +116,29 @@ fn the_nemesis_pauses_and_kills_processes_of_a_running_fleet() {
     wait_until(Duration::from_secs(60), "sim time to pass 4 s", || f.sim_time().filter(|&t| t > 4.0));
     let o = f.cli(&["chaos", "kill", "agent/3"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A crash keeps agent 2 down whatever --restart says, until a start brings it back cold.
+    let o = f.cli(&["chaos", "start", "agent/2"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not taken down by a crash"));
+    let o = f.cli(&["chaos", "crash", "agent/2"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = f.sim_time().unwrap();
+    wait_until(Duration::from_secs(60), "sim time to pass the crash by 1 s", || f.sim_time().filter(|&x| x > t + 1.0));
+    let o = f.cli(&["chaos", "start", "agent/2", "--recover", "cold"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let st = f.wait(Duration::from_secs(200));
     assert!(st.success(), "fleet up failed: {}", f.stderr());
     let m = f.metrics();
     let fl = &m["fleet"];
     let actions: Vec<&str> = fl["nemesis"].as_array().unwrap().iter().map(|e| e["action"].as_str().unwrap()).collect();
-    assert_eq!(actions, ["pause", "kill"], "{}", fl["nemesis"]);
+    assert_eq!(actions, ["pause", "kill", "crash", "start"], "{}", fl["nemesis"]);
     assert_eq!(fl["restarts"]["per_process"]["agent-3"], 1);
+    assert!(fl["restarts"]["per_process"]["agent-2"].is_null(), "a crash is not restarted: {}", fl["restarts"]);
+    assert_eq!(
+        (fl["controller_loss"]["losses"][1].as_u64(), fl["controller_loss"]["returns"][1].as_u64()),
+        (Some(1), Some(1))
+    );
+    assert!(fl["controller_loss"]["lost_ticks"][1].as_u64().unwrap() >= 400, "down for a second of sim time at 500 Hz");
+    assert!(m["agents"][1]["recovered_from"].is_null(), "started cold");
     assert_eq!(fl["controller_loss"]["losses"][4], 0, "a paused agent is not lost");
     assert_eq!(fl["controller_loss"]["returns"][2], 1);
     assert_eq!(fl["deadline_misses"], 0);
