@@ -13,6 +13,7 @@
 use anyhow::{Context, Result, bail};
 use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
 use formation_core::RobotId;
+use formation_core::faults::Recovery;
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::agent_to_sim::TorqueCommand;
 use formation_core::messages::checkpoint::Checkpoint;
@@ -75,8 +76,8 @@ pub struct Args {
     /// Joining a run under way (a restart): `checkpoint` resumes θ̂, s̄ and the torque from
     /// the newest checkpoint the simulator holds (cold if there is none); `cold` starts from
     /// the scenario's θ̂(0) and s̄ = 0.
-    #[arg(long, value_enum, default_value_t = Recover::Checkpoint)]
-    pub recover: Recover,
+    #[arg(long, value_name = "checkpoint|cold", default_value = "checkpoint")]
+    pub recover: Recovery,
 }
 
 /// The robots of an agent process (`--id`), distinct, in the order given.
@@ -122,15 +123,6 @@ pub fn parse_ids(s: &str) -> Result<Ids, String> {
     Ok(Ids(out))
 }
 
-/// `--recover`: where a restarted agent's controller state comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Recover {
-    /// The newest checkpoint the simulator holds (cold if there is none).
-    Checkpoint,
-    /// θ̂(0) and s̄ = 0, as at the start of the run.
-    Cold,
-}
-
 impl Args {
     /// Robot `id` of `scenario` on `bus` in `mode`, every other flag at its default.
     pub fn new(bus: BusArgs, scenario: PathBuf, id: usize, mode: formation_bus::Mode) -> Self {
@@ -148,7 +140,7 @@ impl Args {
             neighbour_timeout_s: None,
             wait_s: WAIT_S,
             checkpoint_every: None,
-            recover: Recover::Checkpoint,
+            recover: Recovery::Checkpoint,
         }
     }
 }
@@ -164,7 +156,7 @@ impl formation_bus::ToArgs for Args {
         push_opt(&mut a, "neighbour-timeout-s", self.neighbour_timeout_s);
         push_flag(&mut a, "wait-s", self.wait_s);
         push_opt(&mut a, "checkpoint-every", self.checkpoint_every);
-        push_flag(&mut a, "recover", if self.recover == Recover::Cold { "cold" } else { "checkpoint" });
+        push_flag(&mut a, "recover", self.recover.as_str());
         a
     }
 }
@@ -237,7 +229,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         tracing::info!(robots = %args.id, "the simulator is running: joining the run under way");
         for (node, &robot) in nodes.iter().zip(&robots) {
             node.lock().rejoin();
-            if args.recover == Recover::Checkpoint {
+            if args.recover == Recovery::Checkpoint {
                 recover(&bus, node, robot, s.sim.ticks as u64).await;
             }
         }
@@ -514,7 +506,7 @@ mod tests {
         let mut a =
             Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), 3, formation_bus::Mode::Realtime);
         a.neighbour_timeout_s = Some(0.25);
-        (a.checkpoint_every, a.recover) = (Some(3), Recover::Cold);
+        (a.checkpoint_every, a.recover) = (Some(3), Recovery::Cold);
         let argv = std::iter::once("agent".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["agent", "--id", "3", "--scenario", "s.toml"]).unwrap();

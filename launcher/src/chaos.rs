@@ -33,11 +33,7 @@ pub async fn run(a: ChaosArgs) -> Result<()> {
         ChaosAction::Resume(n) => nemesis(&n.bus, Request::new(Action::Resume, n.process)).await,
         ChaosAction::Crash(n) => nemesis(&n.bus, Request::new(Action::Crash, n.process)).await,
         ChaosAction::Start(n) => {
-            let recover = n.recover.as_deref().map(|r| match r {
-                "cold" => formation_core::faults::Recovery::Cold,
-                _ => formation_core::faults::Recovery::Checkpoint,
-            });
-            nemesis(&n.bus, Request { recover, ..Request::new(Action::Start, n.process) }).await
+            nemesis(&n.bus, Request { recover: n.recover, ..Request::new(Action::Start, n.process) }).await
         }
     }
 }

@@ -74,28 +74,22 @@ impl Request {
     /// The child name of `process` in a fleet of `robots` robots and `routers` routers
     /// started by `fleet up` (`router` is the first of two: `router-1`), or why it names none.
     pub fn child(&self, robots: usize, routers: usize) -> Result<String, String> {
+        use formation_core::faults::Process;
         let p = self.process.trim();
-        if let Some(id) = p.strip_prefix("agent/").or_else(|| p.strip_prefix("agent-")) {
-            return match id.parse::<usize>() {
-                Ok(i) if (1..=robots).contains(&i) => Ok(format!("agent-{i}")),
-                _ => Err(format!("process `{p}`: the fleet has agents 1..={robots}")),
-            };
-        }
-        if let Some(n) = p.strip_prefix("router") {
-            let n = match n.trim_start_matches(['/', '-']) {
-                "" => 1,
-                n => n.parse::<usize>().map_err(|_| format!("process `{p}`: expected router or router/<n>"))?,
-            };
-            return match (routers, n) {
+        let expected = || format!("process `{p}`: expected agent/<i>, simulator, chaos, tender, router or router/<n>");
+        match Process::parse(p) {
+            Some(Process::Agent(i)) if i <= robots => Ok(format!("agent-{i}")),
+            Some(Process::Agent(_)) => Err(format!("process `{p}`: the fleet has agents 1..={robots}")),
+            Some(Process::Router(n)) => match (routers, n) {
                 (0, _) => Err("this fleet uses an existing router (fleet up --connect): it did not start one".into()),
                 (1, 1) => Ok("router".into()),
-                (r, n) if (1..=r).contains(&n) => Ok(format!("router-{n}")),
+                (r, n) if n <= r => Ok(format!("router-{n}")),
                 (r, _) => Err(format!("process `{p}`: the fleet has router(s) 1..={r}")),
-            };
-        }
-        match p {
-            "simulator" | "chaos" | "tender" => Ok(p.to_string()),
-            _ => Err(format!("process `{p}`: expected agent/<i>, simulator, chaos, tender, router or router/<n>")),
+            },
+            Some(other) => Ok(other.name()),
+            // `agent/0`, `agent/x`: an agent the fleet cannot have.
+            None if p.starts_with("agent") => Err(format!("process `{p}`: the fleet has agents 1..={robots}")),
+            None => Err(expected()),
         }
     }
 

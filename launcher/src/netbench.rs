@@ -111,7 +111,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             restart: crate::restart::RestartPolicy::Never,
             restart_role: Vec::new(),
             restart_limit: 5,
-            recover: agent::node::Recover::Checkpoint,
+            recover: formation_core::faults::Recovery::Checkpoint,
             restart_window_s: 60.0,
             agents_per_process: k,
             bin_dir: None,

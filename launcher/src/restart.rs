@@ -44,13 +44,12 @@ const ROLES: [&str; 5] = ["agent", "simulator", "chaos", "tender", "router"];
 fn cannot_restart(role: &str) -> Option<&'static str> {
     match role {
         "agent" => None,
-        "simulator" => Some("the simulator holds the plant's state and the recording: its crash ends the run"),
-        "chaos" => Some(
-            "the chaos proxy holds the bundles in flight and the seeded fault engine's state: a restarted proxy \
-             would not replay",
-        ),
-        "tender" => Some("the tender-service holds the runtime awards, which are not durable"),
-        _ => Some("the router is the fleet's only one: its clients' sessions end with it (--routers 2 starts two)"),
+        "router" => {
+            Some("the router is the fleet's only one: its clients' sessions end with it (--routers 2 starts two)")
+        }
+        // simulator, chaos, tender: what a restart would lose (the reason a planned crash of
+        // them is refused with too).
+        r => formation_core::faults::Process::parse(r).and_then(formation_core::faults::Process::restart_loses),
     }
 }
 

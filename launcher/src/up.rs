@@ -552,10 +552,6 @@ async fn supervise(
     .await?;
     let mut resumes = crate::nemesis::Resumes::default();
     let mut crashed = crate::nemesis::Crashed::default();
-    let recover = match a.recover {
-        agent::node::Recover::Checkpoint => formation_core::faults::Recovery::Checkpoint,
-        agent::node::Recover::Cold => formation_core::faults::Recovery::Cold,
-    };
     let deadline = tokio::time::Instant::now() + Duration::from_secs_f64(a.startup_timeout_s);
     let mut poll = tokio::time::interval(Duration::from_millis(50));
     let total = need.len();
@@ -596,7 +592,7 @@ async fn supervise(
                     restarts: &mut *restarts,
                     resumes: &mut resumes,
                     crashed: &mut crashed,
-                    recover,
+                    recover: a.recover,
                 };
                 let r = req.and_then(|req| crate::nemesis::act(req, &mut fleet, sim_t));
                 let _ = answer.send(r);

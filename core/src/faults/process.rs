@@ -72,16 +72,18 @@ pub enum Process {
 }
 
 impl Process {
-    /// Parses `agent/3`, `simulator`, `chaos`, `tender`, `router`, `router/2`.
+    /// Parses `agent/3` (or `agent-3`, a child's name), `simulator`, `chaos`, `tender`,
+    /// `router`, `router/2` (or `router-2`). Robot and router numbers are not range-checked
+    /// here (0 is refused).
     pub fn parse(s: &str) -> Option<Self> {
         let s = s.trim();
-        if let Some(i) = s.strip_prefix("agent/") {
+        if let Some(i) = s.strip_prefix("agent/").or_else(|| s.strip_prefix("agent-")) {
             return i.parse().ok().filter(|&i| i >= 1).map(Self::Agent);
         }
         if let Some(n) = s.strip_prefix("router") {
             return match n {
                 "" => Some(Self::Router(1)),
-                n => n.strip_prefix('/')?.parse().ok().filter(|&n| n >= 1).map(Self::Router),
+                n => n.strip_prefix(['/', '-'])?.parse().ok().filter(|&n| n >= 1).map(Self::Router),
             };
         }
         match s {
@@ -89,6 +91,20 @@ impl Process {
             "chaos" => Some(Self::Chaos),
             "tender" => Some(Self::Tender),
             _ => None,
+        }
+    }
+
+    /// Why a restart of this process would lose what the run needs (None: it can restart): the
+    /// reason `fleet up --restart-role` and a planned crash are refused with.
+    pub fn restart_loses(self) -> Option<&'static str> {
+        match self {
+            Self::Simulator => Some("the simulator holds the plant's state and the recording: its crash ends the run"),
+            Self::Chaos => Some(
+                "the chaos proxy holds the bundles in flight and the seeded fault engine's state: a restarted proxy \
+                 would not replay",
+            ),
+            Self::Tender => Some("the tender-service holds the runtime awards, which are not durable"),
+            Self::Agent(_) | Self::Router(_) => None,
         }
     }
 
@@ -113,6 +129,20 @@ pub enum Recovery {
     Checkpoint,
     /// θ̂(0), s̄ = 0.
     Cold,
+}
+
+impl std::str::FromStr for Recovery {
+    type Err = String;
+
+    /// `checkpoint` or `cold` (the `--recover` flags of the agent, `fleet up` and `fleet chaos
+    /// start`).
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "checkpoint" => Ok(Self::Checkpoint),
+            "cold" => Ok(Self::Cold),
+            o => Err(format!("`{o}`: expected checkpoint or cold")),
+        }
+    }
 }
 
 impl Recovery {
@@ -281,19 +311,12 @@ pub fn validate_processes(
             return Err(invalid(field("recover"), "applies to a crash or restart of an agent only"));
         }
         let recover = match f.recover.as_deref() {
-            None | Some("checkpoint") => Recovery::Checkpoint,
-            Some("cold") => Recovery::Cold,
-            Some(o) => return Err(invalid(field("recover"), format!("\"{o}\": expected \"checkpoint\" or \"cold\""))),
+            None => Recovery::Checkpoint,
+            Some(r) => r.parse().map_err(|e: String| invalid(field("recover"), e))?,
         };
         let action = match f.action.as_str() {
             "crash" | "restart" => {
-                let why = match process {
-                    Process::Simulator => Some("the simulator holds the plant's state and the recording"),
-                    Process::Chaos => Some("the chaos proxy holds the bundles in flight and the fault engine's state"),
-                    Process::Tender => Some("the tender-service holds the runtime awards, which are not durable"),
-                    _ => None,
-                };
-                if let Some(why) = why {
+                if let Some(why) = process.restart_loses() {
                     return Err(invalid(
                         field("process"),
                         format!("a {} of {} would end the run ({why}): plan a pause instead", f.action, f.process),

@@ -49,8 +49,8 @@ pub struct NemesisStartArgs {
     pub process: String,
     /// Where its controller state comes from: `checkpoint` (the newest the simulator holds)
     /// or `cold` (θ̂(0), s̄ = 0); default: `fleet up --recover`.
-    #[arg(long, value_parser = ["checkpoint", "cold"])]
-    pub recover: Option<String>,
+    #[arg(long, value_name = "checkpoint|cold")]
+    pub recover: Option<formation_core::faults::Recovery>,
     /// Connection.
     #[command(flatten)]
     pub bus: ToolBus,

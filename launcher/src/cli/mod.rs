@@ -335,8 +335,8 @@ pub struct UpArgs {
     /// Where a restarted agent's controller state comes from: `checkpoint` (the newest one the
     /// simulator holds: θ̂, s̄ and the torque, at most `faults.checkpoint_every` ticks old) or `cold`
     /// (the scenario's θ̂(0), s̄ = 0: how the adaptive law recovers from a reset).
-    #[arg(long, value_enum, default_value_t = agent::node::Recover::Checkpoint)]
-    pub recover: agent::node::Recover,
+    #[arg(long, value_name = "checkpoint|cold", default_value = "checkpoint")]
+    pub recover: formation_core::faults::Recovery,
     /// More restarts than this of one child within --restart-window-s stop the fleet, naming it.
     #[arg(long, default_value_t = 5)]
     pub restart_limit: u32,
