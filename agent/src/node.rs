@@ -15,7 +15,7 @@ use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, Sessio
 use formation_core::RobotId;
 use formation_core::faults::Recovery;
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
-use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
 use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::sim_to_agent::SensorSample;
@@ -78,6 +78,11 @@ pub struct Args {
     /// the scenario's θ̂(0) and s̄ = 0.
     #[arg(long, value_name = "checkpoint|cold", default_value = "checkpoint")]
     pub recover: Recovery,
+    /// Real time: the fleet's rate (the simulator's `--rate`: 1 = wall clock), to turn the
+    /// scenario's `faults.stale_measurement_s` into wall time: a robot whose newest
+    /// measurement is older than that gets this agent's brake command.
+    #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
+    pub rate: f64,
 }
 
 /// The robots of an agent process (`--id`), distinct, in the order given.
@@ -141,6 +146,7 @@ impl Args {
             wait_s: WAIT_S,
             checkpoint_every: None,
             recover: Recovery::Checkpoint,
+            rate: 1.0,
         }
     }
 }
@@ -157,6 +163,7 @@ impl formation_bus::ToArgs for Args {
         push_flag(&mut a, "wait-s", self.wait_s);
         push_opt(&mut a, "checkpoint-every", self.checkpoint_every);
         push_flag(&mut a, "recover", self.recover.as_str());
+        push_flag(&mut a, "rate", self.rate);
         a
     }
 }
@@ -195,6 +202,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         wait: Duration::from_secs_f64(args.neighbour_wait_ms * 1e-3),
         timeout_s,
         checkpoint_every: args.checkpoint_every.unwrap_or(s.checkpoint_every),
+        stale_after: (mode == formation_bus::Mode::Realtime)
+            .then(|| Duration::from_secs_f64(s.stale_measurement_s / args.rate)),
     };
     let mut nodes = Vec::with_capacity(robots.len());
     for &robot in &robots {
@@ -202,6 +211,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         nodes.push(Arc::new(Node {
             machine: Mutex::new(AgentMachine::new(&s, robot, cfg)),
             torque: bus.publisher(&keys::torque(&p, id), Some(TorqueCommand::SCHEMA)).await?,
+            // The brake goes on the torque key too (the drive's one command channel, in order).
+            brake: bus.publisher(&keys::torque(&p, id), Some(BrakeCommand::SCHEMA)).await?,
             shared: bus.publisher(&keys::shared(&p, id), Some(SharedData::SCHEMA)).await?,
             checkpoint: bus.publisher(&keys::checkpoint(&p, id), None).await?,
             malformed: Throttle::new(),
@@ -337,7 +348,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     tracing::info!(robots = %args.id, mode = mode.as_str(), "agent ready");
 
     // The control law runs inside the Zenoh callbacks (lowest latency: no thread hop); this
-    // watchdog only releases a lockstep tick whose neighbour data did not come in time.
+    // watchdog only releases a lockstep tick whose neighbour data did not come in time and, in
+    // real time, commands the brake of a robot whose measurement went stale.
     // 10 ms is fine-grained enough against a deadline of seconds, and keeps eight agents from
     // waking a 2-core machine thousands of times a second.
     let mut watchdog = tokio::time::interval(Duration::from_millis(10));
@@ -362,6 +374,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
 struct Node {
     machine: Mutex<AgentMachine>,
     torque: Publisher,
+    brake: Publisher,
     shared: Publisher,
     checkpoint: Publisher,
     malformed: Throttle,
@@ -407,6 +420,17 @@ impl Node {
                 Ok(bytes) => self.publish(&self.checkpoint, bytes),
                 Err(e) => tracing::warn!(err = %e, "encoding a checkpoint"),
             },
+            Output::Brake { cmd, first } => {
+                if first {
+                    tracing::warn!(
+                        robot,
+                        tick = cmd.tick,
+                        age_ms = cmd.age_s * 1e3,
+                        "no new measurement: commanding the robot's brake until one comes"
+                    );
+                }
+                self.publish(&self.brake, cmd.encode());
+            }
             Output::LateBundle { tick } => {
                 tracing::warn!(robot, tick, "the relay's bundle for this tick missing at the deadline")
             }
@@ -506,7 +530,7 @@ mod tests {
         let mut a =
             Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), 3, formation_bus::Mode::Realtime);
         a.neighbour_timeout_s = Some(0.25);
-        (a.checkpoint_every, a.recover) = (Some(3), Recovery::Cold);
+        (a.checkpoint_every, a.recover, a.rate) = (Some(3), Recovery::Cold, 2.5);
         let argv = std::iter::once("agent".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["agent", "--id", "3", "--scenario", "s.toml"]).unwrap();

@@ -409,3 +409,16 @@ fn the_actuator_watchdog_is_refused_shorter_than_a_period_or_with_a_pushing_brak
     assert_eq!(d.watchdog.after_s, 0.05, "default: 50 ms");
     assert_eq!(d.watchdog.damping.as_slice(), &[50.0, 50.0]);
 }
+
+#[test]
+fn the_agents_stale_measurement_timeout_defaults_to_twice_the_watchdog_and_is_refused_below_two_periods() {
+    let faults = |body: &str| with("[tracking]", &format!("[faults]\n{body}\n\n[tracking]"));
+    expect_field(faults("stale_measurement_s = 0.0015"), "faults.stale_measurement_s", "two control periods");
+    expect_field(faults("stale_measurement_s = 0.0"), "faults.stale_measurement_s", "positive");
+    expect_field(faults("stale_measurement_s = inf"), "faults.stale_measurement_s", "finite");
+    expect_field(faults("stale_measurement_s = 1e9"), "faults.stale_measurement_s", "plausible limit");
+    assert_eq!(faults("stale_measurement_s = 0.002").unwrap().stale_measurement_s, 0.002);
+    assert_eq!(with("[tracking]", "[tracking]").unwrap().stale_measurement_s, 0.1, "default: 2 x 50 ms");
+    let p = with("[tracking]", "[plant]\nactuator_watchdog_s = 0.2\n\n[tracking]").unwrap();
+    assert_eq!(p.stale_measurement_s, 0.4, "follows the watchdog");
+}

@@ -290,10 +290,15 @@ impl<W: Write + Seek> File<W> {
             (Class::Raw, raw(&e.payload, None, true).to_string().into_bytes().into(), None)
         } else {
             match view::decode(&e.payload) {
-                d @ (Decoded::Sensor(_) | Decoded::Torque(_) | Decoded::Shared(_) | Decoded::Bundle(_)) => {
+                d @ (Decoded::Sensor(_)
+                | Decoded::Torque(_)
+                | Decoded::Brake(_)
+                | Decoded::Shared(_)
+                | Decoded::Bundle(_)) => {
                     let (schema, tick) = match &d {
                         Decoded::Sensor(m) => (SENSOR, m.tick),
                         Decoded::Torque(m) => (TORQUE, m.tick),
+                        Decoded::Brake(m) => (BRAKE, m.tick),
                         Decoded::Shared(m) => (SHARED, m.tick),
                         Decoded::Bundle(m) => (BUNDLE, m.tick),
                         _ => unreachable!("matched above"),
@@ -364,6 +369,7 @@ impl<W: Write + Seek> File<W> {
 
 const SENSOR: &str = formation_core::messages::sim_to_agent::SensorSample::SCHEMA;
 const TORQUE: &str = formation_core::messages::agent_to_sim::TorqueCommand::SCHEMA;
+const BRAKE: &str = formation_core::messages::agent_to_sim::BrakeCommand::SCHEMA;
 const SHARED: &str = formation_core::messages::agent_to_agent::SharedData::SCHEMA;
 const BUNDLE: &str = formation_core::messages::agent_to_agent::Bundle::SCHEMA;
 
@@ -394,6 +400,7 @@ fn binary_schema(name: &str) -> Value {
     let more = match name {
         SENSOR => json!({"robot": int, "t": num, "q": pair, "dq": pair}),
         TORQUE => json!({"robot": int, "tau": pair, "theta_hat_norm": num, "b": num}),
+        BRAKE => json!({"robot": int, "age_s": num}),
         SHARED => data(json!({"robot": int})),
         _ => json!({
             "to": int, "topology_version": int,
@@ -465,7 +472,7 @@ impl Message {
     /// The payload the recorder received, rebuilt: a binary message re-encoded from its fields,
     /// JSON as it came, raw bytes from their hex; None for liveliness changes and deletes.
     pub fn payload(&self) -> Option<Vec<u8>> {
-        let binary = [SENSOR, TORQUE, SHARED, BUNDLE].contains(&self.schema.as_str());
+        let binary = [SENSOR, TORQUE, BRAKE, SHARED, BUNDLE].contains(&self.schema.as_str());
         if self.schema == ALIVE_SCHEMA {
             return None;
         }

@@ -288,7 +288,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             ids.clone(),
             a.mode,
         );
-        let agent = agent::node::Args { recover: a.recover, ..agent };
+        let agent = agent::node::Args { recover: a.recover, rate: a.rate, ..agent };
         sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), agent_zrt)?;
     }
     let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);

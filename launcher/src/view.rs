@@ -8,7 +8,7 @@
 use formation_core::RobotId;
 use formation_core::control::NeighbourData;
 use formation_core::messages::agent_to_agent::{Bundle, InEdge, Item, MAX_BUNDLE_ENTRIES, SharedData};
-use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::{WireMessage, codec};
 use nalgebra::Vector2;
@@ -20,6 +20,8 @@ pub enum Decoded {
     Sensor(SensorSample),
     /// `formation/torque/v1`.
     Torque(TorqueCommand),
+    /// `formation/brake/v1`.
+    Brake(BrakeCommand),
     /// `formation/shared/v1`.
     Shared(SharedData),
     /// `formation/bundle/v1`.
@@ -41,6 +43,7 @@ pub fn decode(payload: &[u8]) -> Decoded {
         let r = match kind {
             SensorSample::KIND => SensorSample::decode(payload).map(Decoded::Sensor),
             TorqueCommand::KIND => TorqueCommand::decode(payload).map(Decoded::Torque),
+            BrakeCommand::KIND => BrakeCommand::decode(payload).map(Decoded::Brake),
             SharedData::KIND => SharedData::decode(payload).map(Decoded::Shared),
             Bundle::KIND => Bundle::decode(payload, MAX_BUNDLE_ENTRIES).map(Decoded::Bundle),
             k => Err(codec::DecodeError::Header([0xF0, 1, k, 0], k)),
@@ -77,6 +80,8 @@ pub enum Fields {
     Sensor { schema: &'static str, robot: RobotId, tick: u64, seq: u64, t: f64, q: [f64; 2], dq: [f64; 2] },
     /// `formation/torque/v1`.
     Torque { schema: &'static str, robot: RobotId, tick: u64, seq: u64, tau: [f64; 2], theta_hat_norm: f64, b: f64 },
+    /// `formation/brake/v1`.
+    Brake { schema: &'static str, robot: RobotId, tick: u64, seq: u64, age_s: f64 },
     /// `formation/shared/v1`.
     Shared {
         schema: &'static str,
@@ -139,6 +144,9 @@ impl Fields {
                 theta_hat_norm: m.theta_hat_norm,
                 b: m.b,
             },
+            Decoded::Brake(m) => {
+                Fields::Brake { schema: BrakeCommand::SCHEMA, robot: m.robot, tick: m.tick, seq: m.seq, age_s: m.age_s }
+            }
             Decoded::Shared(m) => Fields::Shared {
                 schema: SharedData::SCHEMA,
                 robot: m.robot,
@@ -233,6 +241,7 @@ pub fn from_json(j: &Value) -> Option<Vec<u8>> {
             b: x(j, "b")?,
         }
         .encode(),
+        BrakeCommand::SCHEMA => BrakeCommand { robot: robot(j, "robot")?, tick, seq, age_s: x(j, "age_s")? }.encode(),
         SharedData::SCHEMA => SharedData { robot: robot(j, "robot")?, tick, seq, data: data(j)? }.encode(),
         Bundle::SCHEMA => Bundle {
             to: robot(j, "to")?,
@@ -275,6 +284,9 @@ pub fn render(payload: &[u8]) -> String {
             m.theta_hat_norm,
             m.b
         ),
+        Decoded::Brake(m) => {
+            format!("brake robot={} tick={} seq={} age_s={}", m.robot, m.tick, m.seq, m.age_s)
+        }
         Decoded::Shared(m) => format!(
             "shared robot={} tick={} seq={} r_bar={} dr_bar={} s_bar={}",
             m.robot,
@@ -339,6 +351,7 @@ mod tests {
         let msgs = [
             SensorSample { robot: r3, tick: 7, seq: 9, t: 0.007, q: d.r_bar, dq: d.dr_bar }.encode(),
             TorqueCommand { robot: r3, tick: 7, seq: 9, tau: d.s_bar, theta_hat_norm: 1.0 / 7.0, b: 0.0 }.encode(),
+            BrakeCommand { robot: r3, tick: 7, seq: 10, age_s: 0.1 + 0.2 }.encode(),
             SharedData { robot: r5, tick: 7, seq: 9, data: d }.encode(),
             Bundle {
                 to: r3,

@@ -237,6 +237,8 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
         timeout_s: s.sim.neighbour_timeout,
         // Checkpoints matter only to a restarted agent.
         checkpoint_every: if crashes { s.checkpoint_every } else { 0 },
+        // Lockstep: a measurement is never stale, the plant waits for the torque.
+        stale_after: None,
     };
     let machine = |id: RobotId| {
         let mut m = AgentMachine::new(s, id, cfg);
@@ -290,7 +292,8 @@ pub fn run_relayed(s: &Scenario, opts: &RunOptions<'_>) -> Recording {
                         plant.offer(&c, k + 1);
                     }
                     Output::Checkpoint(c) => store[c.robot.index()] = Some(c),
-                    Output::LateBundle { .. } | Output::Refused { .. } => {}
+                    // Lockstep never brakes (`stale_after` is None; the fleet's plant ignores one).
+                    Output::Brake { .. } | Output::LateBundle { .. } | Output::Refused { .. } => {}
                 });
             }
             relay.drain(&mut bundles);

@@ -1,8 +1,27 @@
-//! Which agents are alive for the plant loop, and what their losses did.
+//! Which agents are alive for the plant loop, what their losses did, and the commands they
+//! send on their torque keys (a torque, or in real time the brake).
 
 use formation_bus::Throttle;
-use formation_core::protocol::PlantTick;
+use formation_core::messages::agent_to_sim::{BrakeCommand, Command};
+use formation_core::messages::{DecodeError, keys};
+use formation_core::protocol::{Offered, PlantTick};
 use formation_core::scenario::ControllerLoss;
+
+/// Checks a sample of `{p}/agent/{i}/torque`: it decodes (a torque or a brake) and the robot
+/// in it is the robot of its key and of the fleet.
+pub fn decode_command(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<Command, DecodeError> {
+    let cmd = Command::decode(payload)?;
+    let robot = cmd.robot();
+    if keys::robot_of(prefix, key) != Some(robot) || robot.get() > n {
+        return Err(DecodeError::Range { field: "robot", reason: format!("robot {robot} on key {key}") });
+    }
+    if let Command::Torque(t) = &cmd
+        && !(t.b.is_finite() && t.b >= 0.0)
+    {
+        return Err(DecodeError::Range { field: "b", reason: format!("{}", t.b) });
+    }
+    Ok(cmd)
+}
 
 /// Which controllers are alive, and what their losses did (index i = robot i + 1).
 pub(crate) struct Controllers {
@@ -14,12 +33,48 @@ pub(crate) struct Controllers {
     pub lost_ticks: Vec<u64>,
     /// Sensor samples sent again (lockstep re-requests).
     pub resent: u64,
+    /// Brake commands that came in lockstep (ignored: lockstep waits for the torque).
+    pub lockstep_brakes: u64,
+    brake_log: Throttle,
 }
 
 impl Controllers {
     pub fn new(n: usize) -> Self {
         // The run starts once every agent is alive (`wait_alive`).
-        Self { alive: vec![true; n], losses: vec![0; n], returns: vec![0; n], lost_ticks: vec![0; n], resent: 0 }
+        Self {
+            alive: vec![true; n],
+            losses: vec![0; n],
+            returns: vec![0; n],
+            lost_ticks: vec![0; n],
+            resent: 0,
+            lockstep_brakes: 0,
+            brake_log: Throttle::new(),
+        }
+    }
+
+    /// An agent's brake command at tick k. Real time: offered to the plant, true when taken
+    /// (the caller brakes the arm from its arrival on). Lockstep: ignored and counted (the
+    /// fleet's agents never send one there: the plant waits for their torque).
+    pub fn brake(&mut self, plant: &mut PlantTick, cmd: &BrakeCommand, k: u64, realtime: bool) -> bool {
+        let robot = cmd.robot.get();
+        if !realtime {
+            self.lockstep_brakes += 1;
+            if self.brake_log.hit().is_some() {
+                tracing::warn!(tick = k, robot, "a brake command in lockstep: ignored (lockstep waits for the torque)");
+            }
+            return false;
+        }
+        let taken = plant.offer_brake(cmd, k + 1) == Offered::Held;
+        if taken && self.brake_log.hit().is_some() {
+            tracing::warn!(
+                tick = k,
+                robot,
+                measurement_tick = cmd.tick,
+                age_ms = cmd.age_s * 1e3,
+                "the agent's measurement is stale: it commands the brake"
+            );
+        }
+        taken
     }
 
     /// Robot i's agent appeared or went away at tick k: applies the loss policy to the plant.

@@ -21,10 +21,10 @@
 //! for a 1 kHz plant).
 
 use anyhow::{Context, Result, bail};
-use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
+use formation_bus::{Bus, CancellationToken, Publisher, SessionMode, Tasks, Throttle};
 use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_agent::SharedData;
-use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::agent_to_sim::{BrakeCommand, Command, TorqueCommand};
 use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
@@ -34,123 +34,29 @@ use formation_core::scenario::Scenario;
 use formation_sim::output;
 use formation_sim::record::{End, Recorder};
 use hdrhistogram::Histogram;
-use std::path::PathBuf;
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+mod args;
 mod controllers;
 mod latency;
 mod planned;
+pub use args::{Args, LOCKSTEP_DEADLINE_MS, RESEND_MS};
+pub use controllers::decode_command;
 use controllers::{Controllers, watch_brakes};
 use latency::{LatencyBook, RING};
-
-/// Default of `--lockstep-deadline-ms`: a minute (a hang guard, not a timing parameter).
-pub const LOCKSTEP_DEADLINE_MS: f64 = 60_000.0;
-/// Default of `--resend-ms`.
-pub const RESEND_MS: f64 = 500.0;
 
 /// What reaches the plant thread.
 enum Inbound {
     /// A torque and when it arrived.
     Torque(TorqueCommand, Instant),
+    /// An agent's brake command (its measurement is stale) and when it arrived.
+    Brake(BrakeCommand, Instant),
     /// Robot i's (0-based) agent appeared (true) or went away (false).
     Alive(usize, bool),
     /// Robot i's (0-based) shared data of a tick was seen (robots with a planned crash).
     Shared(usize, u64),
-}
-
-/// Flags of the `simulator` process.
-#[derive(Debug, Clone, PartialEq, clap::Parser)]
-#[command(
-    name = "simulator",
-    version,
-    about = "The plant of the formation fleet: integrates every arm with its true parameters, \
-             publishes each robot's measured state and applies the torques the agents send."
-)]
-pub struct Args {
-    /// Zenoh connection.
-    #[command(flatten)]
-    pub bus: BusArgs,
-    /// Scenario file (the plant uses the robots' true parameters, initial state and timing).
-    #[arg(long)]
-    pub scenario: PathBuf,
-    /// Timing mode.
-    #[command(flatten)]
-    pub timing: ModeArgs,
-    /// Real-time rate: 1.0 is wall-clock speed, 5.0 five times faster (realtime mode).
-    #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
-    pub rate: f64,
-    /// Lockstep: how long to wait for the torque of a live agent (ms) before holding its
-    /// previous one and counting a miss. A guard against an agent that is alive but stuck: a
-    /// paused one (SIGSTOP) shorter than this only slows the run; a dead one (no liveliness
-    /// token) is not waited for at all.
-    #[arg(long, default_value_t = LOCKSTEP_DEADLINE_MS, value_parser = formation_bus::positive)]
-    pub lockstep_deadline_ms: f64,
-    /// Lockstep: send a tick's sensor sample again to an agent whose torque has not come
-    /// after this long (ms), and then every as long again.
-    #[arg(long, default_value_t = RESEND_MS, value_parser = formation_bus::positive)]
-    pub resend_ms: f64,
-    /// Realtime: a sensor sample published later than this fraction of its period counts as
-    /// an overrun (the plant loop fell behind the wall clock).
-    #[arg(long, default_value_t = 0.5, value_parser = formation_bus::positive)]
-    pub deadline_fraction: f64,
-    /// How long to wait for every agent, the relay and the tender-service to be alive (s).
-    #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
-    pub wait_fleet_s: f64,
-    /// Output directory for trajectory.csv, metrics.json, figures and report.md.
-    #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Skip the figures.
-    #[arg(long)]
-    pub no_figures: bool,
-}
-
-impl Args {
-    /// The plant of `scenario` on `bus` in `mode`, every other flag at its default.
-    pub fn new(bus: BusArgs, scenario: PathBuf, mode: Mode) -> Self {
-        Self {
-            bus,
-            scenario,
-            timing: ModeArgs { mode },
-            rate: 1.0,
-            lockstep_deadline_ms: LOCKSTEP_DEADLINE_MS,
-            resend_ms: RESEND_MS,
-            deadline_fraction: 0.5,
-            wait_fleet_s: 60.0,
-            out: None,
-            no_figures: false,
-        }
-    }
-}
-
-impl formation_bus::ToArgs for Args {
-    fn to_args(&self) -> Vec<String> {
-        use formation_bus::{push_flag, push_opt, push_switch};
-        let mut a = self.bus.to_args();
-        push_flag(&mut a, "scenario", self.scenario.display());
-        a.extend(self.timing.to_args());
-        push_flag(&mut a, "rate", self.rate);
-        push_flag(&mut a, "lockstep-deadline-ms", self.lockstep_deadline_ms);
-        push_flag(&mut a, "resend-ms", self.resend_ms);
-        push_flag(&mut a, "deadline-fraction", self.deadline_fraction);
-        push_flag(&mut a, "wait-fleet-s", self.wait_fleet_s);
-        push_opt(&mut a, "out", self.out.as_ref().map(|o| o.display()));
-        push_switch(&mut a, "no-figures", self.no_figures);
-        a
-    }
-}
-
-/// Checks a torque sample: it decodes and the robot in it is the robot of its key.
-pub fn decode_torque(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<TorqueCommand, DecodeError> {
-    let cmd = TorqueCommand::decode(payload)?;
-    if keys::robot_of(prefix, key) != Some(cmd.robot) || cmd.robot.get() > n {
-        return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", cmd.robot) });
-    }
-    if !cmd.b.is_finite() || cmd.b < 0.0 {
-        return Err(DecodeError::Range { field: "b", reason: format!("{}", cmd.b) });
-    }
-    Ok(cmd)
 }
 
 /// Runs the plant process until the horizon (then writes the outputs) or a shutdown.
@@ -190,9 +96,12 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     let (tx, rx) = std::sync::mpsc::channel::<Inbound>();
     let (pfx, drop_count, tx_alive, tx_shared) = (p.clone(), dropped.clone(), tx.clone(), tx.clone());
     let _torques = bus
-        .subscribe(&keys::all_torques(&p), move |sample| match decode_torque(&pfx, &sample.key, &sample.payload, n) {
-            Ok(cmd) => {
+        .subscribe(&keys::all_torques(&p), move |sample| match decode_command(&pfx, &sample.key, &sample.payload, n) {
+            Ok(Command::Torque(cmd)) => {
                 let _ = tx.send(Inbound::Torque(cmd, Instant::now()));
+            }
+            Ok(Command::Brake(cmd)) => {
+                let _ = tx.send(Inbound::Brake(cmd, Instant::now()));
             }
             Err(e) => {
                 if let Some(c) = drop_count.hit() {
@@ -351,6 +260,11 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         "ticks_per_running_second": s.sim.ticks as f64 / (out.rec.wall_time_s - out.stalled_s).max(1e-9),
         "stalls": { "count": out.stalls, "wall_s": out.stalled_s },
         "resent_samples": out.controllers.resent,
+        "agent_brakes": {
+            "stale_measurement_s": s.stale_measurement_s,
+            "commands": out.brake_commands,
+            "ignored_in_lockstep": out.controllers.lockstep_brakes,
+        },
         "planned": out.planned,
         "controller_loss": {
             "policy": s.controller_loss.as_str(),
@@ -471,6 +385,8 @@ struct LoopOut {
     stalled_s: f64,
     /// Real time: what the actuator watchdog did.
     watchdog: Option<formation_core::protocol::WatchdogCounts>,
+    /// Real time: the agents' brake commands the plant took, per robot.
+    brake_commands: Vec<u64>,
     controllers: Controllers,
     /// The planned process faults carried out.
     planned: Vec<serde_json::Value>,
@@ -483,6 +399,15 @@ fn abort_at(rec: &mut Recorder, plant: &PlantTick, s: &Scenario, k: u64, b: &mut
     let j = s.reference_at(t, b);
     rec.aborted(format!("stopped by a shutdown signal at tick {k} of {} (t = {t} s)", s.sim.ticks));
     rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+}
+
+/// Real time: robot i's new command, taken `into` its tick of `period`, acts from its arrival:
+/// the arm runs with the old one up to there (`done` is the fraction of the tick already run).
+fn apply_from(plant: &mut PlantTick, i: usize, into: Duration, period: Duration, done: &mut f64) {
+    let f = into.div_duration_f64(period).clamp(0.0, 1.0);
+    plant.advance_span(i, f - *done);
+    *done = f;
+    plant.reapply(i);
 }
 
 /// Drives the plant's tick ([`PlantTick`]): publish the sensor samples, collect torques until
@@ -602,6 +527,9 @@ fn run_loop(
                         }
                         book.offer(&mut plant, &cmd, at, k + 1);
                     }
+                    Ok(Inbound::Brake(cmd, _)) => {
+                        ctl.brake(&mut plant, &cmd, k, false);
+                    }
                     Ok(Inbound::Shared(i, tick)) => planned.saw_shared(i, tick),
                     Ok(Inbound::Alive(i, up)) => {
                         if ctl.change(&mut plant, s.controller_loss, i, up, k) && !fresh[i] {
@@ -663,12 +591,26 @@ fn run_loop(
                             fresh[i] = true;
                         }
                         if book.offer(&mut plant, &cmd, at, k + 1) {
-                            let f = (at.saturating_duration_since(tick_start).as_secs_f64()
-                                / wall_period.as_secs_f64())
-                            .clamp(0.0, 1.0);
-                            plant.advance_span(i, f - done_frac[i]);
-                            done_frac[i] = f;
-                            plant.reapply(i);
+                            apply_from(
+                                &mut plant,
+                                i,
+                                at.saturating_duration_since(tick_start),
+                                wall_period,
+                                &mut done_frac[i],
+                            );
+                        }
+                    }
+                    Ok(Inbound::Brake(cmd, at)) => {
+                        // Braked from its arrival on, like a fresh torque.
+                        let i = cmd.robot.index();
+                        if ctl.brake(&mut plant, &cmd, k, true) {
+                            apply_from(
+                                &mut plant,
+                                i,
+                                at.saturating_duration_since(tick_start),
+                                wall_period,
+                                &mut done_frac[i],
+                            );
                         }
                     }
                     Err(RecvTimeoutError::Timeout) => break,
@@ -759,27 +701,11 @@ fn run_loop(
         stalls,
         stalled_s: stalled.as_secs_f64(),
         watchdog: plant.watchdog_counts(),
+        brake_commands: plant.brake_commands().to_vec(),
         controllers: ctl,
         planned: std::mem::take(&mut planned.done),
         latency: book.hist,
         publish,
         plant_links: plant.link_counters(),
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use clap::Parser;
-    use formation_bus::ToArgs;
-
-    #[test]
-    fn flags_round_trip_through_to_args() {
-        let mut a = Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), Mode::Realtime);
-        (a.rate, a.out, a.no_figures) = (2.5, Some("out/x".into()), true);
-        let argv = std::iter::once("simulator".to_string()).chain(a.to_args());
-        assert_eq!(Args::try_parse_from(argv).unwrap(), a);
-        let d = Args::try_parse_from(["simulator", "--scenario", "s.toml"]).unwrap();
-        assert_eq!(Args::new(BusArgs::default(), "s.toml".into(), Mode::Lockstep), d, "defaults agree");
-    }
 }

@@ -268,6 +268,9 @@ impl Planned {
                 Ok(Inbound::Torque(cmd, at)) => {
                     lp.book.offer(lp.plant, &cmd, at, k);
                 }
+                Ok(Inbound::Brake(cmd, _)) => {
+                    lp.ctl.brake(lp.plant, &cmd, k, false);
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
             }

@@ -40,6 +40,14 @@ fn a_paused_agent_only_slows_a_lockstep_run() {
     assert_eq!(m["fleet"]["deadline_misses"], 0);
     assert_eq!(m["fleet"]["controller_loss"]["losses"][4], 0, "a paused agent is not a lost one");
     assert!(m["wall_time_s"].as_f64().unwrap() >= 5.0);
+    // The other seven agents had no new measurement for 5 s: in lockstep that is a wait, not
+    // a stale measurement, so none commanded its robot's brake.
+    let agents = m["agents"].as_array().expect("every agent's counters");
+    assert_eq!(agents.len(), 8);
+    for a in agents {
+        assert_eq!(a["counters"]["brake_commands"], 0, "agent {} braked in lockstep", a["id"]);
+    }
+    assert_eq!(m["fleet"]["agent_brakes"]["ignored_in_lockstep"], 0);
 }
 
 /// Runs the chaos base (H4 on G1, 500 Hz) to 35 s with `--restart on-failure` and `extra`,

@@ -95,8 +95,12 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
     let (wd, stalls) = (&fl["watchdog"], &fl["stalls"]);
     println!(
         "pauses (sim 1 s, agent 3 3 s, proxy 2 s): outcome {}, formation error at T {} (initial {}); stalls {stalls}; \
-         watchdog {wd}; deadline misses {}",
-        m["outcome"], m["formation_error_final"], m["formation_error_initial"], fl["deadline_misses"]
+         watchdog {wd}; deadline misses {}; agents' brakes {}",
+        m["outcome"],
+        m["formation_error_final"],
+        m["formation_error_initial"],
+        fl["deadline_misses"],
+        fl["agent_brakes"]
     );
     assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
     let (fin, init) = (m["formation_error_final"].as_f64().unwrap(), m["formation_error_initial"].as_f64().unwrap());
@@ -111,6 +115,20 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
     let braked3 = wd["braked_ticks"][2].as_u64().unwrap();
     assert!((250..=400).contains(&braked3), "robot 3 braked {braked3} ticks");
     assert!(wd["engaged"][2].as_u64().unwrap() >= 1);
+    // The simulator's 1 s stop left every agent without a new measurement for 10 times
+    // `faults.stale_measurement_s` (0.1 s): each commanded its robot's brake (issue 16, item
+    // 5), the resumed plant took it, and the agent's next torque released it.
+    let agents = m["agents"].as_array().expect("every agent's counters");
+    assert_eq!(agents.len(), 8);
+    for a in agents {
+        let c = &a["counters"];
+        assert!(c["safe_stops"].as_u64().unwrap() >= 1, "agent {}: {c}", a["id"]);
+        assert!(c["brake_commands"].as_u64().unwrap() >= c["safe_stops"].as_u64().unwrap(), "agent {}: {c}", a["id"]);
+    }
+    let brakes = &fl["agent_brakes"];
+    assert_eq!(brakes["stale_measurement_s"], 0.1);
+    let taken: Vec<u64> = brakes["commands"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+    assert!(taken.iter().all(|&c| c >= 1), "the plant took every robot's brake: {brakes}");
 }
 
 /// Real time (issue 16): kill -9 of agent 3 once the run passes 5 s, `--restart on-failure`:

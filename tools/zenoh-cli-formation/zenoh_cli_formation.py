@@ -3,11 +3,11 @@
 zenoh-cli (PyPI `zenoh-cli`) finds decoders through the `zenoh_cli.codecs.decoders` entry point;
 this package registers `formation`. It prints every payload as one line of JSON:
 
-- the fleet's four binary messages (header `[0xF0, 1, kind, 0]`, little-endian, README "Key
+- the fleet's five binary messages (header `[0xF0, 1, kind, 0]`, little-endian, README "Key
   expressions") as objects with their `schema` and fields, the same objects as
   `fleet sub --json` / `fleet get --json` print:
   sensor `{schema, robot, tick, seq, t, q, dq}`, torque `{schema, robot, tick, seq, tau,
-  theta_hat_norm, b}`, shared `{schema, robot, tick, seq, r_bar, dr_bar, s_bar}`, bundle
+  theta_hat_norm, b}`, brake `{schema, robot, tick, seq, age_s}`, shared `{schema, robot, tick, seq, r_bar, dr_bar, s_bar}`, bundle
   `{schema, to, tick, seq, topology_version, edges: [{from, weight}], items: [{from, tick, seq,
   r_bar, dr_bar, s_bar}]}`;
 - a payload with our header that does not decode as `{"malformed": reason, "bytes", "hex"}`;
@@ -22,14 +22,15 @@ import math
 import struct
 
 MAGIC, VERSION = 0xF0, 1
-SENSOR, TORQUE, SHARED, BUNDLE = 1, 2, 3, 5
+SENSOR, TORQUE, SHARED, BUNDLE, BRAKE = 1, 2, 3, 5, 6
 SCHEMAS = {
     SENSOR: "formation/sensor/v1",
     TORQUE: "formation/torque/v1",
     SHARED: "formation/shared/v1",
     BUNDLE: "formation/bundle/v1",
+    BRAKE: "formation/brake/v1",
 }
-SIZES = {SENSOR: 64, TORQUE: 56, SHARED: 72}
+SIZES = {SENSOR: 64, TORQUE: 56, SHARED: 72, BRAKE: 32}
 BUNDLE_FIXED, EDGE, ITEM = 40, 12, 68
 MAX_BUNDLE_ENTRIES = 4096
 
@@ -55,6 +56,9 @@ def _fixed(kind, body):
     if kind == TORQUE:
         robot, tick, seq, *x = struct.unpack("<IQQ4d", body)
         return {"robot": robot, "tick": tick, "seq": seq, "tau": x[0:2], "theta_hat_norm": x[2], "b": x[3]}
+    if kind == BRAKE:
+        robot, tick, seq, age = struct.unpack("<IQQd", body)
+        return {"robot": robot, "tick": tick, "seq": seq, "age_s": age}
     robot, tick, seq, *x = struct.unpack("<IQQ6d", body)
     return {"robot": robot, "tick": tick, "seq": seq, **_data(x, 0)}
 

@@ -88,6 +88,13 @@ pub struct Counters {
     /// shared data again, and the torque if it had computed it.
     #[serde(default)]
     pub rerequests: u64,
+    /// Real time: spells with no measurement newer than `faults.stale_measurement_s` in which
+    /// the agent commanded its robot's brake.
+    #[serde(default)]
+    pub safe_stops: u64,
+    /// Brake commands sent (`formation/brake/v1`; one per `stale_measurement_s` of a spell).
+    #[serde(default)]
+    pub brake_commands: u64,
 }
 
 /// `{p}/agent/{i}/state`.
@@ -127,6 +134,10 @@ pub struct AgentState {
     /// from the scenario's θ̂(0), s̄ = 0).
     #[serde(default)]
     pub recovered_from: Option<u64>,
+    /// Real time: the agent's measurement is stale and it commands the brake (until its next
+    /// sample).
+    #[serde(default)]
+    pub braking: bool,
 }
 
 /// `{p}/sim/state`.

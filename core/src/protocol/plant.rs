@@ -19,12 +19,16 @@
 //! the watchdog's ticks is braked (τ = -D q̇ inside the integration) instead of holding it,
 //! and a torque that old is refused at step 2 ([`Offered::Stale`]); the first torque for a
 //! recent measurement releases the brake. Lockstep and the in-process runs never arm it.
+//!
+//! An agent whose own measurement went stale commands the brake itself
+//! ([`PlantTick::offer_brake`], real time): the robot is braked the same way from the command's
+//! arrival until a torque for a newer tick comes, whatever the watchdog says.
 
 use crate::control::Measurement;
 use crate::faults::PlantLinks;
 use crate::faults::engine::LinkCounters;
 use crate::ids::{RobotId, SimClock};
-use crate::messages::agent_to_sim::TorqueCommand;
+use crate::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
 use crate::messages::sim_to_agent::SensorSample;
 use crate::plant::{ArmSpan, ArmState, Divergence, Plant};
 use crate::scenario::{ActuatorWatchdog, ControllerLoss, Scenario};
@@ -93,6 +97,10 @@ pub struct PlantTick {
     /// Per robot over the current tick: the brake's damping if it is braked (scratch of
     /// [`Self::advance_parts`]).
     brake_now: Vec<Option<Vector2<f64>>>,
+    /// Robots whose agent commanded the brake ([`Self::offer_brake`]), until its next torque;
+    /// and per robot the brake commands taken.
+    asked_brake: Vec<bool>,
+    brake_commands: Vec<u64>,
 }
 
 impl PlantTick {
@@ -114,6 +122,8 @@ impl PlantTick {
             lost_brake: vec![false; n],
             brake_damping: s.watchdog.damping,
             brake_now: vec![None; n],
+            asked_brake: vec![false; n],
+            brake_commands: vec![0; n],
         }
     }
 
@@ -210,10 +220,37 @@ impl PlantTick {
         }
         self.held_tick[i] = Some(cmd.tick);
         self.lost_brake[i] = false;
+        self.asked_brake[i] = false;
         self.held_tau[i] = cmd.tau;
         self.held_b[i] = cmd.b;
         self.held_theta_norm[i] = cmd.theta_hat_norm;
         Offered::Held
+    }
+
+    /// Step 2 (real-time fleet): robot i's agent commands the brake, its measurement of tick
+    /// `cmd.tick` (before `before`) being stale. Taken unless a torque for a newer tick is held
+    /// (it supersedes the torque for its own tick, and is never refused as stale: braking is
+    /// always safe); the robot stays braked until a torque for a newer tick. Call
+    /// [`Self::reapply`] to brake from now on within the tick.
+    pub fn offer_brake(&mut self, cmd: &BrakeCommand, before: u64) -> Offered {
+        if cmd.tick >= before {
+            return Offered::Future;
+        }
+        let i = cmd.robot.index();
+        if self.held_tick[i].is_some_and(|h| cmd.tick < h)
+            || (self.asked_brake[i] && self.held_tick[i] == Some(cmd.tick))
+        {
+            return Offered::Late;
+        }
+        self.held_tick[i] = Some(cmd.tick);
+        self.asked_brake[i] = true;
+        self.brake_commands[i] += 1;
+        Offered::Held
+    }
+
+    /// Per robot (index i = robot i + 1): the agent's brake commands taken.
+    pub fn brake_commands(&self) -> &[u64] {
+        &self.brake_commands
     }
 
     /// The sensor samples of the last [`Self::sense`] (to send one again).
@@ -233,10 +270,10 @@ impl PlantTick {
         }
     }
 
-    /// Whether robot `i` is braked over the current tick (by the watchdog, or because its
-    /// controller is gone).
+    /// Whether robot `i` is braked over the current tick (by the watchdog, because its
+    /// controller is gone, or because its agent commanded it).
     fn brakes(&self, i: usize) -> bool {
-        self.lost_brake[i] || self.watchdog.as_ref().is_some_and(|w| w.braked[i])
+        self.lost_brake[i] || self.asked_brake[i] || self.watchdog.as_ref().is_some_and(|w| w.braked[i])
     }
 
     /// Step 2 (in process): robot `i`'s (0-based) commanded torque for the current tick.
@@ -255,7 +292,7 @@ impl PlantTick {
             };
             *a = self.plant.applied(&t);
         }
-        for i in (0..self.applied.len()).filter(|&i| self.lost_brake[i]) {
+        for i in (0..self.applied.len()).filter(|&i| self.lost_brake[i] || self.asked_brake[i]) {
             self.applied[i] = self.plant.brake_torque(i, &self.brake_damping);
         }
         if let Some(w) = &mut self.watchdog {
@@ -378,6 +415,45 @@ mod tests {
         // The controller is back: its next torque is taken as usual.
         assert_eq!(p.offer(&torque(2, 1, 5.0), 2), Offered::Held);
         assert_eq!(p.actuate(1)[1], Vector2::new(5.0, 0.0));
+    }
+
+    #[test]
+    fn an_agents_brake_supersedes_the_torque_of_its_tick_and_the_next_torque_releases_it() {
+        let s = scenario();
+        let mut p = PlantTick::new(&s);
+        p.arm_watchdog(&s.watchdog);
+        let brake = |tick| BrakeCommand { robot: RobotId::of(1), tick, seq: 100 + tick, age_s: 0.2 };
+        p.sense(0);
+        p.offer(&torque(1, 0, 200.0), 1);
+        p.actuate(0);
+        p.advance();
+        p.sense(1);
+        assert_eq!(p.offer_brake(&brake(1), 1), Offered::Future, "a measurement not taken yet");
+        assert_eq!(p.offer_brake(&brake(0), 2), Offered::Held, "supersedes the torque of tick 0");
+        assert_eq!(p.offer_brake(&brake(0), 2), Offered::Late, "taken once");
+        assert_eq!(p.offer(&torque(1, 0, 300.0), 2), Offered::Late, "the brake wins its own tick");
+        let dq = p.arms()[0].dq;
+        assert!(dq.norm() > 0.0);
+        let d = s.watchdog.damping;
+        assert_eq!(p.actuate(1)[0], -d.component_mul(&dq), "τ = -D q̇, opposing the motion");
+        assert_eq!(p.applied()[1], Vector2::zeros(), "robot 2 holds its own (zero) torque");
+        let mut braked = p.clone();
+        braked.advance();
+        let mut free = p.clone();
+        free.asked_brake[0] = false;
+        free.advance();
+        assert!(braked.arms()[0].dq.norm() < free.arms()[0].dq.norm(), "the brake slows the arm");
+        // A brake is never stale: an agent waking from a long pause may still stop its robot.
+        for k in 2..40 {
+            p.sense(k);
+        }
+        assert_eq!(p.offer_brake(&brake(0), 40), Offered::Late, "already braked for tick 0");
+        assert_eq!(p.offer_brake(&brake(5), 40), Offered::Held, "older than the watchdog, still taken");
+        assert_eq!(p.brake_commands()[0], 2);
+        // The next torque for a newer tick releases it.
+        assert_eq!(p.offer(&torque(1, 39, 1.0), 40), Offered::Held);
+        assert_eq!(p.actuate(39)[0], Vector2::new(1.0, 0.0));
+        assert_eq!(p.offer_brake(&brake(38), 40), Offered::Late, "an older brake never undoes a newer torque");
     }
 
     #[test]

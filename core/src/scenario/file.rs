@@ -57,6 +57,13 @@ pub struct FaultsFile {
     /// newest; the in-process twin of a planned crash uses the same one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub checkpoint_every: Option<u64>,
+    /// Real time: an agent whose newest measurement is older than this (plant seconds)
+    /// commands its robot's brake (`formation/brake/v1` on its torque key) until a new one
+    /// comes; absent = twice `plant.actuator_watchdog_s` (0.1 s by default): the plant's
+    /// watchdog is the first line, the agent's command the second (and the only one of a
+    /// plant without a watchdog). At least two control periods.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stale_measurement_s: Option<f64>,
 }
 
 impl ScenarioFile {

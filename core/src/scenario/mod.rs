@@ -185,6 +185,9 @@ pub struct Scenario {
     pub process_faults: Vec<crate::faults::ProcessFault>,
     /// `faults.checkpoint_every`: ticks between an agent's checkpoints (0: never).
     pub checkpoint_every: u64,
+    /// `faults.stale_measurement_s`: real time, the age (plant s) of an agent's newest
+    /// measurement beyond which it commands the brake.
+    pub stale_measurement_s: f64,
     /// The file as read, echoed into metrics.json so a result carries what produced it.
     pub file: ScenarioFile,
 }

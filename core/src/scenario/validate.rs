@@ -194,6 +194,22 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
             format!("{checkpoint_every} ticks is longer than the run ({} ticks)", sim.ticks),
         ));
     }
+    let stale_measurement_s = match file.faults.as_ref().and_then(|f| f.stale_measurement_s) {
+        Some(a) => {
+            let a = positive("faults.stale_measurement_s", a)?;
+            if a < 2.0 * sim.control_period {
+                return Err(invalid(
+                    "faults.stale_measurement_s",
+                    format!(
+                        "{a} s is shorter than two control periods ({} s): an agent would brake between two samples",
+                        2.0 * sim.control_period
+                    ),
+                ));
+            }
+            bounds::at_most("faults.stale_measurement_s", a, 3600.0)?
+        }
+        None => 2.0 * watchdog.after_s,
+    };
     if sim.controller == Controller::Continuous && !(chaos.is_transparent() && process_faults.is_empty()) {
         return Err(invalid(
             "simulation.controller",
@@ -215,6 +231,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         watchdog,
         controller_loss: file.faults.as_ref().and_then(|f| f.on_controller_loss).unwrap_or_default(),
         checkpoint_every,
+        stale_measurement_s,
         sim,
         chaos,
         process_faults,

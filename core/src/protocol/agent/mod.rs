@@ -19,12 +19,18 @@
 //!
 //! At the final tick (T) the machine reports b and ‖θ̂‖ with τ = 0 and does not adapt, so the
 //! recorded final state matches the in-process run.
+//!
+//! Real time, between samples: when the newest measurement is older than
+//! `cfg.stale_after` (no sample came: the simulator paused, the sensor path cut), [`AgentMachine::poll`]
+//! commands the robot's brake ([`BrakeCommand`], again every `stale_after` while it lasts:
+//! real-time publishers may drop); the next sample's torque releases it. Never in lockstep,
+//! where the simulator waits for the torque instead, and never after the final tick.
 
 use crate::control::{AgentController, ControlOutput, Measurement, NeighbourData, NonFiniteStep, Reference};
 use crate::error::ConfigError;
 use crate::ids::{RobotId, SimClock};
 use crate::messages::agent_to_agent::{Bundle, SharedData};
-use crate::messages::agent_to_sim::TorqueCommand;
+use crate::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
 use crate::messages::checkpoint::Checkpoint;
 use crate::messages::sim_to_agent::SensorSample;
 use crate::messages::state::{AgentState, Counters, Mode, NeighbourView};
@@ -224,6 +230,14 @@ pub enum Output {
     /// Put on `{p}/agent/{i}/checkpoint`: the controller state to resume from (every
     /// `checkpoint_every` ticks, after the tick's other messages).
     Checkpoint(Checkpoint),
+    /// Real time: the newest measurement is older than `cfg.stale_after`: publish this brake
+    /// on `{p}/agent/{i}/torque` (again every `stale_after` while no sample comes).
+    Brake {
+        /// The command.
+        cmd: BrakeCommand,
+        /// Whether this brake starts a stale spell (log it), or repeats one.
+        first: bool,
+    },
     /// The law's step was refused; the previous torque was sent again.
     Refused {
         /// The tick.
@@ -256,6 +270,10 @@ pub struct MachineConfig {
     pub timeout_s: f64,
     /// Emit a [`Output::Checkpoint`] after every this many ticks (0: never).
     pub checkpoint_every: u64,
+    /// Real time: command the brake when the newest measurement is older than this (wall
+    /// time: the scenario's `faults.stale_measurement_s` over the fleet's rate); None never
+    /// (lockstep).
+    pub stale_after: Option<Duration>,
 }
 
 /// The agent's whole protocol as a state machine: events in ([`Self::on_sensor`],
@@ -291,6 +309,10 @@ pub struct AgentMachine {
     last_torque: Option<TorqueCommand>,
     /// The tick of the checkpoint this agent resumed from, if it did.
     recovered_from: Option<u64>,
+    /// Real time: when the newest sample arrived, and when the last brake went out (None: the
+    /// measurement is fresh).
+    sample_at: Option<Instant>,
+    brake_at: Option<Instant>,
 }
 
 impl AgentMachine {
@@ -328,6 +350,8 @@ impl AgentMachine {
             last_shared: None,
             last_torque: None,
             recovered_from: None,
+            sample_at: None,
+            brake_at: None,
         }
     }
 
@@ -404,6 +428,8 @@ impl AgentMachine {
             }
         }
         self.pending.push_back((m, now, false));
+        self.sample_at = Some(now);
+        self.brake_at = None;
     }
 
     /// The newest sensor tick received (answered or pending).
@@ -459,6 +485,31 @@ impl AgentMachine {
     /// its tick's bundle held, or `cfg.wait` passed since it arrived; realtime: at once),
     /// handing each message to `emit` in the order it must be sent.
     pub fn poll(&mut self, now: Instant, emit: &mut impl FnMut(Output)) {
+        self.answer(now, emit);
+        self.brake_if_stale(now, emit);
+    }
+
+    /// Real time: the brake on a stale measurement (see the module doc).
+    fn brake_if_stale(&mut self, now: Instant, emit: &mut impl FnMut(Output)) {
+        let (Some(after), Some(at), Some(h)) = (self.cfg.stale_after, self.sample_at, self.last_tick) else {
+            return;
+        };
+        let age = now.saturating_duration_since(at);
+        if h >= self.ticks || age <= after || self.brake_at.is_some_and(|b| now < b + after) {
+            return;
+        }
+        let first = self.brake_at.is_none();
+        if first {
+            self.counters.safe_stops += 1;
+        }
+        self.counters.brake_commands += 1;
+        self.brake_at = Some(now);
+        self.step.torque_seq += 1;
+        let cmd = BrakeCommand { robot: self.step.id, tick: h, seq: self.step.torque_seq, age_s: age.as_secs_f64() };
+        emit(Output::Brake { cmd, first });
+    }
+
+    fn answer(&mut self, now: Instant, emit: &mut impl FnMut(Output)) {
         let lockstep = self.cfg.mode == Mode::Lockstep;
         if std::mem::take(&mut self.resend) {
             if let Some(d) = self.last_shared {
@@ -581,6 +632,7 @@ impl AgentMachine {
             neighbors,
             counters,
             recovered_from: self.recovered_from,
+            braking: self.brake_at.is_some(),
         }
     }
 }

@@ -10,7 +10,7 @@ fn machine(s: &Scenario, mode: Mode) -> AgentMachine {
     AgentMachine::new(
         s,
         RobotId::from_index(0),
-        MachineConfig { mode, wait: Duration::from_secs(2), timeout_s: 0.5, checkpoint_every: 0 },
+        MachineConfig { mode, wait: Duration::from_secs(2), timeout_s: 0.5, checkpoint_every: 0, stale_after: None },
     )
 }
 
@@ -205,4 +205,55 @@ fn the_final_tick_reports_without_adapting() {
     let out = collect(&mut m, Instant::now());
     assert!(matches!(&out[0], Output::Torque(c) if c.tick == k && c.tau == Vector2::zeros()), "{out:?}");
     assert_eq!(m.step().controller().theta_hat, theta);
+}
+
+#[test]
+fn realtime_a_stale_measurement_commands_the_brake_until_the_next_sample_and_never_in_lockstep() {
+    let s = scenario();
+    let ms = Duration::from_millis;
+    let cfg = |mode| MachineConfig {
+        mode,
+        wait: Duration::from_secs(2),
+        timeout_s: 0.5,
+        checkpoint_every: 0,
+        stale_after: (mode == Mode::Realtime).then_some(ms(100)),
+    };
+    let t0 = Instant::now();
+    let mut m = AgentMachine::new(&s, RobotId::from_index(0), cfg(Mode::Realtime));
+    assert!(collect(&mut m, t0 + ms(500)).is_empty(), "no brake before the first measurement");
+    m.on_sensor(sample(0), t0);
+    let out = collect(&mut m, t0);
+    let Some(Output::Torque(tau)) = out.iter().find(|o| matches!(o, Output::Torque(_))) else { panic!("{out:?}") };
+    let tau_seq = tau.seq;
+    assert!(collect(&mut m, t0 + ms(100)).is_empty(), "100 ms old is not older than 100 ms");
+    let out = collect(&mut m, t0 + ms(101));
+    let [Output::Brake { cmd, first: true }] = out.as_slice() else { panic!("{out:?}") };
+    assert_eq!((cmd.robot, cmd.tick, cmd.seq), (RobotId::of(1), 0, tau_seq + 1), "numbered after the torque");
+    assert!((cmd.age_s - 0.101).abs() < 1e-9);
+    assert!(m.state().braking);
+    assert!(collect(&mut m, t0 + ms(150)).is_empty(), "repeated once per period, not per poll");
+    let out = collect(&mut m, t0 + ms(201));
+    assert!(matches!(out.as_slice(), [Output::Brake { first: false, .. }]), "{out:?}");
+    assert_eq!((m.counters().safe_stops, m.counters().brake_commands), (1, 2));
+    // A new measurement: its torque goes out and the brake spell ends.
+    m.on_sensor(sample(30), t0 + ms(300));
+    let out = collect(&mut m, t0 + ms(300));
+    assert!(out.iter().any(|o| matches!(o, Output::Torque(c) if c.tick == 30 && c.seq > cmd.seq)), "{out:?}");
+    assert!(!out.iter().any(|o| matches!(o, Output::Brake { .. })));
+    assert!(!m.state().braking);
+    let out = collect(&mut m, t0 + ms(401));
+    assert!(matches!(out.as_slice(), [Output::Brake { first: true, cmd }] if cmd.tick == 30), "{out:?}");
+    assert_eq!(m.counters().safe_stops, 2);
+    // After the final tick no measurement is due: no brake.
+    m.rejoin();
+    m.on_sensor(sample(s.sim.ticks as u64), t0 + ms(500));
+    collect(&mut m, t0 + ms(500));
+    assert!(!collect(&mut m, t0 + ms(5000)).iter().any(|o| matches!(o, Output::Brake { .. })));
+
+    // Lockstep waits: a measurement of any age never brakes.
+    let mut l = AgentMachine::new(&s, RobotId::from_index(0), cfg(Mode::Lockstep));
+    l.on_sensor(sample(0), t0);
+    collect(&mut l, t0);
+    assert!(!collect(&mut l, t0 + Duration::from_secs(60)).iter().any(|o| matches!(o, Output::Brake { .. })));
+    assert_eq!(l.counters().brake_commands, 0);
 }
