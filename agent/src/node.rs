@@ -169,7 +169,8 @@ impl formation_bus::ToArgs for Args {
 }
 
 enum Event {
-    Sensor(SensorSample),
+    /// A sample and its clock age on arrival (s, by its Zenoh timestamp).
+    Sensor(SensorSample, Option<f64>),
     Inbox(Bundle),
     Schedule(Box<TenderState>),
 }
@@ -275,21 +276,21 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     for (node, &robot) in nodes.iter().zip(&robots) {
         let id = robot.get();
         subs.push(
-            subscribe(&bus, &keys::sensor(&p, id), node.clone(), move |b| {
-                let m = SensorSample::decode(b)?;
+            subscribe(&bus, &keys::sensor(&p, id), node.clone(), move |sample| {
+                let m = SensorSample::decode(&sample.payload)?;
                 if m.robot != robot {
                     return Err(DecodeError::Range {
                         field: "robot",
                         reason: format!("{} on robot {id}'s key", m.robot),
                     });
                 }
-                Ok(Event::Sensor(m))
+                Ok(Event::Sensor(m, sample.clock_age_s()))
             })
             .await?,
         );
         subs.push(
-            subscribe(&bus, &keys::inbox(&p, id), node.clone(), move |b| {
-                let bd = Bundle::decode(b, n)?;
+            subscribe(&bus, &keys::inbox(&p, id), node.clone(), move |sample| {
+                let bd = Bundle::decode(&sample.payload, n)?;
                 if bd.to != robot {
                     return Err(DecodeError::Range {
                         field: "to",
@@ -393,7 +394,7 @@ impl Node {
         let now = Instant::now();
         let mut m = self.lock();
         match ev {
-            Event::Sensor(sample) => m.on_sensor(sample, now),
+            Event::Sensor(sample, age) => m.on_measurement(sample, now, age),
             Event::Inbox(b) => m.on_bundle(b),
             Event::Schedule(st) => match m.on_schedule(&st) {
                 Schedule::Installed(version) => {
@@ -487,10 +488,10 @@ async fn recover(bus: &Bus, node: &Node, robot: RobotId, ticks: u64) {
 
 async fn subscribe<F>(bus: &Bus, key: &str, node: Arc<Node>, decode: F) -> Result<formation_bus::WatchedSub>
 where
-    F: Fn(&[u8]) -> Result<Event, DecodeError> + Send + Sync + 'static,
+    F: Fn(&formation_bus::Incoming) -> Result<Event, DecodeError> + Send + Sync + 'static,
 {
     Ok(bus
-        .subscribe(key, move |sample| match decode(&sample.payload) {
+        .subscribe(key, move |sample| match decode(&sample) {
             Ok(ev) => node.on_event(ev),
             Err(e) => {
                 if let Some(c) = node.malformed.hit() {

@@ -71,6 +71,16 @@ pub struct Incoming {
     pub timestamp_ns: Option<u64>,
 }
 
+impl Incoming {
+    /// How old the sample is by its Zenoh timestamp: this machine's clock minus the stamp (s;
+    /// negative when the stamping router's clock is ahead of ours); None without a stamp.
+    pub fn clock_age_s(&self) -> Option<f64> {
+        let stamp = self.timestamp_ns?;
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos();
+        Some((now as i128 - stamp as i128) as f64 * 1e-9)
+    }
+}
+
 /// `FLEET_EXPRESS=1` / `=0` forces express publishers on or off, whatever the process asked.
 fn express_override() -> Option<bool> {
     match std::env::var("FLEET_EXPRESS").ok()?.as_str() {

@@ -125,6 +125,12 @@ fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     if let Some(c) = chaos.first() {
         assert!(c["dropped_malformed"].as_u64().unwrap_or(0) >= 1, "the proxy took shared data past the horizon: {c}");
     }
+    if !agents.is_empty() {
+        // The forged brakes came while the run went on: a lockstep plant ignores (and counts) them.
+        let brakes = &m["fleet"]["agent_brakes"];
+        assert!(brakes["ignored_in_lockstep"].as_u64().unwrap() >= 1, "{brakes}");
+        assert!(brakes["commands"].as_array().unwrap().iter().all(|c| c == 0), "a forged brake was taken: {brakes}");
+    }
     assert!(
         m["agents"].as_array().unwrap().iter().all(|a| a["topology_version"] == 1),
         "every agent ends on the scenario's topology: {}",

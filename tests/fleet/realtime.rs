@@ -64,20 +64,25 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     );
 }
 
-/// Real time survives pauses of its own processes (issue 16, item 5): the simulator stopped
-/// for 1 s, agent 3 for 3 s, then the chaos proxy for 2 s (SIGSTOP / SIGCONT). Before the
-/// watchdog the plant held agent 3's torque through its pause and diverged (q = NaN at
-/// 17.6 s, 2026-12-16); now the run ends finite and `ok`, the simulator resumed at the wall
-/// clock (one stall of ~1 s, no burst), the watchdog braked robot 3 while its agent was
-/// stopped (the torques it sent for old measurements when it woke are refused: a unit test of
-/// `PlantTick`, and counted here as `stale_torques`).
+/// Real time survives pauses of its own processes (issue 16, item 5), the issue's list: the
+/// simulator stopped for 1 s, agent 3 for 5 s, the chaos proxy for 5 s, then the simulator
+/// for 5 s (SIGSTOP / SIGCONT). Before the watchdog the plant held agent 3's torque through its
+/// pause and diverged (q = NaN at 17.6 s, 2026-12-16); now the run ends finite and `ok`, the
+/// simulator resumed at the wall clock after each stop (stalls of ~1 s and ~5 s, no burst),
+/// the watchdog braked robot 3 while its agent was stopped (the torques it sent for old
+/// measurements when it woke are refused: a unit test of `PlantTick`, and counted here as
+/// `stale_torques`), and each stop of the simulator made every agent command its robot's brake.
+/// Agent 3 wakes to its queued samples: they are stale on arrival and skipped. The formation
+/// pays for the outages (measured 2026-12-21, two fleets' worth of load on 2 cores: error 0.53
+/// before them, up to 3.4 while agent 3 and then the proxy are stopped, 0.55 at 20 s, 0.51 at
+/// 30 s; fault-free 0.2 at 10 s): asserted at 30 s against a tenth of the initial 8.77.
 #[test]
 fn realtime_fleet_survives_pauses_of_its_own_processes() {
     use nix::sys::signal::{Signal, kill};
     use nix::unistd::Pid;
     let scenario = "scenarios/test/h1-100hz.toml";
     let mut f =
-        Fleet::start("rt-pauses", scenario, &["--mode", "realtime", "--rate", "1", "--horizon", "20", "--no-figures"]);
+        Fleet::start("rt-pauses", scenario, &["--mode", "realtime", "--rate", "1", "--horizon", "30", "--no-figures"]);
     let pause = |f: &Fleet, program: &str, id: Option<usize>, after_t: f64, secs: f64| {
         wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
         let pid = Pid::from_raw(f.child_pid(program, id));
@@ -85,16 +90,18 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
         std::thread::sleep(Duration::from_secs_f64(secs));
         kill(pid, Signal::SIGCONT).unwrap();
     };
-    pause(&f, "simulator", None, 3.0, 1.0);
-    pause(&f, "agent", Some(3), 7.0, 3.0);
-    pause(&f, "chaos", None, 12.0, 2.0);
+    // Early, so that the formation has 6 s of sim time to recover from the proxy's stop.
+    pause(&f, "simulator", None, 2.0, 1.0);
+    pause(&f, "agent", Some(3), 3.0, 5.0);
+    pause(&f, "chaos", None, 8.5, 5.0);
+    pause(&f, "simulator", None, 14.0, 5.0);
     let st = f.wait(Duration::from_secs(120));
     assert!(st.success(), "fleet up failed: {}", f.stderr());
     let m = f.metrics();
     let fl = &m["fleet"];
     let (wd, stalls) = (&fl["watchdog"], &fl["stalls"]);
     println!(
-        "pauses (sim 1 s, agent 3 3 s, proxy 2 s): outcome {}, formation error at T {} (initial {}); stalls {stalls}; \
+        "pauses (sim 1 s, agent 3 5 s, proxy 5 s, sim 5 s): outcome {}, formation error at T {} (initial {}); stalls {stalls}; \
          watchdog {wd}; deadline misses {}; agents' brakes {}",
         m["outcome"],
         m["formation_error_final"],
@@ -105,30 +112,37 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
     assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
     let (fin, init) = (m["formation_error_final"].as_f64().unwrap(), m["formation_error_initial"].as_f64().unwrap());
     assert!(fin.is_finite() && fin < init / 10.0, "formation error {fin} at T against {init} at 0");
-    // The 1 s stop of the simulator: one stall of about 1 s, resumed, not caught up.
-    assert!(stalls["count"].as_u64().unwrap() >= 1, "{stalls}");
+    // The simulator's 1 s and 5 s stops: a stall each, resumed, not caught up.
+    assert!(stalls["count"].as_u64().unwrap() >= 2, "{stalls}");
     let stalled = stalls["wall_s"].as_f64().unwrap();
-    assert!(stalled > 0.8, "the simulator's 1 s stop: {stalled} s of stalls");
-    // Agent 3's 3 s stop: robot 3 braked for about 300 ticks of 10 ms (less the 5-tick
+    assert!(stalled > 5.6, "the simulator's 1 s and 5 s stops: {stalled} s of stalls");
+    // Agent 3's 5 s stop: robot 3 braked for about 500 ticks of 10 ms (less the 5-tick
     // watchdog), then released; its backlog of torques for old measurements refused.
     assert_eq!(wd["after_ticks"], 5);
     let braked3 = wd["braked_ticks"][2].as_u64().unwrap();
-    assert!((250..=400).contains(&braked3), "robot 3 braked {braked3} ticks");
+    assert!((450..=650).contains(&braked3), "robot 3 braked {braked3} ticks");
     assert!(wd["engaged"][2].as_u64().unwrap() >= 1);
-    // The simulator's 1 s stop left every agent without a new measurement for 10 times
-    // `faults.stale_measurement_s` (0.1 s): each commanded its robot's brake (issue 16, item
-    // 5), the resumed plant took it, and the agent's next torque released it.
+    // Each stop of the simulator left every agent without a new measurement for 10 and 50
+    // times `faults.stale_measurement_s` (0.1 s): each commanded its robot's brake (issue 16,
+    // item 5), the resumed plant took it, and the agent's next torque released it.
     let agents = m["agents"].as_array().expect("every agent's counters");
     assert_eq!(agents.len(), 8);
     for a in agents {
         let c = &a["counters"];
-        assert!(c["safe_stops"].as_u64().unwrap() >= 1, "agent {}: {c}", a["id"]);
+        assert!(c["safe_stops"].as_u64().unwrap() >= 2, "agent {}: {c}", a["id"]);
         assert!(c["brake_commands"].as_u64().unwrap() >= c["safe_stops"].as_u64().unwrap(), "agent {}: {c}", a["id"]);
     }
     let brakes = &fl["agent_brakes"];
     assert_eq!(brakes["stale_measurement_s"], 0.1);
     let taken: Vec<u64> = brakes["commands"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
     assert!(taken.iter().all(|&c| c >= 1), "the plant took every robot's brake: {brakes}");
+    // Agent 3 woke to ~500 queued samples: stale on arrival by their Zenoh timestamps, skipped
+    // (before: it stepped the law through them, sent ~500 torques the plant refused, and
+    // its θ̂ jumped 12-fold; once the plant went to NaN 0.3 s later). `stale_torques` is not a
+    // measure of it: on a loaded machine the watchdog refuses late torques of every robot
+    // (242 with two fleets and a build on 2 cores, 6 on its own).
+    let a3 = &agents.iter().find(|a| a["id"] == 3).expect("agent 3")["counters"];
+    assert!(a3["stale_on_arrival"].as_u64().unwrap() >= 200, "agent 3: {a3}");
 }
 
 /// Real time (issue 16): kill -9 of agent 3 once the run passes 5 s, `--restart on-failure`:

@@ -9,7 +9,10 @@ Each of them decodes, and each was once accepted and poisoned a run for good:
   - shared data of robot 2 with seq 2^62 and tick 10^12 (used by its neighbours forever);
   - bundles to robot 4: topology version 2^62 with weights 1000, the right table with data
     of tick 10^12, both for a tick just ahead of the run;
-  - a sim/progress with t = 1e300 (made the tender-service refuse every award).
+  - a sim/progress with t = 1e300 (made the tender-service refuse every award);
+  - a brake command (`formation/brake/v1`) for robot 5 for the tick under way: in lockstep
+    the plant waits for the torque and ignores it (counted), in real time it would brake the
+    robot until its agent's next torque (an access-control matter: `--secure`).
 Prints what it sent as JSON; exits 0.
 """
 import json
@@ -34,13 +37,17 @@ def bundle(to, tick, version, edges, items):
     return out
 
 
+def brake(robot, tick, seq, age_s):
+    return header(6) + struct.pack("<IQQd", robot, tick, seq, age_s)
+
+
 def main():
     ap = arg_parser()
     ap.add_argument("--ticks", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=5)
     a = ap.parse_args()
     p = a.prefix
-    sent = {"sensor": 0, "shared": 0, "bundle": 0, "progress": 0}
+    sent = {"sensor": 0, "shared": 0, "bundle": 0, "progress": 0, "brake": 0}
     with open_client(a.connect) as s:
         put = putter(s, a.run_id)
         # Robot 4's real in-neighbour table, from the proxy.
@@ -63,6 +70,8 @@ def main():
             progress = {"tick": 0, "t_s": 1e300, "horizon_s": 1e300, "done": False, "seq": 2**40}
             put(f"{p}/sim/progress", json.dumps(progress).encode())
             sent["progress"] += 1
+            put(f"{p}/agent/5/torque", brake(5, now, 2**40, 0.5))
+            sent["brake"] += 1
     print(json.dumps(sent))
     return 0
 

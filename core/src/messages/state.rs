@@ -95,6 +95,10 @@ pub struct Counters {
     /// Brake commands sent (`formation/brake/v1`; one per `stale_measurement_s` of a spell).
     #[serde(default)]
     pub brake_commands: u64,
+    /// Real time: sensor samples already older than `faults.stale_measurement_s` when they
+    /// arrived (by their Zenoh timestamp), not used: a woken agent's backlog.
+    #[serde(default)]
+    pub stale_on_arrival: u64,
 }
 
 /// `{p}/agent/{i}/state`.

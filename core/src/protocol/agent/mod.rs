@@ -25,6 +25,11 @@
 //! commands the robot's brake ([`BrakeCommand`], again every `stale_after` while it lasts:
 //! real-time publishers may drop); the next sample's torque releases it. Never in lockstep,
 //! where the simulator waits for the torque instead, and never after the final tick.
+//! A sample that is already older than `stale_after` when it arrives (its age from its Zenoh
+//! timestamp, [`AgentMachine::on_measurement`]) is not used at all: after a pause of the agent
+//! its queued samples come in a burst, the plant has moved on (it refuses their torques), and
+//! stepping the law through them would integrate θ̂ and s̄ over seconds of a braked robot
+//! (measured: a 5 s stop took ‖θ̂‖ from 32 to 390 in the first tick and the plant to NaN).
 
 use crate::control::{AgentController, ControlOutput, Measurement, NeighbourData, NonFiniteStep, Reference};
 use crate::error::ConfigError;
@@ -313,7 +318,17 @@ pub struct AgentMachine {
     /// measurement is fresh).
     sample_at: Option<Instant>,
     brake_at: Option<Instant>,
+    /// Real time: the newest tick skipped as stale on arrival, since when (arrival) samples
+    /// have been skipped without a break, and the floor of the samples' clock ages (s, and
+    /// when it was set; cancels a constant offset between the stamping router's clock and ours).
+    skipped: Option<u64>,
+    skipping_since: Option<Instant>,
+    age_floor: Option<(f64, Instant)>,
 }
+
+/// How fast the floor of the clock ages rises (s per s): follows a drifting clock offset
+/// (NTP slews at most 0.5 ms/s) but not a backlog, which comes within milliseconds.
+const AGE_FLOOR_RISE: f64 = 1e-3;
 
 impl AgentMachine {
     /// Robot `id` of `s` at t = 0 (refusing non-finite steps).
@@ -352,6 +367,9 @@ impl AgentMachine {
             recovered_from: None,
             sample_at: None,
             brake_at: None,
+            skipped: None,
+            skipping_since: None,
+            age_floor: None,
         }
     }
 
@@ -405,6 +423,16 @@ impl AgentMachine {
     /// data again, and the torque of that tick if it was computed (idempotent: the same
     /// messages, which the simulator and the relay take once).
     pub fn on_sensor(&mut self, m: SensorSample, now: Instant) {
+        self.on_measurement(m, now, None);
+    }
+
+    /// [`Self::on_sensor`] with the sample's clock age on arrival, `clock_age_s` = our clock
+    /// minus its Zenoh timestamp (s; may be negative across machines; None without one).
+    /// Real time: ages are taken against their own recent floor (a constant clock offset
+    /// cancels), and a sample older than `cfg.stale_after` by that measure is skipped and
+    /// counted `stale_on_arrival` (module doc); the brake's timer runs from the measurement's
+    /// time, not its arrival.
+    pub fn on_measurement(&mut self, m: SensorSample, now: Instant, clock_age_s: Option<f64>) {
         let newest = self.newest_sample();
         if self.cfg.mode == Mode::Lockstep && newest == Some(m.tick) {
             self.counters.rerequests += 1;
@@ -420,6 +448,26 @@ impl AgentMachine {
             self.counters.implausible_sensor += 1;
             return;
         }
+        let mut age = Duration::ZERO;
+        if let (Some(after), Some(raw)) = (self.cfg.stale_after, clock_age_s.filter(|a| a.is_finite())) {
+            let risen = |(f, at): (f64, Instant)| f + AGE_FLOOR_RISE * now.saturating_duration_since(at).as_secs_f64();
+            // Samples skipped for longer than twice the timeout came at their pace, not in a
+            // burst: a stepped clock, not a backlog. Take the new offset.
+            let stepped = self.skipping_since.is_some_and(|t| now.saturating_duration_since(t) > 2 * after);
+            let floor = match self.age_floor {
+                Some(f) if !stepped => risen(f).min(raw),
+                _ => raw,
+            };
+            self.age_floor = Some((floor, now));
+            age = Duration::try_from_secs_f64(raw - floor).unwrap_or(Duration::MAX);
+            if age > after {
+                self.counters.stale_on_arrival += 1;
+                self.skipped = Some(m.tick);
+                self.skipping_since.get_or_insert(now);
+                return;
+            }
+            self.skipping_since = None;
+        }
         if joining {
             self.rejoin = false;
             self.pending.clear();
@@ -428,13 +476,13 @@ impl AgentMachine {
             }
         }
         self.pending.push_back((m, now, false));
-        self.sample_at = Some(now);
+        self.sample_at = Some(now.checked_sub(age).unwrap_or(now));
         self.brake_at = None;
     }
 
-    /// The newest sensor tick received (answered or pending).
+    /// The newest sensor tick received (answered, pending, or skipped as stale on arrival).
     fn newest_sample(&self) -> Option<u64> {
-        self.pending.back().map(|(p, _, _)| p.tick).or(self.last_tick)
+        self.pending.back().map(|(p, _, _)| p.tick).or(self.last_tick).max(self.skipped)
     }
 
     /// The sensor tick expected next.
@@ -495,7 +543,8 @@ impl AgentMachine {
             return;
         };
         let age = now.saturating_duration_since(at);
-        if h >= self.ticks || age <= after || self.brake_at.is_some_and(|b| now < b + after) {
+        let ended = h.max(self.skipped.unwrap_or(0)) >= self.ticks;
+        if ended || age <= after || self.brake_at.is_some_and(|b| now < b + after) {
             return;
         }
         let first = self.brake_at.is_none();

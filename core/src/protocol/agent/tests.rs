@@ -257,3 +257,65 @@ fn realtime_a_stale_measurement_commands_the_brake_until_the_next_sample_and_nev
     assert!(!collect(&mut l, t0 + Duration::from_secs(60)).iter().any(|o| matches!(o, Output::Brake { .. })));
     assert_eq!(l.counters().brake_commands, 0);
 }
+
+#[test]
+fn realtime_a_backlog_of_samples_stale_on_arrival_is_skipped_and_a_clock_offset_cancels() {
+    let s = scenario();
+    let ms = Duration::from_millis;
+    let cfg = MachineConfig {
+        mode: Mode::Realtime,
+        wait: Duration::from_secs(2),
+        timeout_s: 0.5,
+        checkpoint_every: 0,
+        stale_after: Some(ms(100)),
+    };
+    let torques = |out: &[Output]| out.iter().filter(|o| matches!(o, Output::Torque(_))).count();
+    let t0 = Instant::now();
+    let mut m = AgentMachine::new(&s, RobotId::from_index(0), cfg);
+    // Our clock 7 s ahead of the stamping router's: every age is ~7 s, and none is stale.
+    for k in 0..5 {
+        m.on_measurement(sample(k), t0 + ms(10 * k), Some(7.0 + 1e-4 * k as f64));
+        assert_eq!(torques(&collect(&mut m, t0 + ms(10 * k))), 1, "tick {k}");
+    }
+    let theta = m.step().controller().theta_hat;
+    // The agent was stopped for 5 s: its queued samples come at once, 5 s old down to 110 ms
+    // (the floor rose 5 ms meanwhile).
+    let wake = t0 + ms(5040);
+    let mut out = Vec::new();
+    for k in 5..490 {
+        let age = 7.0 + (500 - k) as f64 * 0.01;
+        m.on_measurement(sample(k), wake, Some(age));
+        out.extend(collect(&mut m, wake));
+        assert_eq!(torques(&out), 0, "the stale sample of tick {k} was used");
+    }
+    assert_eq!(m.counters().stale_on_arrival, 485);
+    assert_eq!(m.step().controller().theta_hat, theta, "θ̂ did not move over the backlog");
+    // The newest measurement used is 5 s old: the brake, once.
+    assert!(matches!(out.as_slice(), [Output::Brake { first: true, cmd }] if cmd.tick == 4), "{out:?}");
+    // The sample of the tick under way is fresh: used; ticks skipped were not "ahead".
+    m.on_measurement(sample(504), wake, Some(7.0 + 0.0001));
+    assert_eq!(torques(&collect(&mut m, wake)), 1);
+    assert_eq!(m.counters().implausible_sensor, 0);
+    assert!(!m.state().braking);
+    // A sample the router stamped 150 ms before it came is stale even though it is new here;
+    // the brake then runs from the measurement's time.
+    m.on_measurement(sample(505), wake + ms(10), Some(7.15));
+    assert_eq!(m.counters().stale_on_arrival, 486);
+    // The router's clock stepped back by a second: samples look 1 s old but come at their pace.
+    // Skipped for twice the timeout, then the new offset is taken and they are used again.
+    let step_at = wake + ms(20);
+    let mut used = None;
+    for k in 506..540u64 {
+        let at = step_at + ms(10 * (k - 506));
+        m.on_measurement(sample(k), at, Some(8.0));
+        if torques(&collect(&mut m, at)) == 1 {
+            used = Some(k);
+            break;
+        }
+    }
+    assert_eq!(used, Some(526), "used again once skips lasted over 2 x 100 ms (from tick 505 on)");
+    // Lockstep (no stale_after) never skips, whatever the age.
+    let mut l = machine(&s, Mode::Lockstep);
+    l.on_measurement(sample(0), t0, Some(1e9));
+    assert_eq!(l.counters().stale_on_arrival, 0);
+}
