@@ -108,6 +108,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             startup_timeout_s: 60.0,
             grace_s: 3.0,
             lockstep_deadline_ms: simulator::LOCKSTEP_DEADLINE_MS,
+            settle_s: simulator::SETTLE_S,
             restart: crate::restart::RestartPolicy::Never,
             restart_role: Vec::new(),
             restart_limit: 5,

@@ -295,6 +295,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     plant.rate = a.rate;
     plant.out = Some(a.out.clone());
     plant.lockstep_deadline_ms = a.lockstep_deadline_ms;
+    plant.settle_s = a.settle_s;
     plant.wait_fleet_s = a.startup_timeout_s;
     plant.no_figures = a.no_figures;
     sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;

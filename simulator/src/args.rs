@@ -8,6 +8,8 @@ use std::path::PathBuf;
 pub const LOCKSTEP_DEADLINE_MS: f64 = 60_000.0;
 /// Default of `--resend-ms`.
 pub const RESEND_MS: f64 = 500.0;
+/// Default of `--settle-s`.
+pub const SETTLE_S: f64 = 0.5;
 
 /// Flags of the `simulator` process.
 #[derive(Debug, Clone, PartialEq, clap::Parser)]
@@ -44,6 +46,14 @@ pub struct Args {
     /// an overrun (the plant loop fell behind the wall clock).
     #[arg(long, default_value_t = 0.5, value_parser = formation_bus::positive)]
     pub deadline_fraction: f64,
+    /// Real time: for this long at the start (plant s; 0: not at all) the plant, still paced
+    /// by the wall clock, also waits for every live agent's torque before the next tick, as in
+    /// lockstep (at most 1 s a tick). The start-up transient has the largest torques of a run,
+    /// and the first ticks of freshly started processes are their slowest; a high-gain law
+    /// fed late torques then can diverge in its first half second. Counted apart in
+    /// metrics.json (`fleet.settle`); the real-time clock starts anew after it.
+    #[arg(long, default_value_t = SETTLE_S, value_parser = formation_bus::non_negative)]
+    pub settle_s: f64,
     /// How long to wait for every agent, the relay and the tender-service to be alive (s).
     #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub wait_fleet_s: f64,
@@ -66,6 +76,7 @@ impl Args {
             lockstep_deadline_ms: LOCKSTEP_DEADLINE_MS,
             resend_ms: RESEND_MS,
             deadline_fraction: 0.5,
+            settle_s: SETTLE_S,
             wait_fleet_s: 60.0,
             out: None,
             no_figures: false,
@@ -83,6 +94,7 @@ impl formation_bus::ToArgs for Args {
         push_flag(&mut a, "lockstep-deadline-ms", self.lockstep_deadline_ms);
         push_flag(&mut a, "resend-ms", self.resend_ms);
         push_flag(&mut a, "deadline-fraction", self.deadline_fraction);
+        push_flag(&mut a, "settle-s", self.settle_s);
         push_flag(&mut a, "wait-fleet-s", self.wait_fleet_s);
         push_opt(&mut a, "out", self.out.as_ref().map(|o| o.display()));
         push_switch(&mut a, "no-figures", self.no_figures);
@@ -99,7 +111,7 @@ mod tests {
     #[test]
     fn flags_round_trip_through_to_args() {
         let mut a = Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), Mode::Realtime);
-        (a.rate, a.out, a.no_figures) = (2.5, Some("out/x".into()), true);
+        (a.rate, a.out, a.no_figures, a.settle_s) = (2.5, Some("out/x".into()), true, 0.25);
         let argv = std::iter::once("simulator".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["simulator", "--scenario", "s.toml"]).unwrap();

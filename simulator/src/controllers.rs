@@ -33,7 +33,8 @@ pub(crate) struct Controllers {
     pub lost_ticks: Vec<u64>,
     /// Sensor samples sent again (lockstep re-requests).
     pub resent: u64,
-    /// Brake commands that came in lockstep (ignored: lockstep waits for the torque).
+    /// Brake commands that came while the plant waited for every torque (lockstep, or real
+    /// time's settle phase): ignored, the plant waits for the torque.
     pub lockstep_brakes: u64,
     brake_log: Throttle,
 }
@@ -52,15 +53,16 @@ impl Controllers {
         }
     }
 
-    /// An agent's brake command at tick k. Real time: offered to the plant, true when taken
-    /// (the caller brakes the arm from its arrival on). Lockstep: ignored and counted (the
-    /// fleet's agents never send one there: the plant waits for their torque).
-    pub fn brake(&mut self, plant: &mut PlantTick, cmd: &BrakeCommand, k: u64, realtime: bool) -> bool {
+    /// An agent's brake command at tick k. Paced by arrivals (real time): offered to the
+    /// plant, true when taken (the caller brakes the arm from its arrival on). While the plant
+    /// waits for every torque (lockstep, real time's settle phase): ignored and counted (the
+    /// fleet's lockstep agents never send one: they know the plant waits for them).
+    pub fn brake(&mut self, plant: &mut PlantTick, cmd: &BrakeCommand, k: u64, paced: bool) -> bool {
         let robot = cmd.robot.get();
-        if !realtime {
+        if !paced {
             self.lockstep_brakes += 1;
             if self.brake_log.hit().is_some() {
-                tracing::warn!(tick = k, robot, "a brake command in lockstep: ignored (lockstep waits for the torque)");
+                tracing::warn!(tick = k, robot, "a brake command while the plant waits for every torque: ignored");
             }
             return false;
         }

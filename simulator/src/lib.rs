@@ -42,7 +42,7 @@ mod args;
 mod controllers;
 mod latency;
 mod planned;
-pub use args::{Args, LOCKSTEP_DEADLINE_MS, RESEND_MS};
+pub use args::{Args, LOCKSTEP_DEADLINE_MS, RESEND_MS, SETTLE_S};
 pub use controllers::decode_command;
 use controllers::{Controllers, watch_brakes};
 use latency::{LatencyBook, RING};
@@ -222,6 +222,12 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         lockstep_deadline: Duration::from_secs_f64(args.lockstep_deadline_ms * 1e-3),
         resend: Duration::from_secs_f64(args.resend_ms * 1e-3),
         deadline_fraction: args.deadline_fraction,
+        // Whole ticks of the settle phase (real time only).
+        settle_ticks: if mode == Mode::Realtime {
+            ((args.settle_s / s.sim.control_period).round() as u64).min(s.sim.ticks as u64)
+        } else {
+            0
+        },
         planned: planned::Planned::new(&s, mode, calls, store.clone()),
     };
     let (done_tx, done_rx) = tokio::sync::oneshot::channel();
@@ -259,6 +265,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         "ticks_per_wall_second": s.sim.ticks as f64 / out.rec.wall_time_s,
         "ticks_per_running_second": s.sim.ticks as f64 / (out.rec.wall_time_s - out.stalled_s).max(1e-9),
         "stalls": { "count": out.stalls, "wall_s": out.stalled_s },
+        "settle": { "ticks": out.settle.0, "wall_s": out.settle.1 },
         "resent_samples": out.controllers.resent,
         "agent_brakes": {
             "stale_measurement_s": s.stale_measurement_s,
@@ -363,8 +370,13 @@ struct Timing {
     lockstep_deadline: Duration,
     resend: Duration,
     deadline_fraction: f64,
+    /// Real time: ticks [0, settle_ticks) wait for every live agent's torque (`--settle-s`).
+    settle_ticks: u64,
     planned: planned::Planned,
 }
+
+/// Real time, settle phase: how long a tick waits for its torques at most.
+const SETTLE_WAIT: Duration = Duration::from_secs(1);
 
 struct LoopOut {
     rec: formation_sim::Recording,
@@ -383,6 +395,8 @@ struct LoopOut {
     /// clock, and the wall time they took.
     stalls: u64,
     stalled_s: f64,
+    /// Real time: the settle phase's ticks and wall time.
+    settle: (u64, f64),
     /// Real time: what the actuator watchdog did.
     watchdog: Option<formation_core::protocol::WatchdogCounts>,
     /// Real time: the agents' brake commands the plant took, per robot.
@@ -436,6 +450,7 @@ fn run_loop(
     // validated to be at least one control period).
     let stall_after = Duration::from_secs_f64(s.watchdog.after_s / timing.rate);
     let (mut stalls, mut stalled) = (0u64, Duration::ZERO);
+    let mut settled = Duration::ZERO;
     let mut braked = vec![false; n];
     let brake_log = Throttle::new();
     let mut rec = Recorder::new(s, true);
@@ -463,6 +478,18 @@ fn run_loop(
             break;
         }
         let t = clock.time(k);
+        let settling = k < timing.settle_ticks;
+        if realtime && (settling || k == timing.settle_ticks) && k > 0 {
+            // Settling, a tick waits for its torques: being behind is no stall. The real-time
+            // clock starts anew when it ends.
+            let at = anchor + wall_period.mul_f64(k as f64);
+            if Instant::now() > at {
+                anchor = Instant::now() - wall_period.mul_f64(k as f64);
+            }
+            if k == timing.settle_ticks {
+                settled = start.elapsed();
+            }
+        }
         if realtime {
             let at = anchor + wall_period.mul_f64(k as f64);
             let now = Instant::now();
@@ -495,8 +522,8 @@ fn run_loop(
         let sent = Instant::now();
         book.sent[(k % RING) as usize] = (k, sent);
         publish.saturating_record((sent - publish_start).as_micros().max(1) as u64);
-        if timing.mode == Mode::Lockstep {
-            let deadline = sent + timing.lockstep_deadline;
+        if timing.mode == Mode::Lockstep || settling {
+            let deadline = sent + if settling { SETTLE_WAIT } else { timing.lockstep_deadline };
             let mut resend_at = sent + timing.resend;
             fresh.iter_mut().for_each(|f| *f = false);
             // Torques of tick k still awaited from live agents.
@@ -566,7 +593,7 @@ fn run_loop(
             watch_brakes(&plant, &mut braked, k, &brake_log, s.watchdog.after_s);
         }
         rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
-        if timing.mode == Mode::Realtime {
+        if timing.mode == Mode::Realtime && !settling {
             // Real time: like a real robot, the plant applies each torque from the moment it
             // arrives: arm i is integrated with its previous torque up to the arrival (as a
             // fraction of the wall period) and with the new one after it. A robot with no
@@ -700,6 +727,7 @@ fn run_loop(
         overruns,
         stalls,
         stalled_s: stalled.as_secs_f64(),
+        settle: (timing.settle_ticks.min(ticks), settled.as_secs_f64()),
         watchdog: plant.watchdog_counts(),
         brake_commands: plant.brake_commands().to_vec(),
         controllers: ctl,

@@ -316,6 +316,12 @@ pub struct UpArgs {
     /// one only slows the run, a dead one is not waited for).
     #[arg(long, default_value_t = simulator::LOCKSTEP_DEADLINE_MS, value_parser = formation_bus::positive)]
     pub lockstep_deadline_ms: f64,
+    /// Real time: for this long at the start (plant s; 0: not at all) the plant, still paced
+    /// by the wall clock, also waits for every live agent's torque before its next tick (at
+    /// most 1 s a tick): the start-up transient has a run's largest torques and fresh
+    /// processes their slowest ticks. Reported apart (metrics.json `fleet.settle`).
+    #[arg(long, default_value_t = simulator::SETTLE_S, value_parser = formation_bus::non_negative)]
+    pub settle_s: f64,
     /// When a child dies before the horizon: `never` stops the fleet naming it (its outputs up
     /// to then are kept, exit code 1); `on-failure` starts an agent that exited non-zero or was
     /// killed by a signal again, after a back-off (0.25 s, doubling, at most 4 s). A restarted
