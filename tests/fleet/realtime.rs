@@ -72,10 +72,10 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
 /// the watchdog braked robot 3 while its agent was stopped (the torques it sent for old
 /// measurements when it woke are refused: a unit test of `PlantTick`, and counted here as
 /// `stale_torques`), and each stop of the simulator made every agent command its robot's brake.
-/// Agent 3 wakes to its queued samples: they are stale on arrival and skipped. The formation
-/// pays for the outages (measured 2026-12-21, two fleets' worth of load on 2 cores: error 0.53
-/// before them, up to 3.4 while agent 3 and then the proxy are stopped, 0.55 at 20 s, 0.51 at
-/// 30 s; fault-free 0.2 at 10 s): asserted at 30 s against a tenth of the initial 8.77.
+/// Agent 3 wakes to its queued samples: they are stale on arrival, and only its s̄ takes them
+/// in. The formation pays for the outages (measured 2026-12-21, 40 s run: error 0.26 before
+/// them, up to 3.2 while agent 3 and then the proxy are stopped, 0.53 at 20 s, 0.36 at 30 s,
+/// 0.17 at 40 s; fault-free 0.2 at 10 s): asserted at 30 s against a tenth of the initial 8.77.
 #[test]
 fn realtime_fleet_survives_pauses_of_its_own_processes() {
     use nix::sys::signal::{Signal, kill};

@@ -28,8 +28,9 @@
 //! A sample that is already older than `stale_after` when it arrives (its age from its Zenoh
 //! timestamp, [`AgentMachine::on_measurement`]) is not used at all: after a pause of the agent
 //! its queued samples come in a burst, the plant has moved on (it refuses their torques), and
-//! stepping the law through them would integrate θ̂ and s̄ over seconds of a braked robot
-//! (measured: a 5 s stop took ‖θ̂‖ from 32 to 390 in the first tick and the plant to NaN).
+//! stepping the law through them would adapt θ̂ over seconds of a braked robot (measured: a
+//! 5 s stop took ‖θ̂‖ from 32 to 390 in the first tick and the plant to NaN). Only s̄ = ∫ r̄ dt
+//! takes them in: the formation error they measured was real.
 
 use crate::control::{AgentController, ControlOutput, Measurement, NeighbourData, NonFiniteStep, Reference};
 use crate::error::ConfigError;
@@ -180,6 +181,13 @@ impl AgentStep {
             }
             Err(e) => Stepped { out: self.last_out, refused: Some(e) },
         }
+    }
+
+    /// A measurement the law is not run on (stale on arrival, real time): s̄ = ∫ r̄ dt still
+    /// covers its period (the robot's formation error was real), θ̂ does not adapt (no torque
+    /// of the law acted on the robot then).
+    pub fn integrate_only(&mut self, m: &Measurement, r: &Reference) {
+        self.ctl.s_bar += self.ctl.share(m, r).r_bar * self.clock.period;
     }
 
     /// The controller state after the step of tick k, to resume from.
@@ -464,6 +472,8 @@ impl AgentMachine {
                 self.counters.stale_on_arrival += 1;
                 self.skipped = Some(m.tick);
                 self.skipping_since.get_or_insert(now);
+                let r = self.step.reference(self.step.clock.time(m.tick));
+                self.step.integrate_only(&Measurement { q: m.q, dq: m.dq }, &r);
                 return;
             }
             self.skipping_since = None;

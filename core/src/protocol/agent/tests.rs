@@ -277,7 +277,7 @@ fn realtime_a_backlog_of_samples_stale_on_arrival_is_skipped_and_a_clock_offset_
         m.on_measurement(sample(k), t0 + ms(10 * k), Some(7.0 + 1e-4 * k as f64));
         assert_eq!(torques(&collect(&mut m, t0 + ms(10 * k))), 1, "tick {k}");
     }
-    let theta = m.step().controller().theta_hat;
+    let (theta, s_bar) = (m.step().controller().theta_hat, m.step().controller().s_bar);
     // The agent was stopped for 5 s: its queued samples come at once, 5 s old down to 110 ms
     // (the floor rose 5 ms meanwhile).
     let wake = t0 + ms(5040);
@@ -289,7 +289,11 @@ fn realtime_a_backlog_of_samples_stale_on_arrival_is_skipped_and_a_clock_offset_
         assert_eq!(torques(&out), 0, "the stale sample of tick {k} was used");
     }
     assert_eq!(m.counters().stale_on_arrival, 485);
-    assert_eq!(m.step().controller().theta_hat, theta, "θ̂ did not move over the backlog");
+    assert_eq!(m.step().controller().theta_hat, theta, "θ̂ did not adapt over the backlog");
+    // s̄ integrated r̄ over each skipped period: r̄ = q - h (no tracking), 485 periods.
+    let (ctl, period) = (m.step().controller(), s.sim.control_period);
+    let expect = s_bar + (Vector2::new(0.3, -0.2) - ctl.h) * (485.0 * period);
+    assert!((ctl.s_bar - expect).norm() < 1e-9, "s̄ {} against {expect}", ctl.s_bar);
     // The newest measurement used is 5 s old: the brake, once.
     assert!(matches!(out.as_slice(), [Output::Brake { first: true, cmd }] if cmd.tick == 4), "{out:?}");
     // The sample of the tick under way is fresh: used; ticks skipped were not "ahead".
