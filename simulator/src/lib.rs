@@ -488,6 +488,11 @@ fn run_loop(
             }
             if k == timing.settle_ticks {
                 settled = start.elapsed();
+                tracing::info!(
+                    ticks = k,
+                    wall_s = settled.as_secs_f64(),
+                    "settled: the real-time clock starts (torques from here on are applied as they arrive)"
+                );
             }
         }
         if realtime {

@@ -31,7 +31,17 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     assert!((tps - 100.0).abs() < 3.0, "real-time pace {tps} ticks/s, expected 100");
     let stalled = fl["stalls"]["wall_s"].as_f64().unwrap();
     let wall = m["wall_time_s"].as_f64().unwrap();
-    assert!((wall - stalled - 12.0).abs() < 0.4, "wall time {wall} s with {stalled} s of stalls, expected 12 s");
+    // The settled start (`--settle-s`, 0.5 s = 50 ticks): paced, never faster than the wall
+    // clock; longer only by the torques it waited for, which the pace does not count.
+    let settle = &fl["settle"];
+    assert_eq!(settle["ticks"], 50, "{settle}");
+    let settle_wall = settle["wall_s"].as_f64().unwrap();
+    assert!(settle_wall >= 0.48, "50 ticks of 10 ms settled in {settle_wall} s: faster than the wall clock");
+    let waited = (settle_wall - 0.5).max(0.0);
+    assert!(
+        (wall - stalled - waited - 12.0).abs() < 0.4,
+        "wall time {wall} s with {stalled} s of stalls and {waited} s waited while settling, expected 12 s"
+    );
     // Accounting: every robot-tick is either answered in time or counted missing.
     let lat = &fl["sensor_to_torque_latency_us"];
     assert!(lat["samples"].as_u64().unwrap() > 0 && lat["p50"].as_u64().unwrap() > 0);
