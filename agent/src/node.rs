@@ -16,6 +16,7 @@ use formation_core::RobotId;
 use formation_core::faults::Recovery;
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
+use formation_core::messages::batch::{self, BUNDLE_BATCH, BatchWriter, SENSOR_BATCH, TORQUE_BATCH};
 use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::sim_to_agent::SensorSample;
@@ -83,50 +84,16 @@ pub struct Args {
     /// measurement is older than that gets this agent's brake command.
     #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
     pub rate: f64,
+    /// Send the commands of this process's robots (torques and brakes) in batches, one
+    /// message per event on `{p}/host/{LIST}/torque` (`formation/torque-batch/v1`), instead of
+    /// on each robot's torque key. Whatever this says, the agent takes its robots' samples and
+    /// bundles both from their own keys and from the host's batches (`{p}/host/{LIST}/sensor`,
+    /// `/inbox`), which the simulator and the relay send when told this host (`--host`).
+    #[arg(long)]
+    pub batch: bool,
 }
 
-/// The robots of an agent process (`--id`), distinct, in the order given.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Ids(pub Vec<usize>);
-
-impl std::fmt::Display for Ids {
-    /// Ranges where they are consecutive: `1-4,6`.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let mut parts = Vec::new();
-        let mut k = 0;
-        while k < self.0.len() {
-            let mut e = k;
-            while e + 1 < self.0.len() && self.0[e + 1] == self.0[e] + 1 {
-                e += 1;
-            }
-            parts.push(if e > k { format!("{}-{}", self.0[k], self.0[e]) } else { self.0[k].to_string() });
-            k = e + 1;
-        }
-        f.write_str(&parts.join(","))
-    }
-}
-
-/// `--id`: `3`, `1-4`, `1,3,5-8` (robots from 1, each once).
-pub fn parse_ids(s: &str) -> Result<Ids, String> {
-    let mut out = Vec::new();
-    for part in s.split(',').map(str::trim) {
-        let num = |x: &str| x.trim().parse::<usize>().map_err(|_| format!("`{x}` is not a robot number"));
-        let (a, b) = match part.split_once('-') {
-            Some((a, b)) => (num(a)?, num(b)?),
-            None => (num(part)?, num(part)?),
-        };
-        if a == 0 || b < a {
-            return Err(format!("`{part}`: robots are numbered from 1, ranges go up (e.g. 1-4)"));
-        }
-        for i in a..=b {
-            if out.contains(&i) {
-                return Err(format!("robot {i} is given twice"));
-            }
-            out.push(i);
-        }
-    }
-    Ok(Ids(out))
-}
+pub use formation_core::ids::{Ids, parse_ids};
 
 impl Args {
     /// Robot `id` of `scenario` on `bus` in `mode`, every other flag at its default.
@@ -147,6 +114,7 @@ impl Args {
             checkpoint_every: None,
             recover: Recovery::Checkpoint,
             rate: 1.0,
+            batch: false,
         }
     }
 }
@@ -164,6 +132,7 @@ impl formation_bus::ToArgs for Args {
         push_opt(&mut a, "checkpoint-every", self.checkpoint_every);
         push_flag(&mut a, "recover", self.recover.as_str());
         push_flag(&mut a, "rate", self.rate);
+        formation_bus::push_switch(&mut a, "batch", self.batch);
         a
     }
 }
@@ -206,10 +175,20 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         stale_after: (mode == formation_bus::Mode::Realtime)
             .then(|| Duration::from_secs_f64(s.stale_measurement_s / args.rate)),
     };
+    // The host's command batch (`--batch`): one per event, whatever robots it served.
+    let batch = match args.batch {
+        true => Some(Arc::new(HostBatch {
+            pending: Mutex::new(BatchWriter::new(TORQUE_BATCH)),
+            publisher: bus.publisher(&keys::host_torque(&p, &args.id), Some(TORQUE_BATCH.schema)).await?,
+            errors: Throttle::new(),
+        })),
+        false => None,
+    };
     let mut nodes = Vec::with_capacity(robots.len());
     for &robot in &robots {
         let id = robot.get();
         nodes.push(Arc::new(Node {
+            batch: batch.clone(),
             machine: Mutex::new(AgentMachine::new(&s, robot, cfg)),
             torque: bus.publisher(&keys::torque(&p, id), Some(TorqueCommand::SCHEMA)).await?,
             // The brake goes on the torque key too (the drive's one command channel, in order).
@@ -260,6 +239,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                     node.lock().set_relay_alive(s.put);
                     node.drive(Instant::now());
                 }
+                watch_nodes[0].flush();
             } else if s.key == keys::alive(&pfx, keys::role::SIMULATOR, 0) {
                 if !s.put {
                     sim_gone.store(true, Relaxed);
@@ -302,6 +282,62 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             .await?,
         );
     }
+    // The host's batches (the simulator's samples, the relay's bundles), whichever robots of
+    // the host they hold: every entry is checked as on its robot's own key, then each goes to
+    // its robot's machine and the commands of the whole batch go out together.
+    let mut slot = vec![None; n + 1];
+    for (k, r) in robots.iter().enumerate() {
+        slot[r.get()] = Some(k);
+    }
+    let (slot, host) = (Arc::new(slot), args.id.to_string());
+    let (bn, bs, bh) = (nodes.clone(), slot.clone(), host.clone());
+    subs.push(
+        subscribe_batch(&bus, &keys::host_sensor(&p, &args.id), nodes.clone(), move |sample| {
+            let entries = batch::entries(&sample.payload, SENSOR_BATCH)?;
+            let of = |e: &[u8]| -> Result<(usize, SensorSample), DecodeError> {
+                let m = SensorSample::decode(e)?;
+                match bs.get(m.robot.get()).copied().flatten() {
+                    Some(k) => Ok((k, m)),
+                    None => {
+                        Err(DecodeError::Range { field: "robot", reason: format!("{} in host {bh}'s batch", m.robot) })
+                    }
+                }
+            };
+            for e in entries {
+                of(e)?;
+            }
+            let age = sample.clock_age_s();
+            for e in entries {
+                let (k, m) = of(e)?;
+                bn[k].on_event(Event::Sensor(m, age));
+            }
+            Ok(())
+        })
+        .await?,
+    );
+    let (bn, bs) = (nodes.clone(), slot.clone());
+    subs.push(
+        subscribe_batch(&bus, &keys::host_inbox(&p, &args.id), nodes.clone(), move |sample| {
+            let mut got = Vec::new();
+            for e in batch::entries(&sample.payload, BUNDLE_BATCH)? {
+                let bd = Bundle::decode(e, n)?;
+                match bs.get(bd.to.get()).copied().flatten() {
+                    Some(k) => got.push((k, bd)),
+                    None => {
+                        return Err(DecodeError::Range {
+                            field: "to",
+                            reason: format!("bundle for {} in host {host}'s batch", bd.to),
+                        });
+                    }
+                }
+            }
+            for (k, bd) in got {
+                bn[k].on_event(Event::Inbox(bd));
+            }
+            Ok(())
+        })
+        .await?,
+    );
     // One subscription to the schedule for every robot of the host.
     let sched_nodes = nodes.clone();
     let _schedule = bus
@@ -310,6 +346,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                 for node in sched_nodes.iter() {
                     node.on_event(Event::Schedule(Box::new(st.clone())));
                 }
+                sched_nodes[0].flush();
             }
             Err(e) => {
                 if let Some(c) = sched_nodes[0].malformed.hit() {
@@ -327,6 +364,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     for node in nodes.iter() {
         node.on_event(Event::Schedule(Box::new(tender.clone())));
     }
+    nodes[0].flush();
 
     let tasks = Tasks::new(shutdown.child_token());
     let mut served = Vec::with_capacity(2 * robots.len());
@@ -362,6 +400,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                 for node in nodes.iter() {
                     node.drive(now);
                 }
+                nodes[0].flush();
             }
         }
     }
@@ -371,8 +410,37 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     Ok(())
 }
 
+/// An agent host's pending commands (`--batch`): the torques and brakes its robots' machines
+/// emitted while one event was handled, published as one batch when it ends (in the order
+/// emitted; under the lock, so two batches never overtake each other).
+struct HostBatch {
+    pending: Mutex<BatchWriter>,
+    publisher: Publisher,
+    errors: Throttle,
+}
+
+impl HostBatch {
+    fn lock(&self) -> std::sync::MutexGuard<'_, BatchWriter> {
+        self.pending.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn flush(&self) {
+        let mut w = self.lock();
+        if w.is_empty() {
+            return;
+        }
+        if let Err(e) = self.publisher.put_blocking(w.finish())
+            && let Some(c) = self.errors.hit()
+        {
+            tracing::warn!(key = self.publisher.key(), err = %e, errors = c, "publishing failed");
+        }
+    }
+}
+
 /// The machine and where its outputs go.
 struct Node {
+    /// The host's command batch, if the host batches (`--batch`).
+    batch: Option<Arc<HostBatch>>,
     machine: Mutex<AgentMachine>,
     torque: Publisher,
     brake: Publisher,
@@ -407,6 +475,14 @@ impl Node {
         self.poll(&mut m, now);
     }
 
+    /// Sends the host's pending command batch (after an event that may have served several
+    /// robots; nothing without `--batch`).
+    fn flush(&self) {
+        if let Some(b) = &self.batch {
+            b.flush();
+        }
+    }
+
     fn drive(&self, now: Instant) {
         let mut m = self.lock();
         self.poll(&mut m, now);
@@ -416,7 +492,10 @@ impl Node {
         let robot = m.step().id().get();
         m.poll(now, &mut |o| match o {
             Output::Shared(d) => self.publish(&self.shared, d.encode()),
-            Output::Torque(c) => self.publish(&self.torque, c.encode()),
+            Output::Torque(c) => match &self.batch {
+                Some(b) => b.lock().push(&c),
+                None => self.publish(&self.torque, c.encode()),
+            },
             Output::Checkpoint(c) => match serde_json::to_vec(&c) {
                 Ok(bytes) => self.publish(&self.checkpoint, bytes),
                 Err(e) => tracing::warn!(err = %e, "encoding a checkpoint"),
@@ -430,7 +509,10 @@ impl Node {
                         "no new measurement: commanding the robot's brake until one comes"
                     );
                 }
-                self.publish(&self.brake, cmd.encode());
+                match &self.batch {
+                    Some(b) => b.lock().push(&cmd),
+                    None => self.publish(&self.brake, cmd.encode()),
+                }
             }
             Output::LateBundle { tick } => {
                 tracing::warn!(robot, tick, "the relay's bundle for this tick missing at the deadline")
@@ -492,12 +574,42 @@ where
 {
     Ok(bus
         .subscribe(key, move |sample| match decode(&sample) {
-            Ok(ev) => node.on_event(ev),
+            Ok(ev) => {
+                node.on_event(ev);
+                node.flush();
+            }
             Err(e) => {
                 if let Some(c) = node.malformed.hit() {
                     tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed sample");
                 }
             }
+        })
+        .await?)
+}
+
+/// Subscribes to a host batch key: `handle` checks the whole batch and hands each entry to
+/// its robot's node; then the host's commands go out (a refused batch is counted on the
+/// host's first robot, and reaches no machine).
+async fn subscribe_batch<F>(
+    bus: &Bus,
+    key: &str,
+    nodes: Arc<Vec<Arc<Node>>>,
+    handle: F,
+) -> Result<formation_bus::WatchedSub>
+where
+    F: Fn(&formation_bus::Incoming) -> Result<(), DecodeError> + Send + Sync + 'static,
+{
+    Ok(bus
+        .subscribe(key, move |sample| {
+            match handle(&sample) {
+                Ok(()) => {}
+                Err(e) => {
+                    if let Some(c) = nodes[0].malformed.hit() {
+                        tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed batch");
+                    }
+                }
+            }
+            nodes[0].flush();
         })
         .await?)
 }
@@ -509,17 +621,7 @@ mod tests {
     use formation_bus::{Mode, ToArgs};
 
     #[test]
-    fn robot_lists_parse_print_and_refuse_what_is_not_one() {
-        assert_eq!(parse_ids("3").unwrap(), Ids(vec![3]));
-        assert_eq!(parse_ids("1-4").unwrap(), Ids(vec![1, 2, 3, 4]));
-        let mixed = parse_ids("1,3,5-8").unwrap();
-        assert_eq!(mixed, Ids(vec![1, 3, 5, 6, 7, 8]));
-        assert_eq!(mixed.to_string(), "1,3,5-8");
-        assert_eq!(parse_ids(&mixed.to_string()).unwrap(), mixed);
-        assert!(parse_ids("0").unwrap_err().contains("from 1"));
-        assert!(parse_ids("4-2").unwrap_err().contains("ranges go up"));
-        assert!(parse_ids("1-3,2").unwrap_err().contains("robot 2 is given twice"));
-        assert!(parse_ids("x").unwrap_err().contains("not a robot number"));
+    fn a_host_round_trips_through_to_args() {
         let host =
             Args::host(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), vec![5, 6, 7], Mode::Lockstep);
         let argv = std::iter::once("agent".to_string()).chain(host.to_args());
@@ -531,7 +633,7 @@ mod tests {
         let mut a =
             Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), 3, formation_bus::Mode::Realtime);
         a.neighbour_timeout_s = Some(0.25);
-        (a.checkpoint_every, a.recover, a.rate) = (Some(3), Recovery::Cold, 2.5);
+        (a.checkpoint_every, a.recover, a.rate, a.batch) = (Some(3), Recovery::Cold, 2.5, true);
         let argv = std::iter::once("agent".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["agent", "--id", "3", "--scenario", "s.toml"]).unwrap();

@@ -672,3 +672,19 @@ mod tls_tests {
         let _ = std::fs::remove_dir_all(&d);
     }
 }
+
+#[cfg(test)]
+mod key_tests {
+    use formation_core::messages::keys;
+
+    #[test]
+    fn host_keys_are_valid_zenoh_key_expressions() {
+        let host = formation_core::ids::parse_ids("1-2,5,8").expect("a list");
+        for k in [keys::host_sensor("fleet", &host), keys::host_torque("a/b", &host), keys::all_host_torques("fleet")] {
+            assert!(zenoh::key_expr::KeyExpr::try_from(k.clone()).is_ok(), "{k}");
+        }
+        let sub = zenoh::key_expr::KeyExpr::try_from(keys::all_host_torques("fleet")).expect("valid");
+        let one = zenoh::key_expr::KeyExpr::try_from(keys::host_torque("fleet", &host)).expect("valid");
+        assert!(sub.intersects(&one), "the simulator's subscription takes every host's torques");
+    }
+}

@@ -28,6 +28,7 @@ use formation_bus::{
 use formation_core::faults::{ChaosPlan, Engine};
 use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_agent::{Bundle, Item, SharedData};
+use formation_core::messages::batch::{BUNDLE_BATCH, BatchWriter};
 use formation_core::messages::state::{ChaosFaultView, Mode, ProcessingTime, RelayState, TopologyEdge};
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::network::relay::route_now;
@@ -72,12 +73,25 @@ pub struct Args {
     /// waited for).
     #[arg(long, default_value_t = TICK_DEADLINE_MS)]
     pub tick_deadline_ms: u64,
+    /// An agent host to batch for (repeat the flag for each: `--host 1-4 --host 5-8`): the
+    /// bundles of its robots from one routing step go out in one message on
+    /// `{p}/host/{LIST}/inbox` (`formation/bundle-batch/v1`) instead of on each robot's inbox
+    /// (which then carries only re-sends).
+    #[arg(long = "host", value_name = "LIST", value_parser = formation_core::ids::parse_ids)]
+    pub hosts: Vec<formation_core::Ids>,
 }
 
 impl Args {
     /// The proxy for `scenario` on `bus` in `mode`, every other flag at its default.
     pub fn new(bus: BusArgs, scenario: PathBuf, mode: Mode) -> Self {
-        Self { bus, scenario, timing: ModeArgs { mode }, seed: None, tick_deadline_ms: TICK_DEADLINE_MS }
+        Self {
+            bus,
+            scenario,
+            timing: ModeArgs { mode },
+            seed: None,
+            tick_deadline_ms: TICK_DEADLINE_MS,
+            hosts: Vec::new(),
+        }
     }
 }
 
@@ -89,6 +103,9 @@ impl formation_bus::ToArgs for Args {
         a.extend(self.timing.to_args());
         push_opt(&mut a, "seed", self.seed);
         push_flag(&mut a, "tick-deadline-ms", self.tick_deadline_ms);
+        for h in &self.hosts {
+            push_flag(&mut a, "host", h);
+        }
         a
     }
 }
@@ -113,6 +130,12 @@ pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize, ticks: u
     Ok(m)
 }
 
+/// An agent host's bundle batch on `{p}/host/{set}/inbox`.
+struct HostOut {
+    publisher: Publisher,
+    writer: BatchWriter,
+}
+
 enum Router {
     Lockstep(Box<LockstepRelay>),
     Realtime { timeline: Timeline, engine: Box<Engine>, seq: Vec<u64> },
@@ -123,6 +146,9 @@ struct Core {
     period: f64,
     t: f64,
     inbox: Arc<Vec<Publisher>>,
+    /// The agent hosts to batch for (`--host`), and per robot its host.
+    hosts: Vec<HostOut>,
+    host_of: Vec<Option<usize>>,
     bundles: Vec<Bundle>,
     routed: Vec<Routed>,
     delay_line: Arc<DelayLine>,
@@ -164,12 +190,35 @@ impl Core {
         }
     }
 
-    fn publish(&mut self, b: &Bundle) {
-        if let Err(e) = self.inbox[b.to.index()].put_blocking(b.encode())
-            && let Some(errors) = self.publish_errors.hit()
-        {
-            tracing::warn!(err = %e, to = b.to.get(), errors, "delivering a bundle failed");
+    /// Delivers the bundles of one routing step: for the robots of an agent host (`--host`)
+    /// in one batch per host, for every other robot on its own inbox.
+    fn deliver(&mut self, bundles: &[Bundle]) {
+        for b in bundles {
+            if self.host_of[b.to.index()].is_none()
+                && let Err(e) = self.inbox[b.to.index()].put_blocking(b.encode())
+                && let Some(errors) = self.publish_errors.hit()
+            {
+                tracing::warn!(err = %e, to = b.to.get(), errors, "delivering a bundle failed");
+            }
+            self.keep(b);
         }
+        let (hosts, host_of) = (&mut self.hosts, &self.host_of);
+        for (h, host) in hosts.iter_mut().enumerate() {
+            host.writer.clear();
+            for b in bundles.iter().filter(|b| host_of[b.to.index()] == Some(h)) {
+                host.writer.push_with(b.size(), |buf| b.encode_into(buf));
+            }
+            if !host.writer.is_empty()
+                && let Err(e) = host.publisher.put_blocking(host.writer.finish())
+                && let Some(errors) = self.publish_errors.hit()
+            {
+                tracing::warn!(err = %e, key = host.publisher.key(), errors, "delivering a bundle batch failed");
+            }
+        }
+    }
+
+    /// Lockstep: keeps robot i's newest bundle, to send again on a re-request.
+    fn keep(&mut self, b: &Bundle) {
         if matches!(self.router, Router::Lockstep(_)) {
             // Kept to send again (copied into the slot's own buffers: no allocation once warm).
             match &mut self.last_bundle[b.to.index()] {
@@ -188,9 +237,7 @@ impl Core {
     /// Publishes the bundles in `self.bundles`.
     fn publish_pending(&mut self) {
         let bundles = std::mem::take(&mut self.bundles);
-        for b in &bundles {
-            self.publish(b);
-        }
+        self.deliver(&bundles);
         self.bundles = bundles;
     }
 
@@ -302,9 +349,7 @@ impl Core {
                         now.push(b);
                     }
                 }
-                for b in &now {
-                    self.publish(b);
-                }
+                self.deliver(&now);
             }
         }
     }
@@ -485,6 +530,13 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         inbox.push(bus.publisher(&keys::inbox(&p, i), Some(Bundle::SCHEMA)).await?);
     }
     let inbox = Arc::new(inbox);
+    formation_core::ids::check_hosts(&args.hosts, n).map_err(|e| anyhow::anyhow!("--host: {e}"))?;
+    let (mut hosts, mut host_of) = (Vec::with_capacity(args.hosts.len()), vec![None; n]);
+    for (h, set) in args.hosts.iter().enumerate() {
+        set.0.iter().for_each(|&i| host_of[i - 1] = Some(h));
+        let publisher = bus.publisher(&keys::host_inbox(&p, set), Some(BUNDLE_BATCH.schema)).await?;
+        hosts.push(HostOut { publisher, writer: BatchWriter::new(BUNDLE_BATCH) });
+    }
     let faults = plan.faults.len();
     let seed = plan.seed;
     let engine = Engine::new(plan);
@@ -504,6 +556,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         period: s.sim.control_period,
         t: 0.0,
         inbox: inbox.clone(),
+        hosts,
+        host_of,
         bundles: Vec::with_capacity(2 * n),
         routed: Vec::with_capacity(n),
         delay_line: delay_line.clone(),
@@ -681,6 +735,7 @@ mod args_tests {
     fn flags_round_trip_through_to_args() {
         let mut a = Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), Mode::Realtime);
         a.seed = Some(99);
+        a.hosts = vec![formation_core::Ids(vec![1, 2]), formation_core::Ids(vec![4, 3])];
         let argv = std::iter::once("chaos".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["chaos", "--scenario", "s.toml"]).unwrap();

@@ -34,7 +34,7 @@ pub mod plant;
 pub mod protocol;
 pub mod scenario;
 
-pub use ids::{RobotId, SimClock};
+pub use ids::{Ids, RobotId, SimClock};
 
 /// Index of a robot inside the library (0-based). Files and messages use `index + 1`.
 pub type AgentIndex = usize;

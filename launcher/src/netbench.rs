@@ -115,6 +115,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             recover: formation_core::faults::Recovery::Checkpoint,
             restart_window_s: 60.0,
             agents_per_process: k,
+            per_robot_wire: a.per_robot_wire,
             bin_dir: None,
             quiet: true,
             json: false,

@@ -308,6 +308,20 @@ impl<W: Write + Seek> File<W> {
                     serde_json::to_writer(&mut buf, &view::Fields::of(&d))?;
                     (Class::Binary(schema), buf.into(), Some(tick))
                 }
+                d @ Decoded::Batch(..) => {
+                    let Decoded::Batch(b, entries) = &d else { unreachable!("matched above") };
+                    // The tick of its first entry (a host's batch is of one tick or event).
+                    let tick = entries.first().and_then(|d| match d {
+                        Decoded::Sensor(m) => Some(m.tick),
+                        Decoded::Torque(m) => Some(m.tick),
+                        Decoded::Brake(m) => Some(m.tick),
+                        Decoded::Bundle(m) => Some(m.tick),
+                        _ => None,
+                    });
+                    let mut buf = Vec::with_capacity(256 * entries.len());
+                    serde_json::to_writer(&mut buf, &view::Fields::of(&d))?;
+                    (Class::Binary(b.schema), buf.into(), tick)
+                }
                 Decoded::Json(j) => (Class::Json, e.payload.as_slice().into(), j.get("tick").and_then(Value::as_u64)),
                 Decoded::Malformed(why) => (
                     Class::Raw,
@@ -396,6 +410,12 @@ fn binary_schema(name: &str) -> Value {
         }
         p
     };
+    if name.ends_with("-batch/v1") {
+        // An agent host's batch: its entries are the messages of their own schemas.
+        let entries = json!({"type": "array", "items": {"type": "object"}, "minItems": 1});
+        return json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": name, "type": "object",
+            "properties": {"schema": {"type": "string", "const": name}, "entries": entries}});
+    }
     let mut props = json!({"schema": {"type": "string", "const": name}, "tick": int, "seq": int});
     let more = match name {
         SENSOR => json!({"robot": int, "t": num, "q": pair, "dq": pair}),

@@ -193,7 +193,12 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             run_id: Some(run_id.clone()),
             ..Default::default()
         };
-        sup.spawn("chaos", &programs["chaos"], &chaos::relay::Args::new(listen, resolved.clone(), a.mode).to_args())?;
+        let proxy = chaos::relay::Args::new(listen, resolved.clone(), a.mode);
+        sup.spawn(
+            "chaos",
+            &programs["chaos"],
+            &chaos::relay::Args { hosts: batched_hosts(&a, s.len()), ..proxy }.to_args(),
+        )?;
         if let Some(addr) = tcp_addr(&endpoint) {
             wait_port(addr, Duration::from_secs(15), &mut sup)?;
         }
@@ -259,8 +264,11 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     } else {
         bar.suspend(|| println!("{export}"));
     }
+    // The agent hosts' batches (none with one robot per process or --per-robot-wire).
+    let hosts = batched_hosts(&a, s.len());
     if !a.proxy_hosts_router {
         let proxy = chaos::relay::Args::new(as_id("chaos".into()), resolved.clone(), a.mode);
+        let proxy = chaos::relay::Args { hosts: hosts.clone(), ..proxy };
         sup.spawn("chaos", &programs["chaos"], &proxy.to_args())?;
     }
     let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
@@ -281,14 +289,14 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         false => zrt,
     };
     for first in (1..=s.len()).step_by(per) {
-        let ids: Vec<usize> = (first..=(first + per - 1).min(s.len())).collect();
+        let ids: Vec<usize> = host_robots(first, per, s.len());
         let agent = agent::node::Args::host(
             as_id(formation_bus::acl::agent_identity(first)),
             resolved.clone(),
             ids.clone(),
             a.mode,
         );
-        let agent = agent::node::Args { recover: a.recover, rate: a.rate, ..agent };
+        let agent = agent::node::Args { recover: a.recover, rate: a.rate, batch: !hosts.is_empty(), ..agent };
         sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), agent_zrt)?;
     }
     let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
@@ -298,6 +306,7 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     plant.settle_s = a.settle_s;
     plant.wait_fleet_s = a.startup_timeout_s;
     plant.no_figures = a.no_figures;
+    plant.hosts = hosts;
     sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
 
     let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar).await;
@@ -664,6 +673,21 @@ async fn supervise(
                 if done { tracing::debug!(%key, "liveliness withdrawn") } else { tracing::warn!(%key, "liveliness lost") }
             },
         }
+    }
+}
+
+/// The robots of the agent host whose first robot is `first` (hosts of `per`).
+fn host_robots(first: usize, per: usize, robots: usize) -> Vec<usize> {
+    (first..=(first + per - 1).min(robots)).collect()
+}
+
+/// The agent hosts whose messages are batched: every host of more than one robot, unless
+/// `--per-robot-wire`.
+fn batched_hosts(a: &UpArgs, robots: usize) -> Vec<formation_core::Ids> {
+    let per = a.agents_per_process as usize;
+    match per > 1 && !a.per_robot_wire {
+        true => (1..=robots).step_by(per).map(|f| formation_core::Ids(host_robots(f, per, robots))).collect(),
+        false => Vec::new(),
     }
 }
 

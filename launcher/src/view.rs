@@ -9,6 +9,7 @@ use formation_core::RobotId;
 use formation_core::control::NeighbourData;
 use formation_core::messages::agent_to_agent::{Bundle, InEdge, Item, MAX_BUNDLE_ENTRIES, SharedData};
 use formation_core::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
+use formation_core::messages::batch::{self, BATCH_KINDS, BatchKind, BatchWriter, SENSOR_BATCH, TORQUE_BATCH};
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::{WireMessage, codec};
 use nalgebra::Vector2;
@@ -26,6 +27,8 @@ pub enum Decoded {
     Shared(SharedData),
     /// `formation/bundle/v1`.
     Bundle(Bundle),
+    /// An agent host's batch (`formation/*-batch/v1`), its entries decoded.
+    Batch(BatchKind, Vec<Decoded>),
     /// A binary header of ours that did not decode (the reason).
     Malformed(String),
     /// JSON.
@@ -46,7 +49,10 @@ pub fn decode(payload: &[u8]) -> Decoded {
             BrakeCommand::KIND => BrakeCommand::decode(payload).map(Decoded::Brake),
             SharedData::KIND => SharedData::decode(payload).map(Decoded::Shared),
             Bundle::KIND => Bundle::decode(payload, MAX_BUNDLE_ENTRIES).map(Decoded::Bundle),
-            k => Err(codec::DecodeError::Header([0xF0, 1, k, 0], k)),
+            k => match BATCH_KINDS.into_iter().find(|b| b.kind == k) {
+                Some(b) => decode_batch(b, payload),
+                None => Err(codec::DecodeError::Header([0xF0, 1, k, 0], k)),
+            },
         };
         return r.unwrap_or_else(|e| Decoded::Malformed(e.to_string()));
     }
@@ -57,6 +63,30 @@ pub fn decode(payload: &[u8]) -> Decoded {
         Ok(s) if !s.chars().any(char::is_control) => Decoded::Text(s.to_string()),
         _ => Decoded::Bytes,
     }
+}
+
+/// The kinds each batch may hold.
+fn holds(b: BatchKind) -> &'static [u8] {
+    match b.kind {
+        k if k == SENSOR_BATCH.kind => &[SensorSample::KIND],
+        k if k == TORQUE_BATCH.kind => &[TorqueCommand::KIND, BrakeCommand::KIND],
+        _ => &[Bundle::KIND],
+    }
+}
+
+fn decode_batch(b: BatchKind, payload: &[u8]) -> Result<Decoded, codec::DecodeError> {
+    let mut out = Vec::new();
+    for e in batch::entries(payload, b)? {
+        let kind = e.get(2).copied().unwrap_or(0);
+        if !holds(b).contains(&kind) {
+            return Err(codec::DecodeError::Range { field: "entries", reason: format!("kind {kind} in {}", b.schema) });
+        }
+        match decode(e) {
+            Decoded::Malformed(why) => return Err(codec::DecodeError::Range { field: "entries", reason: why }),
+            d => out.push(d),
+        }
+    }
+    Ok(Decoded::Batch(b, out))
 }
 
 fn v(x: &Vector2<f64>) -> [f64; 2] {
@@ -102,6 +132,8 @@ pub enum Fields {
         edges: Vec<EdgeFields>,
         items: Vec<ItemFields>,
     },
+    /// `formation/{sensor,torque,bundle}-batch/v1`: an agent host's batch.
+    Batch { schema: &'static str, entries: Vec<Fields> },
 }
 
 /// An in-edge of a bundle as JSON.
@@ -176,6 +208,9 @@ impl Fields {
                     })
                     .collect(),
             },
+            Decoded::Batch(b, entries) => {
+                Fields::Batch { schema: b.schema, entries: entries.iter().filter_map(Fields::of).collect() }
+            }
             _ => return None,
         })
     }
@@ -226,6 +261,14 @@ pub fn from_json(j: &Value) -> Option<Vec<u8>> {
     let data =
         |v: &Value| Some(NeighbourData { r_bar: v2(v, "r_bar")?, dr_bar: v2(v, "dr_bar")?, s_bar: v2(v, "s_bar")? });
     let schema = j.get("schema")?.as_str()?;
+    if let Some(b) = BATCH_KINDS.into_iter().find(|b| b.schema == schema) {
+        let mut w = BatchWriter::new(b);
+        for e in j.get("entries")?.as_array()? {
+            let bytes = from_json(e)?;
+            w.push_with(bytes.len(), |buf| buf.copy_from_slice(&bytes));
+        }
+        return Some(w.finish());
+    }
     let (tick, seq) = (u(j, "tick")?, u(j, "seq")?);
     Some(match schema {
         SensorSample::SCHEMA => {
@@ -309,6 +352,10 @@ pub fn render(payload: &[u8]) -> String {
                 items.join(" ")
             )
         }
+        Decoded::Batch(b, _) => {
+            let entries: Vec<String> = batch::entries(payload, b).into_iter().flatten().map(render).collect();
+            format!("{} entries={}: {}", b.schema, entries.len(), entries.join(" | "))
+        }
         Decoded::Malformed(reason) => format!("<malformed: {reason}> {}", hex(payload)),
         Decoded::Json(j) => j.to_string(),
         Decoded::Text(s) => s,
@@ -363,6 +410,24 @@ mod tests {
             }
             .encode(),
         ];
+        let mut w = BatchWriter::new(TORQUE_BATCH);
+        w.push(&TorqueCommand { robot: r3, tick: 7, seq: 9, tau: d.s_bar, theta_hat_norm: 1.0 / 7.0, b: 0.0 });
+        w.push(&BrakeCommand { robot: r5, tick: 7, seq: 10, age_s: 0.1 + 0.2 });
+        let batched = w.finish();
+        let j = to_json(&batched);
+        assert_eq!(
+            (j["schema"].as_str(), j["entries"][1]["age_s"].as_f64()),
+            (Some(TORQUE_BATCH.schema), Some(0.1 + 0.2))
+        );
+        assert!(
+            render(&batched).starts_with("formation/torque-batch/v1 entries=2: torque robot=3"),
+            "{}",
+            render(&batched)
+        );
+        let mut wrong = BatchWriter::new(SENSOR_BATCH);
+        wrong.push(&SharedData { robot: r5, tick: 7, seq: 9, data: d });
+        assert!(to_json(&wrong.finish())["malformed"].as_str().unwrap().contains("kind 3"), "shared data is no sample");
+        let msgs = msgs.into_iter().chain([batched]);
         for bytes in msgs {
             let text = to_json(&bytes).to_string();
             let back: Value = serde_json::from_str(&text).unwrap();

@@ -1,6 +1,7 @@
 //! The `simulator` process's flags.
 
 use formation_bus::{BusArgs, ModeArgs};
+use formation_core::Ids;
 use formation_core::messages::state::Mode;
 use std::path::PathBuf;
 
@@ -57,6 +58,12 @@ pub struct Args {
     /// How long to wait for every agent, the relay and the tender-service to be alive (s).
     #[arg(long, default_value_t = 60.0, value_parser = formation_bus::positive)]
     pub wait_fleet_s: f64,
+    /// An agent host to batch for (repeat the flag for each: `--host 1-4 --host 5-8`): each
+    /// tick's sensor samples of its robots go out in one message on `{p}/host/{LIST}/sensor`
+    /// (`formation/sensor-batch/v1`), and their own sensor keys carry only re-sends. Every
+    /// host's torque batches (`{p}/host/*/torque`) are taken whatever this says.
+    #[arg(long = "host", value_name = "LIST", value_parser = formation_core::ids::parse_ids)]
+    pub hosts: Vec<Ids>,
     /// Output directory for trajectory.csv, metrics.json, figures and report.md.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -78,6 +85,7 @@ impl Args {
             deadline_fraction: 0.5,
             settle_s: SETTLE_S,
             wait_fleet_s: 60.0,
+            hosts: Vec::new(),
             out: None,
             no_figures: false,
         }
@@ -96,6 +104,9 @@ impl formation_bus::ToArgs for Args {
         push_flag(&mut a, "deadline-fraction", self.deadline_fraction);
         push_flag(&mut a, "settle-s", self.settle_s);
         push_flag(&mut a, "wait-fleet-s", self.wait_fleet_s);
+        for h in &self.hosts {
+            push_flag(&mut a, "host", h);
+        }
         push_opt(&mut a, "out", self.out.as_ref().map(|o| o.display()));
         push_switch(&mut a, "no-figures", self.no_figures);
         a
@@ -112,6 +123,7 @@ mod tests {
     fn flags_round_trip_through_to_args() {
         let mut a = Args::new(BusArgs::client("tcp/127.0.0.1:7447", "p1"), "s.toml".into(), Mode::Realtime);
         (a.rate, a.out, a.no_figures, a.settle_s) = (2.5, Some("out/x".into()), true, 0.25);
+        a.hosts = vec![Ids(vec![1, 2, 3]), Ids(vec![5, 4])];
         let argv = std::iter::once("simulator".to_string()).chain(a.to_args());
         assert_eq!(Args::try_parse_from(argv).unwrap(), a);
         let d = Args::try_parse_from(["simulator", "--scenario", "s.toml"]).unwrap();

@@ -2,26 +2,9 @@
 //! send on their torque keys (a torque, or in real time the brake).
 
 use formation_bus::Throttle;
-use formation_core::messages::agent_to_sim::{BrakeCommand, Command};
-use formation_core::messages::{DecodeError, keys};
+use formation_core::messages::agent_to_sim::BrakeCommand;
 use formation_core::protocol::{Offered, PlantTick};
 use formation_core::scenario::ControllerLoss;
-
-/// Checks a sample of `{p}/agent/{i}/torque`: it decodes (a torque or a brake) and the robot
-/// in it is the robot of its key and of the fleet.
-pub fn decode_command(prefix: &str, key: &str, payload: &[u8], n: usize) -> Result<Command, DecodeError> {
-    let cmd = Command::decode(payload)?;
-    let robot = cmd.robot();
-    if keys::robot_of(prefix, key) != Some(robot) || robot.get() > n {
-        return Err(DecodeError::Range { field: "robot", reason: format!("robot {robot} on key {key}") });
-    }
-    if let Command::Torque(t) = &cmd
-        && !(t.b.is_finite() && t.b >= 0.0)
-    {
-        return Err(DecodeError::Range { field: "b", reason: format!("{}", t.b) });
-    }
-    Ok(cmd)
-}
 
 /// Which controllers are alive, and what their losses did (index i = robot i + 1).
 pub(crate) struct Controllers {

@@ -26,7 +26,6 @@ use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_agent::SharedData;
 use formation_core::messages::agent_to_sim::{BrakeCommand, Command, TorqueCommand};
 use formation_core::messages::checkpoint::Checkpoint;
-use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::protocol::PlantTick;
@@ -42,10 +41,11 @@ mod args;
 mod controllers;
 mod latency;
 mod planned;
+mod wire;
 pub use args::{Args, LOCKSTEP_DEADLINE_MS, RESEND_MS, SETTLE_S};
-pub use controllers::decode_command;
 use controllers::{Controllers, watch_brakes};
 use latency::{LatencyBook, RING};
+pub use wire::{decode_command, decode_command_batch};
 
 /// What reaches the plant thread.
 enum Inbound {
@@ -57,6 +57,14 @@ enum Inbound {
     Alive(usize, bool),
     /// Robot i's (0-based) shared data of a tick was seen (robots with a planned crash).
     Shared(usize, u64),
+}
+
+/// Hands a checked command to the plant loop, stamped with its arrival.
+fn inbound(tx: &std::sync::mpsc::Sender<Inbound>, cmd: Command, at: Instant) {
+    let _ = tx.send(match cmd {
+        Command::Torque(c) => Inbound::Torque(c, at),
+        Command::Brake(c) => Inbound::Brake(c, at),
+    });
 }
 
 /// Runs the plant process until the horizon (then writes the outputs) or a shutdown.
@@ -86,26 +94,39 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     bus.set_express(false);
     bus.set_droppable(mode == formation_bus::Mode::Realtime);
     let p = bus.prefix().to_string();
-    let mut sensors = Vec::with_capacity(n);
-    for i in 1..=n {
-        sensors.push(bus.publisher(&keys::sensor(&p, i), Some(SensorSample::SCHEMA)).await?);
-    }
+    formation_core::ids::check_hosts(&args.hosts, n).map_err(|e| anyhow::anyhow!("--host: {e}"))?;
+    let mut sensors = wire::SensorOut::declare(&bus, n, &args.hosts).await?;
     let progress = bus.publisher(&keys::sim_progress(&p), None).await?;
 
     let dropped = Arc::new(Throttle::new());
     let (tx, rx) = std::sync::mpsc::channel::<Inbound>();
     let (pfx, drop_count, tx_alive, tx_shared) = (p.clone(), dropped.clone(), tx.clone(), tx.clone());
+    let (pfx_b, drop_b, tx_b, counts) = (p.clone(), dropped.clone(), tx.clone(), sensors.counts.clone());
+    let batch_counts = counts.clone();
     let _torques = bus
         .subscribe(&keys::all_torques(&p), move |sample| match decode_command(&pfx, &sample.key, &sample.payload, n) {
-            Ok(Command::Torque(cmd)) => {
-                let _ = tx.send(Inbound::Torque(cmd, Instant::now()));
-            }
-            Ok(Command::Brake(cmd)) => {
-                let _ = tx.send(Inbound::Brake(cmd, Instant::now()));
-            }
+            Ok(cmd) => inbound(&tx, cmd, Instant::now()),
             Err(e) => {
                 if let Some(c) = drop_count.hit() {
                     tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed torque");
+                }
+            }
+        })
+        .await?;
+    // Every agent host's torque batches, whatever `--host` says (the robots of a batch are
+    // checked against its key).
+    let _host_torques = bus
+        .subscribe(&keys::all_host_torques(&p), move |sample| {
+            let at = Instant::now();
+            match decode_command_batch(&pfx_b, &sample.key, &sample.payload, n, |cmd| inbound(&tx_b, cmd, at)) {
+                Ok(m) => {
+                    counts.torque_batches.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    counts.batched_commands.fetch_add(m as u64, std::sync::atomic::Ordering::Relaxed);
+                }
+                Err(e) => {
+                    if let Some(c) = drop_b.hit() {
+                        tracing::warn!(key = %sample.key, err = %e, dropped = c, "dropped malformed torque batch");
+                    }
                 }
             }
         })
@@ -235,7 +256,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     std::thread::Builder::new()
         .name("plant".into())
         .spawn(move || {
-            let r = run_loop(&s2, timing, &sensors, &progress, &rx, &st2, &sd);
+            let r = run_loop(&s2, timing, &mut sensors, &progress, &rx, &st2, &sd);
             let _ = done_tx.send(r);
         })
         .context("starting the plant thread")?;
@@ -250,6 +271,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         "missing_torques": out.missing,
         "late_torques": out.late,
         "dropped_torques": dropped.count(),
+        "batches": batch_counts.json(args.hosts.len()),
         "sensor_to_torque_latency_us": {
             "samples": out.latency.len(),
             "p50": out.latency.value_at_quantile(0.5),
@@ -430,7 +452,7 @@ fn apply_from(plant: &mut PlantTick, i: usize, into: Duration, period: Duration,
 fn run_loop(
     s: &Scenario,
     mut timing: Timing,
-    sensors: &[Publisher],
+    sensors: &mut wire::SensorOut,
     progress: &Publisher,
     rx: &Receiver<Inbound>,
     state: &Mutex<SimState>,
@@ -521,9 +543,7 @@ fn run_loop(
         if realtime && publish_start > anchor + wall_period.mul_f64(k as f64 + timing.deadline_fraction) {
             overruns += 1;
         }
-        for (publisher, m) in sensors.iter().zip(plant.sense(k)) {
-            publisher.put_blocking(m.encode())?;
-        }
+        sensors.publish_tick(plant.sense(k))?;
         let sent = Instant::now();
         book.sent[(k % RING) as usize] = (k, sent);
         publish.saturating_record((sent - publish_start).as_micros().max(1) as u64);
@@ -541,7 +561,7 @@ fn run_loop(
                 if now >= resend_at {
                     // A re-request: the sample again to every live agent still awaited.
                     for i in (0..n).filter(|&i| !fresh[i] && ctl.alive[i]) {
-                        sensors[i].put_blocking(plant.sensed()[i].encode())?;
+                        sensors.publish_one(i, &plant.sensed()[i])?;
                         ctl.resent += 1;
                     }
                     resend_at = now + timing.resend;
@@ -565,7 +585,7 @@ fn run_loop(
                     Ok(Inbound::Shared(i, tick)) => planned.saw_shared(i, tick),
                     Ok(Inbound::Alive(i, up)) => {
                         if ctl.change(&mut plant, s.controller_loss, i, up, k) && !fresh[i] {
-                            sensors[i].put_blocking(plant.sensed()[i].encode())?;
+                            sensors.publish_one(i, &plant.sensed()[i])?;
                         }
                         awaited = (0..n).filter(|&i| !fresh[i] && ctl.alive[i]).count();
                     }

@@ -65,6 +65,13 @@ fn agent_hosts_equal_the_in_process_run() {
     }
     let mut f = f;
     assert!(f.wait(Duration::from_secs(240)).success(), "{}", f.stderr());
+    // Each host's samples, torques and bundles travelled in batches (a bundle batch the hosts
+    // did not take would have stalled every tick for a minute).
+    let m = f.metrics();
+    let (b, ticks) = (&m["fleet"]["batches"], m["ticks"].as_u64().unwrap());
+    assert_eq!(b["sensor_batches_sent"].as_u64(), Some(3 * (ticks + 1)), "{b}");
+    assert_eq!(b["commands_in_torque_batches"].as_u64(), Some(8 * (ticks + 1)), "{b}");
+    assert!(b["torque_batches_taken"].as_u64().unwrap() < 4 * (ticks + 1), "about one torque batch a host a tick: {b}");
     assert!(f.equals_in_process("hosts", scenario, "6"), "agent hosts changed the run");
 }
 

@@ -46,6 +46,42 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
     assert_eq!(worst, 0.0, "malformed traffic changed the run by {worst:e}");
 }
 
+/// The same with agent hosts, whose samples, torques and bundles travel in batches: malformed
+/// batches on every host key, and well-formed ones of a robot the host does not have, are
+/// refused whole and counted; the run is still the in-process run.
+#[test]
+fn malformed_and_alien_batches_on_every_host_key_are_refused() {
+    let scenario = "scenarios/test/switching.toml";
+    let mut f = Fleet::start("malformed-hosts", scenario, &["--agents-per-process", "3", "--no-figures"]);
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.05));
+    let o = Command::new("python3")
+        .arg(root().join("tests/python/garbage.py"))
+        .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--robots", "8", "--rounds", "5"])
+        .args(["--host", "1-3", "--host", "4-6", "--host", "7-8", "--run-id", &f.run_id()])
+        .output()
+        .expect("python3 with eclipse-zenoh");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    println!("garbage sent: {}", String::from_utf8_lossy(&o.stdout).trim());
+    let st = f.wait(Duration::from_secs(240));
+    assert!(st.success(), "the fleet did not survive malformed batches: {}", f.stderr());
+    let m = f.metrics();
+    // A host counts what it refused on its first robot: robot 1 also counts its host's
+    // sensor and bundle batches (5 rounds of 2 × 7 bad batches and more), robot 2 only its own keys.
+    let dropped = |i: u64| {
+        let a = m["agents"].as_array().unwrap().iter().find(|a| a["id"] == i).expect("robot in metrics");
+        a["counters"]["dropped_malformed"].as_u64().unwrap()
+    };
+    assert!(dropped(1) >= dropped(2) + 70, "robot 1 {} vs robot 2 {}", dropped(1), dropped(2));
+    let b = &m["fleet"]["batches"];
+    assert_eq!(b["hosts"], 3, "{b}");
+    let ticks = m["ticks"].as_u64().unwrap();
+    assert_eq!(b["sensor_batches_sent"].as_u64(), Some(3 * (ticks + 1)), "one sensor batch a host a tick: {b}");
+    assert_eq!(b["commands_in_torque_batches"].as_u64(), Some(8 * (ticks + 1)), "every torque came batched: {b}");
+    assert!(m["fleet"]["dropped_torques"].as_u64().unwrap() >= 5 * 3 * 7, "{}", m["fleet"]);
+    assert_eq!(m["fleet"]["deadline_misses"], 0);
+    assert!(f.equals_in_process("malformed-hosts", scenario, "3"), "malformed batches changed the run");
+}
+
 #[test]
 fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     let scenario = "scenarios/paper/h4-g2-b2.toml";

@@ -2,11 +2,14 @@
 """Sends malformed traffic on every key the fleet uses, with the unmodified Python client.
 
 Usage: garbage.py --connect tcp/127.0.0.1:7447 --prefix fleet --robots 8 [--rounds 20] [--run-id ID]
+                  [--host 1-3 --host 4-6 ...]
 
 Puts, on every per-robot key (sensor, torque, shared, inbox) and every fleet key
 (tender/schedule, sim/progress): an empty payload, one byte, random bytes of each binary
 message's exact size, a valid header with NaN fields, and broken or wrong JSON. Sends queries
-with garbage payloads to every queryable. Prints how many of each were sent; exits 0.
+with garbage payloads to every queryable. With `--host`, also on each agent host's batch keys
+(`host/{set}/sensor|torque|inbox`): batches whose counts or lengths lie, entries of another
+kind, and well-formed entries of a robot that is not the host's. Prints how many of each were sent; exits 0.
 """
 import json
 import os
@@ -33,10 +36,29 @@ def payloads(kind):
     return out
 
 
+def batches(kind, alien):
+    """Malformed batches of `kind` (7 sensor, 8 torque, 9 bundle), and a well-formed one whose
+    entry is of robot `alien`, who is not of the host."""
+    head = header(kind)
+    sensor = header(1) + struct.pack("<IQQd4d", alien, 1, 1, 0.001, 0.1, 0.2, 0.0, 0.0)
+    torque = header(2) + struct.pack("<IQQ4d", alien, 1, 1, 5.0, 5.0, 1.0, 0.0)
+    entry = {7: sensor, 8: torque}.get(kind, sensor)
+    return [
+        head + struct.pack("<I", 0),
+        head + struct.pack("<I", 0xFFFFFFFF),
+        head + struct.pack("<II", 1, 0xFFFFFFFF),
+        head + struct.pack("<II", 1, 64) + os.urandom(64),
+        head + struct.pack("<II", 2, len(entry)) + entry,
+        head + struct.pack("<II", 1, len(entry)) + entry,
+        head + struct.pack("<II", 1, len(entry)) + entry + b"\x00",
+    ]
+
+
 def main():
     ap = arg_parser()
     ap.add_argument("--robots", type=int, required=True)
     ap.add_argument("--rounds", type=int, default=20)
+    ap.add_argument("--host", action="append", default=[], help="an agent host's robots, as in its keys (1-3)")
     a = ap.parse_args()
     p = a.prefix
     keys = [f"{p}/tender/schedule", f"{p}/sim/progress"]
@@ -55,6 +77,17 @@ def main():
                 for body in payloads(key):
                     put(key, body)
                     sent += 1
+            for host in a.host:
+                members = set()
+                for part in host.split(","):
+                    lo, _, hi = part.partition("-")
+                    members.update(range(int(lo), int(hi or lo) + 1))
+                # A robot of the fleet that is another host's.
+                alien = next(i for i in range(1, a.robots + 2) if i not in members)
+                for name, kind in (("sensor", 7), ("torque", 8), ("inbox", 9)):
+                    for body in batches(kind, alien) + payloads(name):
+                        put(f"{p}/host/{host}/{name}", body)
+                        sent += 1
         for q in queryables:
             bodies = (b"", b"\xff\xfe", b"{", b'{"robots": [1], "from_s": "soon"}', b'{"robots": [1], "from_s": 1e308}',
                       b'[[fault]]\nkind = "loss"\nrate = 2', b'seed = -1', b'[[fault]]\nkind = "partition"\nagents = [0]')

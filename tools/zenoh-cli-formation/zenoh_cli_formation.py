@@ -10,6 +10,8 @@ this package registers `formation`. It prints every payload as one line of JSON:
   theta_hat_norm, b}`, brake `{schema, robot, tick, seq, age_s}`, shared `{schema, robot, tick, seq, r_bar, dr_bar, s_bar}`, bundle
   `{schema, to, tick, seq, topology_version, edges: [{from, weight}], items: [{from, tick, seq,
   r_bar, dr_bar, s_bar}]}`;
+- the three batches of an agent host (`fleet/host/{set}/sensor|torque|inbox`, kinds 7-9) as
+  `{schema, entries: [...]}`, each entry the object of the message it holds;
 - a payload with our header that does not decode as `{"malformed": reason, "bytes", "hex"}`;
 - JSON payloads (states, progress, schedules, the admin space) as compact JSON;
 - other text as a JSON string, other bytes as `{"bytes": n, "hex": ...}`.
@@ -30,6 +32,15 @@ SCHEMAS = {
     BUNDLE: "formation/bundle/v1",
     BRAKE: "formation/brake/v1",
 }
+SENSOR_BATCH, TORQUE_BATCH, BUNDLE_BATCH = 7, 8, 9
+SCHEMAS.update({
+    SENSOR_BATCH: "formation/sensor-batch/v1",
+    TORQUE_BATCH: "formation/torque-batch/v1",
+    BUNDLE_BATCH: "formation/bundle-batch/v1",
+})
+# The kinds each batch may hold.
+BATCH_OF = {SENSOR_BATCH: (SENSOR,), TORQUE_BATCH: (TORQUE, BRAKE), BUNDLE_BATCH: (BUNDLE,)}
+MAX_BATCH_ENTRIES = 4096
 SIZES = {SENSOR: 64, TORQUE: 56, SHARED: 72, BRAKE: 32}
 BUNDLE_FIXED, EDGE, ITEM = 40, 12, 68
 MAX_BUNDLE_ENTRIES = 4096
@@ -84,6 +95,39 @@ def _bundle(payload):
     return {"to": to, "tick": tick, "seq": seq, "topology_version": version, "edges": edges, "items": items}
 
 
+def _message(payload, allowed):
+    """One whole message (header included) of one of the kinds `allowed`."""
+    if len(payload) < 4 or payload[0] != MAGIC or payload[1] != VERSION or payload[3] != 0:
+        raise Malformed("an entry without the fleet's header")
+    kind = payload[2]
+    if kind not in allowed:
+        raise Malformed(f"kind {kind} where {', '.join(SCHEMAS[k] for k in allowed)} is expected")
+    msg = _bundle(payload) if kind == BUNDLE else _fixed(kind, payload[4:])
+    return {"schema": SCHEMAS[kind], **msg}
+
+
+def _batch(kind, payload):
+    """Header, count u32, then per entry its length u32 and the whole message."""
+    if len(payload) < 8:
+        raise Malformed(f"{len(payload)} bytes, a batch has at least 8")
+    (count,) = struct.unpack_from("<I", payload, 4)
+    if not 1 <= count <= MAX_BATCH_ENTRIES:
+        raise Malformed(f"{count} entries: a batch holds 1..={MAX_BATCH_ENTRIES}")
+    at, entries = 8, []
+    for _ in range(count):
+        if len(payload) < at + 4:
+            raise Malformed(f"{len(payload)} bytes: entry {len(entries) + 1}'s length is missing")
+        (n,) = struct.unpack_from("<I", payload, at)
+        at += 4
+        if len(payload) - at < n:
+            raise Malformed(f"entry {len(entries) + 1} of {n} bytes runs past the end")
+        entries.append(_message(payload[at:at + n], BATCH_OF[kind]))
+        at += n
+    if at != len(payload):
+        raise Malformed(f"{len(payload) - at} bytes after the last entry")
+    return {"entries": entries}
+
+
 def _finite(obj):
     if isinstance(obj, float):
         return math.isfinite(obj)
@@ -112,6 +156,8 @@ def to_object(payload: bytes):
                 msg = _fixed(kind, payload[4:])
             elif kind == BUNDLE:
                 msg = _bundle(payload)
+            elif kind in BATCH_OF:
+                msg = _batch(kind, payload)
             else:
                 raise Malformed(f"unknown kind {kind}")
             if not _finite(msg):

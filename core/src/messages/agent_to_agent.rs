@@ -101,7 +101,13 @@ impl Bundle {
     /// Encodes into a fresh buffer.
     pub fn encode(&self) -> Vec<u8> {
         let mut buf = vec![0u8; self.size()];
-        let mut w = Writer::with_header(&mut buf, Self::KIND);
+        self.encode_into(&mut buf);
+        buf
+    }
+
+    /// Encodes into `buf` (exactly [`Self::size`] bytes; a batch's entry).
+    pub fn encode_into(&self, buf: &mut [u8]) {
+        let mut w = Writer::with_header(buf, Self::KIND);
         w.u32(self.to.get() as u32);
         w.u64(self.tick);
         w.u64(self.seq);
@@ -118,7 +124,6 @@ impl Bundle {
             w.u64(it.seq);
             write_data(&mut w, &it.data);
         }
-        buf
     }
 
     /// Decodes and validates: exact length, robots in 1..=n and not the receiver, edges sorted

@@ -7,6 +7,9 @@
 //! | `{p}/agent/{i}/torque` | put | binary [`crate::messages::agent_to_sim::TorqueCommand`] | agent i -> simulator |
 //! | `{p}/agent/{i}/shared` | put | binary [`crate::messages::agent_to_agent::SharedData`] | agent i -> relay |
 //! | `{p}/agent/{i}/inbox` | put | binary [`crate::messages::agent_to_agent::Bundle`] | relay -> agent i |
+//! | `{p}/host/{set}/sensor` | put | binary [`crate::messages::batch::SENSOR_BATCH`] of the robots of `{set}` | simulator -> agent host (`--host`) |
+//! | `{p}/host/{set}/torque` | put | binary [`crate::messages::batch::TORQUE_BATCH`] of the robots of `{set}` | agent host (`--batch`) -> simulator |
+//! | `{p}/host/{set}/inbox` | put | binary [`crate::messages::batch::BUNDLE_BATCH`] of the robots of `{set}` | relay (`--host`) -> agent host |
 //! | `{p}/agent/{i}/state` | queryable | JSON [`crate::messages::state::AgentState`] | agent i |
 //! | `{p}/sim/state` | queryable | JSON [`crate::messages::state::SimState`] | simulator |
 //! | `{p}/sim/progress` | put | JSON [`crate::messages::state::SimProgress`] | simulator -> launcher, tender-service |
@@ -74,6 +77,30 @@ pub fn all_shared(p: &str) -> String {
 /// `{p}/agent/{i}/inbox`.
 pub fn inbox(p: &str, robot: usize) -> String {
     format!("{p}/agent/{robot}/inbox")
+}
+/// `{p}/host/{set}/sensor`: the sensor batches of the agent host of robots `set`
+/// ([`crate::Ids::key_chunk`], e.g. `1-4`). Its robots' own sensor keys carry only resends.
+pub fn host_sensor(p: &str, set: &crate::Ids) -> String {
+    format!("{p}/host/{}/sensor", set.key_chunk())
+}
+/// `{p}/host/{set}/torque`: the torque batches of a host.
+pub fn host_torque(p: &str, set: &crate::Ids) -> String {
+    format!("{p}/host/{}/torque", set.key_chunk())
+}
+/// `{p}/host/*/torque` (the simulator's subscription to every host's torques).
+pub fn all_host_torques(p: &str) -> String {
+    format!("{p}/host/*/torque")
+}
+/// `{p}/host/{set}/inbox`: the bundle batches of a host.
+pub fn host_inbox(p: &str, set: &crate::Ids) -> String {
+    format!("{p}/host/{}/inbox", set.key_chunk())
+}
+/// The `{set}` chunk of a host key `{p}/host/{set}/...`, if the key has that shape (test a
+/// robot against it with [`crate::ids::chunk_contains`]).
+pub fn host_of<'a>(p: &str, key: &'a str) -> Option<&'a str> {
+    let rest = key.strip_prefix(p)?.strip_prefix("/host/")?;
+    let (set, _) = rest.split_once('/')?;
+    (!set.is_empty()).then_some(set)
 }
 /// `{p}/agent/{i}/state`.
 pub fn agent_state(p: &str, robot: usize) -> String {
@@ -182,6 +209,11 @@ mod tests {
         assert_eq!(agent_of_alive("fleet", "fleet/alive/chaos/0"), None);
         assert_eq!(agent_of_alive("fleet", "fleet/alive/agentx/3"), None);
         assert_eq!(robot_of("fleet", "other/agent/7/torque"), None);
+        let host = crate::ids::parse_ids("4,1-3").unwrap();
+        assert_eq!(host_sensor("fleet", &host), "fleet/host/1-4/sensor");
+        assert_eq!(host_of("fleet", &host_torque("fleet", &host)), Some("1-4"));
+        assert_eq!(host_of("fleet", "fleet/agent/1/torque"), None);
+        assert_eq!(host_of("fleet", "fleet/host//torque"), None);
     }
 
     #[test]

@@ -9,6 +9,7 @@
 
 pub mod agent_to_agent;
 pub mod agent_to_sim;
+pub mod batch;
 pub mod checkpoint;
 pub mod codec;
 pub mod keys;

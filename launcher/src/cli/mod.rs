@@ -358,6 +358,12 @@ pub struct UpArgs {
     /// (one thread wedged a host of 256). Not with --secure.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub agents_per_process: u32,
+    /// With --agents-per-process K > 1, keep every hot-path message on its robot's own key
+    /// instead of batching a host's (README "Agent hosts and batched ticks"): by default the
+    /// simulator sends a host's sensor samples of a tick in one message, the host its torques
+    /// of an event in one, the relay a host's bundles of a routing step in one.
+    #[arg(long)]
+    pub per_robot_wire: bool,
     /// Directory holding the agent, simulator, tender-service and chaos binaries (default:
     /// next to this `fleet` binary).
     #[arg(long)]
@@ -593,6 +599,10 @@ pub struct NetBenchArgs {
     /// the first.
     #[arg(long, value_delimiter = ',', default_value = "1", value_parser = clap::value_parser!(u32).range(1..))]
     pub agents_per_process: Vec<u32>,
+    /// The hosts' runs keep every message on its robot's key (`fleet up --per-robot-wire`),
+    /// to compare with the batched wire.
+    #[arg(long)]
+    pub per_robot_wire: bool,
     /// Horizon of the real-time runs (s); default --horizon.
     #[arg(long, value_parser = formation_bus::positive)]
     pub realtime_horizon: Option<f64>,

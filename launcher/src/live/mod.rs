@@ -167,7 +167,8 @@ async fn feed_live(
 ) -> Result<(Vec<WatchedSub>, tokio::task::JoinHandle<()>)> {
     let p = bus.prefix().to_string();
     let mut subs = Vec::new();
-    for key in [format!("{p}/agent/*/sensor"), keys::sim_progress(&p), keys::tender_schedule(&p)] {
+    let sensors = [format!("{p}/agent/*/sensor"), format!("{p}/host/*/sensor")];
+    for key in sensors.into_iter().chain([keys::sim_progress(&p), keys::tender_schedule(&p)]) {
         let m = model.clone();
         subs.push(
             bus.subscribe(&key, move |s| {

@@ -7,6 +7,7 @@
 //! or holds a robot beyond the fleet is counted under "problems" with the reason and changes
 //! nothing else.
 
+use formation_core::messages::batch;
 use formation_core::messages::state::{RelayState, SimProgress, SimState};
 use formation_core::messages::tender::TenderState;
 use formation_core::messages::{WireMessage, codec::decode_json, sim_to_agent::SensorSample};
@@ -293,6 +294,7 @@ impl Model {
         let parts: Vec<&str> = rest.split('/').collect();
         match parts.as_slice() {
             ["agent", i, "sensor"] => self.on_sensor(i, payload, now),
+            ["host", set, "sensor"] => self.on_sensor_batch(set, payload, now),
             ["sim", "progress"] => match decode_json::<SimProgress>(payload) {
                 Ok(p) => self.on_progress(p, now),
                 Err(e) => self.problem("sim/progress", e.to_string()),
@@ -322,6 +324,33 @@ impl Model {
         if i.parse::<usize>().ok() != Some(robot) {
             return self.problem("agent/*/sensor", format!("a sample of robot {robot} on the key of robot {i}"));
         }
+        self.take_sensor(s, now);
+    }
+
+    /// An agent host's sensor batch: each sample as on its robot's own key (the whole batch
+    /// refused if one is not of the host's robots).
+    fn on_sensor_batch(&mut self, set: &str, payload: &[u8], now: Instant) {
+        let entries = match batch::entries(payload, batch::SENSOR_BATCH) {
+            Ok(e) => e,
+            Err(e) => return self.problem("host/*/sensor", e.to_string()),
+        };
+        let of = |e: &[u8]| {
+            let s = SensorSample::decode(e).map_err(|e| e.to_string())?;
+            match formation_core::ids::chunk_contains(set, s.robot.get()) {
+                true => Ok(s),
+                false => Err(format!("a sample of robot {} in the batch of host {set}", s.robot)),
+            }
+        };
+        if let Some(Err(e)) = entries.map(of).find(Result::is_err) {
+            return self.problem("host/*/sensor", e);
+        }
+        for s in entries.filter_map(|e| of(e).ok()) {
+            self.take_sensor(s, now);
+        }
+    }
+
+    fn take_sensor(&mut self, s: SensorSample, now: Instant) {
+        let robot = s.robot.get();
         if robot > self.robot_limit() {
             let limit = self.robot_limit();
             return self.problem("agent/*/sensor", format!("robot {robot} is beyond the fleet's {limit}"));
@@ -556,6 +585,27 @@ mod tests {
         let forged = br#"{"tick":1,"t_s":0.6,"horizon_s":30.0,"done":false,"seq":4,"formation_error":-1.0}"#;
         m.on_sample("fleet/sim/progress", forged, now);
         assert_eq!(m.frame(now).error, None, "a negative error is refused");
+    }
+
+    #[test]
+    fn a_hosts_sensor_batch_moves_its_arms_and_an_alien_one_nothing() {
+        let now = Instant::now();
+        let mut m = Model::new("fleet", "live fleet".into());
+        let batch = |robots: &[usize]| {
+            let mut w = batch::BatchWriter::new(batch::SENSOR_BATCH);
+            for &i in robots {
+                w.push_with(SensorSample::SIZE, |b| b.copy_from_slice(&sensor(i, 0.5, [0.1 * i as f64, 0.0])));
+            }
+            w.finish()
+        };
+        m.on_sample("fleet/host/1-2/sensor", &batch(&[1, 2]), now);
+        let f = serde_json::to_value(m.frame(now)).unwrap();
+        assert_eq!(f["robots"], 2, "{f}");
+        m.on_sample("fleet/host/1-2/sensor", &batch(&[1, 3]), now);
+        m.on_sample("fleet/host/1-2/sensor", b"garbage", now);
+        let after = serde_json::to_value(m.frame(now)).unwrap();
+        assert_eq!(after["arms"], f["arms"], "a batch with a robot of another host changes nothing");
+        assert_eq!(after["problems"]["host/*/sensor"]["count"], 2, "{after}");
     }
 
     #[test]
