@@ -228,6 +228,55 @@ fn standard_zenoh_tools_and_the_scriptable_cli_read_a_running_fleet() {
     drop(f);
 }
 
+/// An agent host's batches read by third parties: zenoh-cli with our decoder and `fleet sub
+/// --json` show each of the three batches as its entries, every entry of a robot of the host.
+#[test]
+fn a_hosts_batches_are_read_entry_by_entry_by_zenoh_cli_and_fleet_sub() {
+    let f = Fleet::start(
+        "tools-batches",
+        "scenarios/paper/h4-g2-b2.toml",
+        &["--agents-per-process", "4", "--horizon", "20", "--no-figures"],
+    );
+    wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.05));
+    let (p, wait) = (f.prefix.clone(), Duration::from_secs(30));
+    let check = |v: &Value, schemas: &mut BTreeSet<String>| {
+        let schema = v["schema"].as_str().unwrap_or_else(|| panic!("no schema: {v}"));
+        schemas.insert(schema.to_string());
+        let entries = v["entries"].as_array().unwrap_or_else(|| panic!("no entries: {v}"));
+        assert!(!entries.is_empty(), "{v}");
+        for e in entries {
+            let robot = e.get("robot").or_else(|| e.get("to")).and_then(Value::as_u64).unwrap();
+            assert!((1..=4).contains(&robot), "robot {robot} in host 1-4's batch: {v}");
+        }
+    };
+    let file = f.out.join("zenoh-cli-host.txt");
+    let lines = first_lines(
+        {
+            let mut c = zenoh_cli(&f.endpoint);
+            c.args(["subscribe", "-k", &format!("{p}/host/1-4/*"), "--decoder", "formation"]);
+            c
+        },
+        30,
+        wait,
+        &file,
+    );
+    assert_eq!(lines.len(), 30, "zenoh-cli printed {lines:?}");
+    let mut schemas = BTreeSet::new();
+    for l in &lines {
+        check(&serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")), &mut schemas);
+    }
+    let want = ["formation/bundle-batch/v1", "formation/sensor-batch/v1", "formation/torque-batch/v1"];
+    assert_eq!(schemas.iter().map(String::as_str).collect::<Vec<_>>(), want, "{lines:?}");
+    let o = bounded(fleet_env(&f, &["sub", &format!("{p}/host/1-4/*"), "--json", "--count", "30"]), wait);
+    let ours = json_lines(&o);
+    assert_eq!(ours.len(), 30, "{}", String::from_utf8_lossy(&o.stderr));
+    let mut our_schemas = BTreeSet::new();
+    for s in &ours {
+        check(&s["value"], &mut our_schemas);
+    }
+    assert_eq!(our_schemas, schemas, "fleet sub and zenoh-cli see the same schemas");
+}
+
 #[test]
 fn fleet_up_runs_from_any_directory_and_ends_with_one_json_line() {
     let elsewhere = out_dir("elsewhere-cwd");
