@@ -16,7 +16,7 @@ use formation_core::RobotId;
 use formation_core::faults::Recovery;
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
-use formation_core::messages::batch::{self, BUNDLE_BATCH, BatchWriter, SENSOR_BATCH, TORQUE_BATCH};
+use formation_core::messages::batch::{self, BUNDLE_BATCH, BatchWriter, SENSOR_BATCH, SHARED_BATCH, TORQUE_BATCH};
 use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::codec::decode_json;
 use formation_core::messages::sim_to_agent::SensorSample;
@@ -84,9 +84,10 @@ pub struct Args {
     /// measurement is older than that gets this agent's brake command.
     #[arg(long, default_value_t = 1.0, value_parser = formation_bus::positive)]
     pub rate: f64,
-    /// Send the commands of this process's robots (torques and brakes) in batches, one
-    /// message per event on `{p}/host/{LIST}/torque` (`formation/torque-batch/v1`), instead of
-    /// on each robot's torque key. Whatever this says, the agent takes its robots' samples and
+    /// Send the commands (torques and brakes) and the shared data of this process's robots in
+    /// batches, one message of each per event, on `{p}/host/{LIST}/torque`
+    /// (`formation/torque-batch/v1`) and `{p}/host/{LIST}/shared` (`formation/shared-batch/v1`),
+    /// instead of on each robot's own keys. Whatever this says, the agent takes its robots' samples and
     /// bundles both from their own keys and from the host's batches (`{p}/host/{LIST}/sensor`,
     /// `/inbox`), which the simulator and the relay send when told this host (`--host`).
     #[arg(long)]
@@ -178,8 +179,9 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     // The host's command batch (`--batch`): one per event, whatever robots it served.
     let batch = match args.batch {
         true => Some(Arc::new(HostBatch {
-            pending: Mutex::new(BatchWriter::new(TORQUE_BATCH)),
+            pending: Mutex::new((BatchWriter::new(TORQUE_BATCH), BatchWriter::new(SHARED_BATCH))),
             publisher: bus.publisher(&keys::host_torque(&p, &args.id), Some(TORQUE_BATCH.schema)).await?,
+            shared: bus.publisher(&keys::host_shared(&p, &args.id), Some(SHARED_BATCH.schema)).await?,
             errors: Throttle::new(),
         })),
         false => None,
@@ -410,29 +412,32 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     Ok(())
 }
 
-/// An agent host's pending commands (`--batch`): the torques and brakes its robots' machines
-/// emitted while one event was handled, published as one batch when it ends (in the order
-/// emitted; under the lock, so two batches never overtake each other).
+/// An agent host's pending output (`--batch`): the commands (torques, brakes) and the shared
+/// data its robots' machines emitted while one event was handled, published as one batch
+/// each when it ends (the commands first: the plant waits for them; in the order emitted;
+/// under the lock, so two batches never overtake each other).
 struct HostBatch {
-    pending: Mutex<BatchWriter>,
+    pending: Mutex<(BatchWriter, BatchWriter)>,
     publisher: Publisher,
+    shared: Publisher,
     errors: Throttle,
 }
 
 impl HostBatch {
-    fn lock(&self) -> std::sync::MutexGuard<'_, BatchWriter> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, (BatchWriter, BatchWriter)> {
         self.pending.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     fn flush(&self) {
-        let mut w = self.lock();
-        if w.is_empty() {
-            return;
-        }
-        if let Err(e) = self.publisher.put_blocking(w.finish())
-            && let Some(c) = self.errors.hit()
-        {
-            tracing::warn!(key = self.publisher.key(), err = %e, errors = c, "publishing failed");
+        let mut g = self.lock();
+        let (commands, shared) = &mut *g;
+        for (w, to) in [(commands, &self.publisher), (shared, &self.shared)] {
+            if !w.is_empty()
+                && let Err(e) = to.put_blocking(w.finish())
+                && let Some(c) = self.errors.hit()
+            {
+                tracing::warn!(key = to.key(), err = %e, errors = c, "publishing failed");
+            }
         }
     }
 }
@@ -491,9 +496,12 @@ impl Node {
     fn poll(&self, m: &mut AgentMachine, now: Instant) {
         let robot = m.step().id().get();
         m.poll(now, &mut |o| match o {
-            Output::Shared(d) => self.publish(&self.shared, d.encode()),
+            Output::Shared(d) => match &self.batch {
+                Some(b) => b.lock().1.push(&d),
+                None => self.publish(&self.shared, d.encode()),
+            },
             Output::Torque(c) => match &self.batch {
-                Some(b) => b.lock().push(&c),
+                Some(b) => b.lock().0.push(&c),
                 None => self.publish(&self.torque, c.encode()),
             },
             Output::Checkpoint(c) => match serde_json::to_vec(&c) {
@@ -510,7 +518,7 @@ impl Node {
                     );
                 }
                 match &self.batch {
-                    Some(b) => b.lock().push(&cmd),
+                    Some(b) => b.lock().0.push(&cmd),
                     None => self.publish(&self.brake, cmd.encode()),
                 }
             }

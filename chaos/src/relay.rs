@@ -28,7 +28,7 @@ use formation_bus::{
 use formation_core::faults::{ChaosPlan, Engine};
 use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_agent::{Bundle, Item, SharedData};
-use formation_core::messages::batch::{BUNDLE_BATCH, BatchWriter};
+use formation_core::messages::batch::{self, BUNDLE_BATCH, BatchWriter, Entries, SHARED_BATCH};
 use formation_core::messages::state::{ChaosFaultView, Mode, ProcessingTime, RelayState, TopologyEdge};
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::network::relay::route_now;
@@ -115,8 +115,17 @@ impl formation_bus::ToArgs for Args {
 /// taken, a forged tick of 10^12 would move the proxy's clock, and so its topology, to the end.
 pub fn decode_shared(prefix: &str, key: &str, payload: &[u8], n: usize, ticks: u64) -> Result<SharedData, DecodeError> {
     let m = SharedData::decode(payload)?;
-    if keys::robot_of(prefix, key) != Some(m.robot) || m.robot.get() > n {
+    if keys::robot_of(prefix, key) != Some(m.robot) {
         return Err(DecodeError::Range { field: "robot", reason: format!("robot {} on key {key}", m.robot) });
+    }
+    plausible_shared(m, n, ticks)
+}
+
+/// The checks of shared data that do not depend on its key: a robot of the fleet, seq = tick,
+/// a tick within the horizon.
+fn plausible_shared(m: SharedData, n: usize, ticks: u64) -> Result<SharedData, DecodeError> {
+    if m.robot.get() > n {
+        return Err(DecodeError::Range { field: "robot", reason: format!("robot {} of a fleet of {n}", m.robot) });
     }
     if m.seq != m.tick {
         return Err(DecodeError::Range { field: "seq", reason: format!("seq {} is not the tick {}", m.seq, m.tick) });
@@ -136,6 +145,33 @@ struct HostOut {
     writer: BatchWriter,
 }
 
+/// Checks a sample of `{p}/host/{set}/shared` (a [`SHARED_BATCH`]): every entry is shared data
+/// as [`decode_shared`] checks it, of a robot of `{set}`. Returns the entries, each of which
+/// then decodes.
+pub fn decode_shared_batch<'a>(
+    prefix: &str,
+    key: &str,
+    payload: &'a [u8],
+    n: usize,
+    ticks: u64,
+) -> Result<Entries<'a>, DecodeError> {
+    let Some(set) = keys::host_of(prefix, key) else {
+        return Err(DecodeError::Range { field: "key", reason: format!("{key} is not a host's key") });
+    };
+    let entries = batch::entries(payload, SHARED_BATCH)?;
+    for e in entries {
+        let m = SharedData::decode(e)?;
+        if !formation_core::ids::chunk_contains(set, m.robot.get()) {
+            return Err(DecodeError::Range {
+                field: "robot",
+                reason: format!("robot {} in a batch on {key}", m.robot),
+            });
+        }
+        plausible_shared(m, n, ticks)?;
+    }
+    Ok(entries)
+}
+
 enum Router {
     Lockstep(Box<LockstepRelay>),
     Realtime { timeline: Timeline, engine: Box<Engine>, seq: Vec<u64> },
@@ -150,6 +186,8 @@ struct Core {
     hosts: Vec<HostOut>,
     host_of: Vec<Option<usize>>,
     bundles: Vec<Bundle>,
+    /// Real time: the bundles released by the shared data being routed, delivered together.
+    released: Vec<Bundle>,
     routed: Vec<Routed>,
     delay_line: Arc<DelayLine>,
     duplicate_offers: u64,
@@ -278,9 +316,17 @@ impl Core {
         }
     }
 
-    fn on_shared(&mut self, m: SharedData) {
+    /// Routes shared data (one message, or a host's batch) and delivers what it released
+    /// together: in real time one bundle batch per host for the whole batch.
+    fn on_shared(&mut self, ms: impl IntoIterator<Item = SharedData>) {
         let started = Instant::now();
-        self.route(m);
+        for m in ms {
+            self.route(m);
+        }
+        let now = std::mem::take(&mut self.released);
+        self.deliver(&now);
+        self.released = now;
+        self.released.clear();
         let us = started.elapsed().as_micros() as u64;
         let _ = self.processing.record(us.clamp(1, 10_000_000));
     }
@@ -329,7 +375,6 @@ impl Core {
                 route_now(timeline, engine, &m, t, &mut self.routed);
                 let phase = timeline.at(t);
                 let item = Item { from: m.robot, tick: m.tick, seq: m.seq, data: m.data };
-                let mut now = Vec::new();
                 for r in &self.routed {
                     if r.verdict.copies == 0 {
                         continue;
@@ -346,10 +391,9 @@ impl Core {
                     if r.verdict.delay_s > 0.0 {
                         self.delay_line.push(Instant::now() + Duration::from_secs_f64(r.verdict.delay_s), b);
                     } else {
-                        now.push(b);
+                        self.released.push(b);
                     }
                 }
-                self.deliver(&now);
             }
         }
     }
@@ -559,6 +603,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         hosts,
         host_of,
         bundles: Vec::with_capacity(2 * n),
+        released: Vec::with_capacity(2 * n),
         routed: Vec::with_capacity(n),
         delay_line: delay_line.clone(),
         duplicate_offers: 0,
@@ -585,13 +630,31 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let _sub = bus
         .subscribe(&keys::all_shared(&p), move |sample| {
             match decode_shared(&pfx, &sample.key, &sample.payload, n, ticks) {
-                Ok(m) => lock(&c).on_shared(m),
+                Ok(m) => lock(&c).on_shared([m]),
                 Err(e) => {
                     if let Some(k) = bad.hit() {
                         tracing::warn!(key = %sample.key, err = %e, dropped = k, "dropped malformed shared data");
                     }
                 }
             }
+        })
+        .await?;
+    // Every agent host's shared-data batches (each entry checked as on its robot's own key,
+    // and against the host key's robots; a batch is refused whole).
+    let (pfx, bad, c) = (p.clone(), malformed.clone(), core.clone());
+    let _host_sub = bus
+        .subscribe(&keys::all_host_shared(&p), move |sample| {
+            let entries = match decode_shared_batch(&pfx, &sample.key, &sample.payload, n, ticks) {
+                Ok(e) => e,
+                Err(e) => {
+                    if let Some(k) = bad.hit() {
+                        tracing::warn!(key = %sample.key, err = %e, dropped = k, "dropped malformed shared-data batch");
+                    }
+                    return;
+                }
+            };
+            let check = |e: &[u8]| SharedData::decode(e).ok();
+            lock(&c).on_shared(entries.filter_map(check));
         })
         .await?;
 
@@ -729,6 +792,34 @@ mod args_tests {
         let err = decode_shared("fleet", &key, &msg(1_000_000_000_000, 1_000_000_000_000), 8, 100).unwrap_err();
         assert!(err.to_string().contains("horizon"), "{err}");
         assert!(decode_shared("fleet", &keys::shared("fleet", 3), &msg(5, 5), 8, 100).is_err(), "robot of the key");
+    }
+
+    #[test]
+    fn a_shared_batch_is_taken_only_whole_and_only_for_its_hosts_robots() {
+        use formation_core::RobotId;
+        let batch = |entries: &[(usize, u64, u64)]| {
+            let mut w = BatchWriter::new(SHARED_BATCH);
+            for &(i, tick, seq) in entries {
+                w.push(&SharedData { robot: RobotId::of(i), tick, seq, data: Default::default() });
+            }
+            w.finish()
+        };
+        let key = "fleet/host/1-2/shared";
+        let good = batch(&[(1, 5, 5), (2, 5, 5)]);
+        let got: Vec<usize> = decode_shared_batch("fleet", key, &good, 8, 100)
+            .unwrap()
+            .map(|e| SharedData::decode(e).unwrap().robot.get())
+            .collect();
+        assert_eq!(got, [1, 2]);
+        for (key, payload) in [
+            (key, batch(&[(1, 5, 5), (3, 5, 5)])),  // robot 3 is not the host's
+            (key, batch(&[(1, 5, 5), (2, 5, 6)])),  // seq is not the tick
+            (key, batch(&[(1, 500, 500)])),         // past the horizon
+            ("fleet/agent/1/shared", good.clone()), // not a host key
+            (key, SharedData { robot: RobotId::of(1), tick: 5, seq: 5, data: Default::default() }.encode()),
+        ] {
+            assert!(decode_shared_batch("fleet", key, &payload, 8, 100).is_err(), "{key}");
+        }
     }
 
     #[test]

@@ -316,6 +316,7 @@ impl<W: Write + Seek> File<W> {
                         Decoded::Torque(m) => Some(m.tick),
                         Decoded::Brake(m) => Some(m.tick),
                         Decoded::Bundle(m) => Some(m.tick),
+                        Decoded::Shared(m) => Some(m.tick),
                         _ => None,
                     });
                     let mut buf = Vec::with_capacity(256 * entries.len());

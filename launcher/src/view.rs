@@ -9,7 +9,9 @@ use formation_core::RobotId;
 use formation_core::control::NeighbourData;
 use formation_core::messages::agent_to_agent::{Bundle, InEdge, Item, MAX_BUNDLE_ENTRIES, SharedData};
 use formation_core::messages::agent_to_sim::{BrakeCommand, TorqueCommand};
-use formation_core::messages::batch::{self, BATCH_KINDS, BatchKind, BatchWriter, SENSOR_BATCH, TORQUE_BATCH};
+use formation_core::messages::batch::{
+    self, BATCH_KINDS, BatchKind, BatchWriter, SENSOR_BATCH, SHARED_BATCH, TORQUE_BATCH,
+};
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::{WireMessage, codec};
 use nalgebra::Vector2;
@@ -70,6 +72,7 @@ fn holds(b: BatchKind) -> &'static [u8] {
     match b.kind {
         k if k == SENSOR_BATCH.kind => &[SensorSample::KIND],
         k if k == TORQUE_BATCH.kind => &[TorqueCommand::KIND, BrakeCommand::KIND],
+        k if k == SHARED_BATCH.kind => &[SharedData::KIND],
         _ => &[Bundle::KIND],
     }
 }

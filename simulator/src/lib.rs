@@ -25,6 +25,7 @@ use formation_bus::{Bus, CancellationToken, Publisher, SessionMode, Tasks, Throt
 use formation_core::ids::{RobotId, SimClock};
 use formation_core::messages::agent_to_agent::SharedData;
 use formation_core::messages::agent_to_sim::{BrakeCommand, Command, TorqueCommand};
+use formation_core::messages::batch;
 use formation_core::messages::checkpoint::Checkpoint;
 use formation_core::messages::state::{Mode, SimProgress, SimState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
@@ -153,6 +154,25 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
                     && d.robot.get() == r
                 {
                     let _ = tx.send(Inbound::Shared(r - 1, d.tick));
+                }
+            })
+            .await?,
+        );
+    }
+    // ... and in the shared-data batches of agent hosts (entries of watched robots, on a key
+    // whose robots include them).
+    let watched = planned::Planned::watched(&s.process_faults);
+    if !watched.is_empty() {
+        let (tx, pfx) = (tx_shared.clone(), p.clone());
+        _shared.push(
+            bus.subscribe(&keys::all_host_shared(&p), move |sample| {
+                let Some(set) = keys::host_of(&pfx, &sample.key) else { return };
+                let Ok(entries) = batch::entries(&sample.payload, batch::SHARED_BATCH) else { return };
+                for d in entries.filter_map(|e| SharedData::decode(e).ok()) {
+                    let r = d.robot.get();
+                    if watched.contains(&r) && formation_core::ids::chunk_contains(set, r) {
+                        let _ = tx.send(Inbound::Shared(r - 1, d.tick));
+                    }
                 }
             })
             .await?,

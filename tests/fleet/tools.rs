@@ -229,7 +229,7 @@ fn standard_zenoh_tools_and_the_scriptable_cli_read_a_running_fleet() {
 }
 
 /// An agent host's batches read by third parties: zenoh-cli with our decoder and `fleet sub
-/// --json` show each of the three batches as its entries, every entry of a robot of the host.
+/// --json` show each of the four batches as its entries, every entry of a robot of the host.
 #[test]
 fn a_hosts_batches_are_read_entry_by_entry_by_zenoh_cli_and_fleet_sub() {
     let f = Fleet::start(
@@ -256,20 +256,25 @@ fn a_hosts_batches_are_read_entry_by_entry_by_zenoh_cli_and_fleet_sub() {
             c.args(["subscribe", "-k", &format!("{p}/host/1-4/*"), "--decoder", "formation"]);
             c
         },
-        30,
+        40,
         wait,
         &file,
     );
-    assert_eq!(lines.len(), 30, "zenoh-cli printed {lines:?}");
+    assert_eq!(lines.len(), 40, "zenoh-cli printed {lines:?}");
     let mut schemas = BTreeSet::new();
     for l in &lines {
         check(&serde_json::from_str(l).unwrap_or_else(|e| panic!("{e}: {l}")), &mut schemas);
     }
-    let want = ["formation/bundle-batch/v1", "formation/sensor-batch/v1", "formation/torque-batch/v1"];
+    let want = [
+        "formation/bundle-batch/v1",
+        "formation/sensor-batch/v1",
+        "formation/shared-batch/v1",
+        "formation/torque-batch/v1",
+    ];
     assert_eq!(schemas.iter().map(String::as_str).collect::<Vec<_>>(), want, "{lines:?}");
-    let o = bounded(fleet_env(&f, &["sub", &format!("{p}/host/1-4/*"), "--json", "--count", "30"]), wait);
+    let o = bounded(fleet_env(&f, &["sub", &format!("{p}/host/1-4/*"), "--json", "--count", "40"]), wait);
     let ours = json_lines(&o);
-    assert_eq!(ours.len(), 30, "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(ours.len(), 40, "{}", String::from_utf8_lossy(&o.stderr));
     let mut our_schemas = BTreeSet::new();
     for s in &ours {
         check(&s["value"], &mut our_schemas);

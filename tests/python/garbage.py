@@ -8,7 +8,7 @@ Puts, on every per-robot key (sensor, torque, shared, inbox) and every fleet key
 (tender/schedule, sim/progress): an empty payload, one byte, random bytes of each binary
 message's exact size, a valid header with NaN fields, and broken or wrong JSON. Sends queries
 with garbage payloads to every queryable. With `--host`, also on each agent host's batch keys
-(`host/{set}/sensor|torque|inbox`): batches whose counts or lengths lie, entries of another
+(`host/{set}/sensor|torque|inbox|shared`): batches whose counts or lengths lie, entries of another
 kind, and well-formed entries of a robot that is not the host's. Prints how many of each were sent; exits 0.
 """
 import json
@@ -42,7 +42,8 @@ def batches(kind, alien):
     head = header(kind)
     sensor = header(1) + struct.pack("<IQQd4d", alien, 1, 1, 0.001, 0.1, 0.2, 0.0, 0.0)
     torque = header(2) + struct.pack("<IQQ4d", alien, 1, 1, 5.0, 5.0, 1.0, 0.0)
-    entry = {7: sensor, 8: torque}.get(kind, sensor)
+    shared = header(3) + struct.pack("<IQQ6d", alien, 1, 1, *([0.0] * 6))
+    entry = {7: sensor, 8: torque, 10: shared}.get(kind, sensor)
     return [
         head + struct.pack("<I", 0),
         head + struct.pack("<I", 0xFFFFFFFF),
@@ -84,7 +85,7 @@ def main():
                     members.update(range(int(lo), int(hi or lo) + 1))
                 # A robot of the fleet that is another host's.
                 alien = next(i for i in range(1, a.robots + 2) if i not in members)
-                for name, kind in (("sensor", 7), ("torque", 8), ("inbox", 9)):
+                for name, kind in (("sensor", 7), ("torque", 8), ("inbox", 9), ("shared", 10)):
                     for body in batches(kind, alien) + payloads(name):
                         put(f"{p}/host/{host}/{name}", body)
                         sent += 1

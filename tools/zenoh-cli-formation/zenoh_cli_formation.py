@@ -10,7 +10,7 @@ this package registers `formation`. It prints every payload as one line of JSON:
   theta_hat_norm, b}`, brake `{schema, robot, tick, seq, age_s}`, shared `{schema, robot, tick, seq, r_bar, dr_bar, s_bar}`, bundle
   `{schema, to, tick, seq, topology_version, edges: [{from, weight}], items: [{from, tick, seq,
   r_bar, dr_bar, s_bar}]}`;
-- the three batches of an agent host (`fleet/host/{set}/sensor|torque|inbox`, kinds 7-9) as
+- the four batches of an agent host (`fleet/host/{set}/sensor|torque|inbox|shared`, kinds 7-10) as
   `{schema, entries: [...]}`, each entry the object of the message it holds;
 - a payload with our header that does not decode as `{"malformed": reason, "bytes", "hex"}`;
 - JSON payloads (states, progress, schedules, the admin space) as compact JSON;
@@ -32,14 +32,15 @@ SCHEMAS = {
     BUNDLE: "formation/bundle/v1",
     BRAKE: "formation/brake/v1",
 }
-SENSOR_BATCH, TORQUE_BATCH, BUNDLE_BATCH = 7, 8, 9
+SENSOR_BATCH, TORQUE_BATCH, BUNDLE_BATCH, SHARED_BATCH = 7, 8, 9, 10
 SCHEMAS.update({
     SENSOR_BATCH: "formation/sensor-batch/v1",
     TORQUE_BATCH: "formation/torque-batch/v1",
     BUNDLE_BATCH: "formation/bundle-batch/v1",
+    SHARED_BATCH: "formation/shared-batch/v1",
 })
 # The kinds each batch may hold.
-BATCH_OF = {SENSOR_BATCH: (SENSOR,), TORQUE_BATCH: (TORQUE, BRAKE), BUNDLE_BATCH: (BUNDLE,)}
+BATCH_OF = {SENSOR_BATCH: (SENSOR,), TORQUE_BATCH: (TORQUE, BRAKE), BUNDLE_BATCH: (BUNDLE,), SHARED_BATCH: (SHARED,)}
 MAX_BATCH_ENTRIES = 4096
 SIZES = {SENSOR: 64, TORQUE: 56, SHARED: 72, BRAKE: 32}
 BUNDLE_FIXED, EDGE, ITEM = 40, 12, 68

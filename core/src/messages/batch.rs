@@ -1,11 +1,12 @@
 //! Batches: the hot-path messages of one agent host's robots for one event in one Zenoh
-//! sample (README "Agent hosts and batched ticks"). Three schemas, one layout:
+//! sample (README "Batched ticks"). Four schemas, one layout:
 //!
 //! | schema | kind | key | entries |
 //! |---|---|---|---|
 //! | `formation/sensor-batch/v1` | 7 | `{p}/host/{set}/sensor` | [`crate::messages::sim_to_agent::SensorSample`] |
 //! | `formation/torque-batch/v1` | 8 | `{p}/host/{set}/torque` | [`crate::messages::agent_to_sim::TorqueCommand`] or [`crate::messages::agent_to_sim::BrakeCommand`] |
 //! | `formation/bundle-batch/v1` | 9 | `{p}/host/{set}/inbox` | [`crate::messages::agent_to_agent::Bundle`] |
+//! | `formation/shared-batch/v1` | 10 | `{p}/host/{set}/shared` | [`crate::messages::agent_to_agent::SharedData`] |
 //!
 //! Little-endian: header `[f0, 01, kind, 00]`, entry count u32 (1..=[`MAX_BATCH_ENTRIES`]),
 //! then per entry its length u32 and the entry: a whole message of its own schema, header
@@ -35,8 +36,11 @@ pub const TORQUE_BATCH: BatchKind = BatchKind { kind: 8, schema: "formation/torq
 /// The relay's bundles for one host's robots from one routing step.
 pub const BUNDLE_BATCH: BatchKind = BatchKind { kind: 9, schema: "formation/bundle-batch/v1" };
 
-/// The three batch kinds.
-pub const BATCH_KINDS: [BatchKind; 3] = [SENSOR_BATCH, TORQUE_BATCH, BUNDLE_BATCH];
+/// A host's shared data computed in one event, to the relay.
+pub const SHARED_BATCH: BatchKind = BatchKind { kind: 10, schema: "formation/shared-batch/v1" };
+
+/// The four batch kinds.
+pub const BATCH_KINDS: [BatchKind; 4] = [SENSOR_BATCH, TORQUE_BATCH, BUNDLE_BATCH, SHARED_BATCH];
 
 /// Fixed part: header and count.
 const FIXED: usize = HEADER + 4;

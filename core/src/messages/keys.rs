@@ -9,6 +9,7 @@
 //! | `{p}/agent/{i}/inbox` | put | binary [`crate::messages::agent_to_agent::Bundle`] | relay -> agent i |
 //! | `{p}/host/{set}/sensor` | put | binary [`crate::messages::batch::SENSOR_BATCH`] of the robots of `{set}` | simulator -> agent host (`--host`) |
 //! | `{p}/host/{set}/torque` | put | binary [`crate::messages::batch::TORQUE_BATCH`] of the robots of `{set}` | agent host (`--batch`) -> simulator |
+//! | `{p}/host/{set}/shared` | put | binary [`crate::messages::batch::SHARED_BATCH`] of the robots of `{set}` | agent host (`--batch`) -> relay |
 //! | `{p}/host/{set}/inbox` | put | binary [`crate::messages::batch::BUNDLE_BATCH`] of the robots of `{set}` | relay (`--host`) -> agent host |
 //! | `{p}/agent/{i}/state` | queryable | JSON [`crate::messages::state::AgentState`] | agent i |
 //! | `{p}/sim/state` | queryable | JSON [`crate::messages::state::SimState`] | simulator |
@@ -90,6 +91,14 @@ pub fn host_torque(p: &str, set: &crate::Ids) -> String {
 /// `{p}/host/*/torque` (the simulator's subscription to every host's torques).
 pub fn all_host_torques(p: &str) -> String {
     format!("{p}/host/*/torque")
+}
+/// `{p}/host/{set}/shared`: the shared-data batches of a host.
+pub fn host_shared(p: &str, set: &crate::Ids) -> String {
+    format!("{p}/host/{}/shared", set.key_chunk())
+}
+/// `{p}/host/*/shared` (the relay's subscription to every host's shared data).
+pub fn all_host_shared(p: &str) -> String {
+    format!("{p}/host/*/shared")
 }
 /// `{p}/host/{set}/inbox`: the bundle batches of a host.
 pub fn host_inbox(p: &str, set: &crate::Ids) -> String {
