@@ -74,6 +74,40 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     );
 }
 
+/// Real time with one agent host of the 8 robots and batched ticks (issue 13): four messages a
+/// tick through the router instead of 32. The 250 Hz scenario (4 ms a tick), 12 s at the wall
+/// clock: the highest rate at which the measurements held the formation with margin
+/// (BENCHMARKS.md "Batched ticks": 0.04 % of the ticks missing a torque at 250 Hz, 1-2 % at
+/// 1 kHz). Asserts the pace, that the hot path went batched, and the formation objective: the
+/// error at 12 s within 1.5× the in-process run's.
+#[test]
+fn realtime_batched_agent_host_at_250_hz_holds_the_formation() {
+    let scenario = "scenarios/test/h1-250hz.toml";
+    let args = ["--mode", "realtime", "--rate", "1", "--horizon", "12", "--agents-per-process", "8", "--no-figures"];
+    let mut f = Fleet::start("rt-batched", scenario, &args);
+    let st = f.wait(Duration::from_secs(120));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    let tps = fl["ticks_per_running_second"].as_f64().unwrap();
+    assert!((tps - 250.0).abs() < 7.5, "real-time pace {tps} ticks/s, expected 250");
+    let (b, ticks) = (&fl["batches"], m["ticks"].as_u64().unwrap());
+    assert_eq!(ticks, 3000);
+    assert_eq!(b["sensor_batches_sent"].as_u64(), Some(ticks + 1), "one sensor batch a tick: {b}");
+    assert!(b["commands_in_torque_batches"].as_u64().unwrap() > 0, "{b}");
+    assert_eq!(fl["dropped_torques"], 0, "{fl}");
+    let (reference, _) = fleet_sim_metrics("rt-batched-inprocess", &[scenario, "--horizon", "12"]);
+    let (got, want) =
+        (m["formation_error_final"].as_f64().unwrap(), reference["formation_error_final"].as_f64().unwrap());
+    let lat = &fl["sensor_to_torque_latency_us"];
+    println!(
+        "batched host, 250 Hz, 12 s: formation error {got} (in process {want}); {} of {ticks} ticks missing a torque; \
+         sensor→torque p50 {} µs p99 {} µs",
+        fl["deadline_misses"], lat["p50"], lat["p99"]
+    );
+    assert!(got.is_finite() && got < 1.5 * want, "the formation at 12 s: {got}, in process {want}");
+}
+
 /// Real time survives pauses of its own processes (issue 16, item 5), the issue's list: the
 /// simulator stopped for 1 s, agent 3 for 5 s, the chaos proxy for 5 s, then the simulator
 /// for 5 s (SIGSTOP / SIGCONT). Before the watchdog the plant held agent 3's torque through its
