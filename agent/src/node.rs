@@ -176,7 +176,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         stale_after: (mode == formation_bus::Mode::Realtime)
             .then(|| Duration::from_secs_f64(s.stale_measurement_s / args.rate)),
     };
-    // The host's command batch (`--batch`): one per event, whatever robots it served.
+    // The host's batches of commands and of shared data (`--batch`): one of each per event,
+    // whatever robots it served.
     let batch = match args.batch {
         true => Some(Arc::new(HostBatch {
             pending: Mutex::new((BatchWriter::new(TORQUE_BATCH), BatchWriter::new(SHARED_BATCH))),
@@ -444,7 +445,7 @@ impl HostBatch {
 
 /// The machine and where its outputs go.
 struct Node {
-    /// The host's command batch, if the host batches (`--batch`).
+    /// The host's batches (commands, shared data), if the host batches (`--batch`).
     batch: Option<Arc<HostBatch>>,
     machine: Mutex<AgentMachine>,
     torque: Publisher,
@@ -480,8 +481,8 @@ impl Node {
         self.poll(&mut m, now);
     }
 
-    /// Sends the host's pending command batch (after an event that may have served several
-    /// robots; nothing without `--batch`).
+    /// Sends the host's pending batches (after an event that may have served several robots;
+    /// nothing without `--batch`).
     fn flush(&self) {
         if let Some(b) = &self.batch {
             b.flush();

@@ -20,6 +20,7 @@
 //! `{p}/chaos/clear` removes every fault; `{p}/chaos/state` reports the plan, the active
 //! faults, the topology and per-link counters.
 
+use crate::delay_line::DelayLine;
 use anyhow::Result;
 use formation_bus::{
     Bus, BusArgs, BusError, CancellationToken, ModeArgs, Publisher, QueryRequest, SessionMode, Tasks, Throttle,
@@ -33,11 +34,8 @@ use formation_core::messages::state::{ChaosFaultView, Mode, ProcessingTime, Rela
 use formation_core::messages::{DecodeError, WireMessage, keys};
 use formation_core::network::relay::route_now;
 use formation_core::network::{LockstepRelay, Offer, Routed, Timeline};
-use std::cmp::Reverse;
-use std::collections::BinaryHeap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Default of `--tick-deadline-ms`: a minute (a hang guard).
@@ -477,84 +475,6 @@ impl Core {
     }
 }
 
-/// Realtime delay line: bundles due at a wall-clock instant, served by one thread.
-struct DelayLine {
-    heap: Mutex<BinaryHeap<Reverse<(Instant, u64, usize)>>>,
-    slots: Mutex<std::collections::HashMap<u64, Bundle>>,
-    wake: Condvar,
-    next: AtomicU64,
-    /// How late each bundle left after its due instant (µs).
-    late: Mutex<hdrhistogram::Histogram<u64>>,
-}
-
-impl DelayLine {
-    fn new() -> Result<Self> {
-        Ok(Self {
-            heap: Mutex::new(BinaryHeap::new()),
-            slots: Mutex::new(Default::default()),
-            wake: Condvar::new(),
-            next: AtomicU64::new(0),
-            late: Mutex::new(hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3)?),
-        })
-    }
-
-    /// Lateness so far.
-    fn lateness(&self) -> ProcessingTime {
-        self.late.lock().map_or_else(
-            |_| ProcessingTime::default(),
-            |h| ProcessingTime {
-                count: h.len(),
-                p50: h.value_at_quantile(0.5),
-                p99: h.value_at_quantile(0.99),
-                max: h.max(),
-            },
-        )
-    }
-
-    fn push(&self, due: Instant, b: Bundle) {
-        let id = self.next.fetch_add(1, Ordering::Relaxed);
-        if let Ok(mut s) = self.slots.lock() {
-            s.insert(id, b);
-        }
-        if let Ok(mut h) = self.heap.lock() {
-            h.push(Reverse((due, id, 0)));
-        }
-        self.wake.notify_one();
-    }
-
-    /// Serves due bundles until `stop` is cancelled.
-    fn serve(&self, inbox: &[Publisher], stop: &CancellationToken) {
-        let errors = Throttle::new();
-        while !stop.is_cancelled() {
-            let Ok(mut h) = self.heap.lock() else { return };
-            let now = Instant::now();
-            match h.peek() {
-                Some(Reverse((due, _, _))) if *due <= now => {
-                    let Some(Reverse((due, id, _))) = h.pop() else { continue };
-                    drop(h);
-                    if let Ok(mut late) = self.late.lock() {
-                        late.saturating_record((now - due).as_micros().max(1) as u64);
-                    }
-                    let b = self.slots.lock().ok().and_then(|mut s| s.remove(&id));
-                    if let Some(b) = b
-                        && let Err(e) = inbox[b.to.index()].put_blocking(b.encode())
-                        && let Some(errors) = errors.hit()
-                    {
-                        tracing::warn!(err = %e, errors, "delivering a delayed bundle failed");
-                    }
-                }
-                Some(Reverse((due, _, _))) => {
-                    let wait = (*due - now).min(Duration::from_millis(50));
-                    let _ = self.wake.wait_timeout(h, wait);
-                }
-                None => {
-                    let _ = self.wake.wait_timeout(h, Duration::from_millis(50));
-                }
-            }
-        }
-    }
-}
-
 /// Runs the relay until shutdown.
 pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     let s = formation_bus::load_scenario(&args.scenario)?;
@@ -720,7 +640,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         }
     }
     drop(_sub);
-    delay_line.wake.notify_all();
+    delay_line.wake_all();
     let _ = line.join();
     tasks.shutdown(Duration::from_secs(2)).await;
     bus.close().await;
