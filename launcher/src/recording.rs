@@ -493,7 +493,8 @@ impl Message {
     /// The payload the recorder received, rebuilt: a binary message re-encoded from its fields,
     /// JSON as it came, raw bytes from their hex; None for liveliness changes and deletes.
     pub fn payload(&self) -> Option<Vec<u8>> {
-        let binary = [SENSOR, TORQUE, BRAKE, SHARED, BUNDLE].contains(&self.schema.as_str());
+        let binary = [SENSOR, TORQUE, BRAKE, SHARED, BUNDLE].contains(&self.schema.as_str())
+            || formation_core::messages::batch::BATCH_KINDS.iter().any(|b| b.schema == self.schema);
         if self.schema == ALIVE_SCHEMA {
             return None;
         }
@@ -620,19 +621,26 @@ mod tests {
             entry("p/agent/2/torque", vec![0xF0, 1, 2, 0, 1]),
             entry("p/x", b"hello".to_vec()),
             Entry { liveliness: true, ..entry("p/alive/agent/2", Vec::new()) },
+            entry("p/host/1-2/torque", {
+                let mut w =
+                    formation_core::messages::batch::BatchWriter::new(formation_core::messages::batch::TORQUE_BATCH);
+                w.push_with(TorqueCommand::SIZE, |b| b.copy_from_slice(&torque(7)));
+                w.push_with(TorqueCommand::SIZE, |b| b.copy_from_slice(&torque(8)));
+                w.finish()
+            }),
         ];
         for e in &sent {
             sink.send(e.clone());
         }
         drop(sink);
         let s = rec.finish().unwrap();
-        assert_eq!((s.messages, s.dropped, s.channels), (5, 0, 5), "{s:?}");
+        assert_eq!((s.messages, s.dropped, s.channels), (6, 0, 6), "{s:?}");
         assert_eq!(s.per_topic["p/agent/2/torque"], 2);
         let r = Recording::read(&path).unwrap();
         assert_eq!(r.truncated, None);
         assert_eq!(r.fleet("prefix"), Some("p"));
         assert_eq!(r.attachments["scenario.toml"], b"name = 'x'");
-        assert_eq!(r.metadata["recorder"]["messages"], "5");
+        assert_eq!(r.metadata["recorder"]["messages"], "6");
         let m = &r.messages;
         assert_eq!((m[0].schema.as_str(), m[0].sequence), ("formation/torque/v1", 7));
         assert_eq!(m[0].json().unwrap()["tau"], json!([0.1, -0.2]));
@@ -643,6 +651,11 @@ mod tests {
             assert_eq!(got.payload().as_ref(), Some(&want.payload), "{}", got.topic);
         }
         assert_eq!((m[4].schema.as_str(), m[4].payload()), (ALIVE_SCHEMA, None));
+        // An agent host's batch: its own schema, the tick of its first entry, its entries as
+        // objects, and its bytes back.
+        assert_eq!((m[5].schema.as_str(), m[5].sequence), ("formation/torque-batch/v1", 7));
+        assert_eq!(m[5].json().unwrap()["entries"][1]["tick"], 8);
+        assert_eq!(m[5].payload().as_ref(), Some(&sent[5].payload));
 
         // Cut short: the first half of a file of many chunks.
         let big = dir.path().join("big.mcap");

@@ -1,7 +1,8 @@
 //! `fleet report run.mcap`: the outputs of a run (trajectory.csv, metrics.json, figures,
 //! report.md) rebuilt from its recording alone.
 //!
-//! The recording holds the resolved scenario and every torque command; the plant is
+//! The recording holds the resolved scenario and every torque command (on each robot's key, or
+//! in an agent host's batches); the plant is
 //! deterministic, so the report re-runs it (the twin's plant half,
 //! [`formation_sim::inprocess::RecordedPlant`]) from those torques and checks every recorded
 //! sensor sample against the state it finds: equal bit for bit, the rebuilt outputs are the
@@ -14,6 +15,7 @@ use crate::recording::Recording;
 use anyhow::{Context, Result, bail};
 use formation_core::messages::WireMessage;
 use formation_core::messages::agent_to_sim::TorqueCommand;
+use formation_core::messages::batch::{self, SENSOR_BATCH, TORQUE_BATCH};
 use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::scenario::{ScenarioFile, validate};
 use formation_sim::inprocess::RecordedPlant;
@@ -46,25 +48,43 @@ pub fn run(a: ReportArgs) -> Result<()> {
     let mut torques: Vec<Vec<TorqueCommand>> = vec![Vec::new(); s.sim.ticks + 1];
     let mut sensed: HashMap<(u64, usize), Vec<Vec<u8>>> = HashMap::new();
     let (mut bad, mut counted) = (0u64, 0u64);
+    let mut torque = |bytes: &[u8], bad: &mut u64| match TorqueCommand::decode(bytes) {
+        Ok(c) if c.robot.get() <= n && c.tick <= ticks => {
+            torques[c.tick as usize].push(c);
+            counted += 1;
+        }
+        _ => *bad += 1,
+    };
+    let mut sensor = |bytes: &[u8], bad: &mut u64| match SensorSample::decode(bytes) {
+        Ok(x) if x.robot.get() <= n && x.tick <= ticks => {
+            sensed.entry((x.tick, x.robot.index())).or_default().push(bytes.to_vec());
+        }
+        _ => *bad += 1,
+    };
     for m in &rec.messages {
-        let Some(rest) = m.topic.strip_prefix(prefix.as_str()).and_then(|r| r.strip_prefix("/agent/")) else {
+        let Some(rest) = m.topic.strip_prefix(prefix.as_str()) else { continue };
+        let (own, host) = (rest.strip_prefix("/agent/").is_some(), rest.strip_prefix("/host/").is_some());
+        if !(own || host) {
             continue;
-        };
+        }
         let Some(bytes) = m.payload() else { continue };
-        if rest.ends_with("/torque") && m.schema == TorqueCommand::SCHEMA {
-            match TorqueCommand::decode(&bytes) {
-                Ok(c) if c.robot.get() <= n && c.tick <= ticks => {
-                    torques[c.tick as usize].push(c);
-                    counted += 1;
+        let schema = m.schema.as_str();
+        if own && rest.ends_with("/torque") && schema == TorqueCommand::SCHEMA {
+            torque(&bytes, &mut bad);
+        } else if own && rest.ends_with("/sensor") && schema == SensorSample::SCHEMA {
+            sensor(&bytes, &mut bad);
+        } else if host && schema == TORQUE_BATCH.schema {
+            // An agent host's commands: its torques (a brake is no torque, as on a robot's key).
+            match batch::entries(&bytes, TORQUE_BATCH) {
+                Ok(entries) => {
+                    entries.filter(|e| e.get(2) == Some(&TorqueCommand::KIND)).for_each(|e| torque(e, &mut bad))
                 }
-                _ => bad += 1,
+                Err(_) => bad += 1,
             }
-        } else if rest.ends_with("/sensor") && m.schema == SensorSample::SCHEMA {
-            match SensorSample::decode(&bytes) {
-                Ok(x) if x.robot.get() <= n && x.tick <= ticks => {
-                    sensed.entry((x.tick, x.robot.index())).or_default().push(bytes);
-                }
-                _ => bad += 1,
+        } else if host && schema == SENSOR_BATCH.schema {
+            match batch::entries(&bytes, SENSOR_BATCH) {
+                Ok(entries) => entries.for_each(|e| sensor(e, &mut bad)),
+                Err(_) => bad += 1,
             }
         }
     }

@@ -39,6 +39,38 @@ fn counts(r: &serde_json::Value) -> BTreeMap<(String, String), u64> {
     m
 }
 
+/// A recorded fleet of batched agent hosts (`--agents-per-process 4`): the recording holds
+/// each host's batches, and `fleet report` rebuilds the run from them exactly.
+#[test]
+fn a_recorded_run_of_batched_hosts_reports_exactly() {
+    let rec = out_dir("record-hosts").join("run.mcap");
+    let args = ["--horizon", "1", "--agents-per-process", "4", "--no-figures", "--record", rec.to_str().unwrap()];
+    let mut f = Fleet::start("record-hosts-up", BASE, &args);
+    assert!(f.wait(Duration::from_secs(120)).success(), "{}", f.stderr());
+    let ticks = f.metrics()["ticks"].as_u64().unwrap() + 1;
+    let c = counts(&read_mcap(&rec));
+    let p = &f.prefix;
+    for host in ["1-4", "5-8"] {
+        let n = |what: &str, schema: &str| c.get(&(format!("{p}/host/{host}/{what}"), schema.to_string())).copied();
+        let sensor = n("sensor", "formation/sensor-batch/v1");
+        assert_eq!(sensor, Some(ticks), "host {host}: one sensor batch a tick (re-sends go on each robot's key)");
+        // At least one a tick; an answer to a re-request repeats the tick's batch.
+        let shared = n("shared", "formation/shared-batch/v1").unwrap_or(0);
+        assert!(shared >= ticks, "host {host}: {shared} shared-data batches for {ticks} ticks");
+        // One bundle batch a routing step: the relay's first step releases the bundles of
+        // ticks 0 and 1 together (measured: 499 batches of 4 bundles and one of 8).
+        let inbox = n("inbox", "formation/bundle-batch/v1").unwrap_or(0);
+        assert!((ticks - 1..=ticks).contains(&inbox), "host {host}: {inbox} bundle batches for {ticks} ticks");
+    }
+    let rebuilt = out_dir("record-hosts-report");
+    let o = fleet(&["report", rec.to_str().unwrap(), "--no-figures", "--out", rebuilt.to_str().unwrap()]);
+    assert!(o.status.success(), "fleet report: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(same_trajectory(&f.out.join("trajectory.csv"), &rebuilt.join("trajectory.csv")));
+    let rep = read_json(&rebuilt.join("metrics.json"));
+    assert_eq!(rep["rebuilt_from"]["states_checked"], 8 * ticks, "{}", rep["rebuilt_from"]);
+    assert_eq!(rep["rebuilt_from"]["states_differing"], 0);
+}
+
 #[test]
 fn a_recorded_run_holds_every_message_and_replays() {
     // 1. A lockstep run recorded by `fleet up --record`: 2 s at 500 Hz, 8 robots.
