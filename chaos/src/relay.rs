@@ -229,21 +229,21 @@ impl Core {
     /// Delivers the bundles of one routing step: for the robots of an agent host (`--host`)
     /// in one batch per host, for every other robot on its own inbox.
     fn deliver(&mut self, bundles: &[Bundle]) {
+        // One pass: each bundle into its host's batch (in order) or onto its robot's inbox.
         for b in bundles {
-            if self.host_of[b.to.index()].is_none()
-                && let Err(e) = self.inbox[b.to.index()].put_blocking(b.encode())
-                && let Some(errors) = self.publish_errors.hit()
-            {
-                tracing::warn!(err = %e, to = b.to.get(), errors, "delivering a bundle failed");
+            match self.host_of[b.to.index()] {
+                Some(h) => self.hosts[h].writer.push_with(b.size(), |buf| b.encode_into(buf)),
+                None => {
+                    if let Err(e) = self.inbox[b.to.index()].put_blocking(b.encode())
+                        && let Some(errors) = self.publish_errors.hit()
+                    {
+                        tracing::warn!(err = %e, to = b.to.get(), errors, "delivering a bundle failed");
+                    }
+                }
             }
             self.keep(b);
         }
-        let (hosts, host_of) = (&mut self.hosts, &self.host_of);
-        for (h, host) in hosts.iter_mut().enumerate() {
-            host.writer.clear();
-            for b in bundles.iter().filter(|b| host_of[b.to.index()] == Some(h)) {
-                host.writer.push_with(b.size(), |buf| b.encode_into(buf));
-            }
+        for host in &mut self.hosts {
             if !host.writer.is_empty()
                 && let Err(e) = host.publisher.put_blocking(host.writer.finish())
                 && let Some(errors) = self.publish_errors.hit()
