@@ -100,7 +100,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             prefix: format!("bench{}", name.replace(['-', '.'], "")),
             run_id: None,
             overrides: crate::cli::RunOverrides { horizon: Some(horizon), ..Default::default() },
-            proxy_hosts_router: false,
+            proxy_hosts_router: a.proxy_hosts_router,
             zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,
             record: None,

@@ -579,14 +579,16 @@ async fn supervise(
             ev = lrx.recv() => match ev {
                 Some((key, true)) => {
                     need.remove(&key);
-                    bar.set_message(format!("{} of {total} processes alive", total - need.len()));
+                    bar.set_message(format!("{} of {total} liveliness tokens up", total - need.len()));
                 }
                 Some((key, false)) => tracing::warn!(%key, "liveliness token withdrawn during start-up"),
                 None => bail!("liveliness subscription closed"),
             },
         }
     }
-    tracing::info!(processes = total + restarts.routers(), "fleet alive");
+    // One token per robot (a host of K robots holds K) and one per service; the processes are
+    // the children started (the routers among them).
+    tracing::info!(processes = sup.pids().len(), tokens = total, "fleet alive");
     let period = s.sim.control_period;
     let horizon = s.sim.horizon;
     let mut done = false;

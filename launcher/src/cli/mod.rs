@@ -603,6 +603,10 @@ pub struct NetBenchArgs {
     /// to compare with the batched wire.
     #[arg(long)]
     pub per_robot_wire: bool,
+    /// Every run with the chaos proxy as the Zenoh router (`fleet up --proxy-hosts-router`):
+    /// a tick's messages cross one process fewer. The ping-pong stays through `fleet router`.
+    #[arg(long)]
+    pub proxy_hosts_router: bool,
     /// Horizon of the real-time runs (s); default --horizon.
     #[arg(long, value_parser = formation_bus::positive)]
     pub realtime_horizon: Option<f64>,
