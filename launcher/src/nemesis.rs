@@ -147,12 +147,14 @@ pub fn check_plan(plan: &[formation_core::faults::ProcessFault], per: usize, rou
         let at = format!("chaos.process[{x}]");
         match (f.process, f.action) {
             (Process::Agent(i), ProcessAction::Crash { .. }) if per > 1 => anyhow::bail!(
-                "{at}: a crash of agent/{i} with --agents-per-process {per} would take down its host's other robots                  too, which the plan and its in-process twin do not; run one robot per process"
+                "{at}: a crash of agent/{i} with --agents-per-process {per} would take down its host's other robots \
+                 too, which the plan and its in-process twin do not; run one robot per process"
             ),
             (Process::Router(n), action) => {
                 if routers == 0 {
                     anyhow::bail!(
-                        "{at}: router/{n}: this fleet uses an existing router (--connect), not one of its own"
+                        "{at}: router/{n}: this fleet has no router process of its own (--connect uses an existing one; with \
+                         --proxy-hosts-router or --sim-hosts-router the proxy or the simulator routes)"
                     );
                 }
                 if n > routers {

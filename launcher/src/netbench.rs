@@ -101,6 +101,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             run_id: None,
             overrides: crate::cli::RunOverrides { horizon: Some(horizon), ..Default::default() },
             proxy_hosts_router: a.proxy_hosts_router,
+            sim_hosts_router: a.sim_hosts_router,
             zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,
             record: None,

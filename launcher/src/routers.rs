@@ -43,6 +43,8 @@ impl Routers {
                 )
             } else if a.proxy_hosts_router {
                 Some("with --proxy-hosts-router the chaos proxy is the router, and a second proxy would not replay")
+            } else if a.sim_hosts_router {
+                Some("with --sim-hosts-router the simulator is the router, and there is one simulator")
             } else if a.secure {
                 Some(
                     "over QUIC a client whose router died first waits for a handshake with the dead one to time out \

@@ -124,15 +124,12 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
     check_security_flags(&a)?;
     let (routers, endpoints) = crate::routers::Routers::choose(&a)?;
-    crate::nemesis::check_plan(&s.process_faults, per, routers.endpoints.len())
+    // Router processes of the fleet's own (none when the proxy or the simulator is the router).
+    let own_routers = if a.proxy_hosts_router || a.sim_hosts_router { 0 } else { routers.endpoints.len() };
+    crate::nemesis::check_plan(&s.process_faults, per, own_routers)
         .with_context(|| format!("invalid scenario {}", path.display()))?;
-    let mut restarts = crate::restart::Restarts::new(
-        a.restart,
-        &a.restart_role,
-        a.restart_limit,
-        a.restart_window_s,
-        routers.endpoints.len(),
-    )?;
+    let mut restarts =
+        crate::restart::Restarts::new(a.restart, &a.restart_role, a.restart_limit, a.restart_window_s, own_routers)?;
     // A port in use is refused before anything starts.
     let view_listener = match a.view {
         Some(addr) => Some(crate::live::bind(addr).await?),
@@ -184,6 +181,17 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     let endpoint_file = a.out.join("endpoint");
     std::fs::write(&endpoint_file, format!("{endpoint}\n"))
         .with_context(|| format!("writing {}", endpoint_file.display()))?;
+    // The agent hosts' batches (none with one robot per process or --per-robot-wire).
+    let hosts = batched_hosts(&a, s.len());
+    let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
+    let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
+    plant.rate = a.rate;
+    plant.out = Some(a.out.clone());
+    plant.lockstep_deadline_ms = a.lockstep_deadline_ms;
+    plant.settle_s = a.settle_s;
+    plant.wait_fleet_s = a.startup_timeout_s;
+    plant.no_figures = a.no_figures;
+    plant.hosts = hosts.clone();
     if a.proxy_hosts_router {
         // The chaos proxy is the router: it listens, everybody else connects to it.
         let listen = BusArgs {
@@ -194,11 +202,20 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             ..Default::default()
         };
         let proxy = chaos::relay::Args::new(listen, resolved.clone(), a.mode);
-        sup.spawn(
-            "chaos",
-            &programs["chaos"],
-            &chaos::relay::Args { hosts: batched_hosts(&a, s.len()), ..proxy }.to_args(),
-        )?;
+        sup.spawn("chaos", &programs["chaos"], &chaos::relay::Args { hosts: hosts.clone(), ..proxy }.to_args())?;
+        if let Some(addr) = tcp_addr(&endpoint) {
+            wait_port(addr, Duration::from_secs(15), &mut sup)?;
+        }
+    } else if a.sim_hosts_router {
+        // The simulator is the router: it starts first and waits for the fleet's tokens as
+        // always. It keeps Zenoh's pools, as every process that routes (see --zenoh-runtime).
+        plant.bus = BusArgs {
+            listen: vec![endpoint.clone()],
+            session_mode: Some(formation_bus::SessionMode::Router),
+            connect: Vec::new(),
+            ..plant.bus
+        };
+        sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), None)?;
         if let Some(addr) = tcp_addr(&endpoint) {
             wait_port(addr, Duration::from_secs(15), &mut sup)?;
         }
@@ -264,14 +281,11 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     } else {
         bar.suspend(|| println!("{export}"));
     }
-    // The agent hosts' batches (none with one robot per process or --per-robot-wire).
-    let hosts = batched_hosts(&a, s.len());
     if !a.proxy_hosts_router {
         let proxy = chaos::relay::Args::new(as_id("chaos".into()), resolved.clone(), a.mode);
         let proxy = chaos::relay::Args { hosts: hosts.clone(), ..proxy };
         sup.spawn("chaos", &programs["chaos"], &proxy.to_args())?;
     }
-    let zrt = formation_bus::runtime::child_env(a.zenoh_runtime == "compact");
     let tender = tender_service::node::Args::new(as_id("tender".into()), resolved.clone());
     sup.spawn_env("tender", &programs["tender-service"], &tender.to_args(), zrt)?;
     // Big agent hosts keep Zenoh's pools (formation_bus::runtime::COMPACT_MAX_ROBOTS_PER_PROCESS).
@@ -299,15 +313,9 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
         let agent = agent::node::Args { recover: a.recover, rate: a.rate, batch: !hosts.is_empty(), ..agent };
         sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), agent_zrt)?;
     }
-    let mut plant = simulator::Args::new(as_id("simulator".into()), resolved.clone(), a.mode);
-    plant.rate = a.rate;
-    plant.out = Some(a.out.clone());
-    plant.lockstep_deadline_ms = a.lockstep_deadline_ms;
-    plant.settle_s = a.settle_s;
-    plant.wait_fleet_s = a.startup_timeout_s;
-    plant.no_figures = a.no_figures;
-    plant.hosts = hosts;
-    sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
+    if !a.sim_hosts_router {
+        sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
+    }
 
     let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar).await;
     if let Err(e) = &result
@@ -382,6 +390,12 @@ async fn start_recording(
 /// Refuses flag combinations that would start an open or a broken fleet, before anything runs.
 fn check_security_flags(a: &UpArgs) -> Result<()> {
     if a.secure {
+        if a.sim_hosts_router {
+            bail!(
+                "--secure with --sim-hosts-router is not supported: the access control is enforced by `fleet router`; \
+                 drop --sim-hosts-router"
+            );
+        }
         if a.proxy_hosts_router {
             bail!(
                 "--secure with --proxy-hosts-router is not supported: the access control is enforced by `fleet router`; \

@@ -294,7 +294,8 @@ fn a_planned_cold_crash_under_zero_and_a_router_crash_equal_the_twin() {
 
 /// Planned process faults the fleet cannot carry out exactly are refused before anything
 /// starts, naming the entry: a crash of the simulator, a crash of an agent that shares its
-/// process with others, a router the fleet does not have.
+/// process with others, a router the fleet does not have (one router; none when the simulator
+/// is the router).
 #[test]
 fn planned_faults_the_fleet_cannot_carry_out_are_refused_before_it_starts() {
     let cases = [
@@ -305,6 +306,11 @@ fn planned_faults_the_fleet_cannot_carry_out_are_refused_before_it_starts() {
             "one robot per process",
         ),
         ("[[process]]\naction = \"crash\"\nprocess = \"router\"\nat_s = 1\n", vec![], "--routers 2"),
+        (
+            "[[process]]\naction = \"pause\"\nprocess = \"router\"\nat_s = 1\nfor_s = 1\n",
+            vec!["--sim-hosts-router"],
+            "no router process of its own",
+        ),
         ("[[process]]\naction = \"pause\"\nprocess = \"agent/3\"\nat_s = 1\nfor_s = 20\n", vec![], "lease"),
     ];
     for (k, (plan, extra, why)) in cases.into_iter().enumerate() {

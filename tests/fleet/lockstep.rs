@@ -75,6 +75,37 @@ fn agent_hosts_equal_the_in_process_run() {
     assert!(f.equals_in_process("hosts", scenario, "6"), "agent hosts changed the run");
 }
 
+/// `--sim-hosts-router`: the simulator is the Zenoh router (no `fleet router` process; the
+/// samples and torques go straight between it and the agent hosts), and the run is the
+/// in-process run bit for bit; a client of the simulator's router still reads every robot.
+#[test]
+fn a_fleet_whose_simulator_hosts_the_router_equals_the_in_process_run() {
+    let scenario = "scenarios/test/switching.toml";
+    let extra = ["--sim-hosts-router", "--agents-per-process", "4", "--horizon", "2", "--no-figures"];
+    let f = Fleet::start("simrouter", scenario, &extra);
+    fleet_tests::wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.2));
+    let children = processes_with(&format!("--prefix {}", f.prefix));
+    let sim: Vec<_> =
+        children.iter().filter(|(_, c)| c.split(' ').next().is_some_and(|e| e.ends_with("/simulator"))).collect();
+    assert_eq!(sim.len(), 1, "{children:?}");
+    assert!(
+        sim[0].1.contains(&format!("--listen {}", f.endpoint)) && sim[0].1.contains("--session-mode router"),
+        "the simulator listens as the router: {}",
+        sim[0].1
+    );
+    let routers = processes_with(&format!("router --listen {}", f.endpoint));
+    assert!(routers.is_empty(), "no separate router: {routers:?}");
+    let states = f.get("agent/*/state");
+    let mut ids: Vec<u64> = states.iter().filter_map(|s| s["id"].as_u64()).collect();
+    ids.sort_unstable();
+    assert_eq!(ids, (1..=8).collect::<Vec<u64>>(), "every robot answers through the simulator's router");
+    let mut f = f;
+    assert!(f.wait(Duration::from_secs(240)).success(), "{}", f.stderr());
+    assert!(processes_with(&format!("--prefix {}", f.prefix)).is_empty(), "children left after fleet up ended");
+    assert_eq!(f.metrics()["fleet"]["batches"]["hosts"], 2);
+    assert!(f.equals_in_process("simrouter", scenario, "2"), "the simulator as the router changed the run");
+}
+
 /// A 256-robot fleet (`fleet generate`: ring plus chords, circle formation) in eight agent
 /// hosts of 32 robots: 12 processes carry 1024 messages a tick, and the run is the in-process
 /// run bit for bit; each of the 256 robots answers its own state query.

@@ -15,8 +15,15 @@ pub fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap().to_path_buf()
 }
 
-/// The target profile directory the test runs from (target/debug or target/release).
+/// The fleet's binaries' directory (target/debug or target/release, the test's own profile),
+/// built first if need be ([`ensure_binaries`]): a test that runs a binary before any other
+/// test of a fresh checkout built them finds them there.
 pub fn bin_dir() -> PathBuf {
+    ensure_binaries()
+}
+
+/// The target profile directory the test runs from.
+fn profile_dir() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     // target/<profile>/deps/<test-binary>
     exe.parent().unwrap().parent().unwrap().to_path_buf()
@@ -26,7 +33,7 @@ pub fn bin_dir() -> PathBuf {
 /// `CARGO_BIN_EXE_*` only for the test's own package, so the harness builds them itself.
 pub fn ensure_binaries() -> PathBuf {
     static BUILD: Once = Once::new();
-    let dir = bin_dir();
+    let dir = profile_dir();
     BUILD.call_once(|| {
         let release = dir.file_name().is_some_and(|n| n == "release");
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
@@ -75,7 +82,7 @@ pub fn free_port() -> u16 {
 
 /// A fresh output directory under target/fleet-tests.
 pub fn out_dir(name: &str) -> PathBuf {
-    let d = bin_dir().join("fleet-tests").join(format!("{name}-{}", std::process::id()));
+    let d = profile_dir().join("fleet-tests").join(format!("{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d

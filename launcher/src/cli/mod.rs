@@ -286,6 +286,13 @@ pub struct UpArgs {
     /// instead of two (BENCHMARKS.md "chaos proxy").
     #[arg(long, conflicts_with = "connect")]
     pub proxy_hosts_router: bool,
+    /// The simulator hosts the Zenoh router (`simulator --listen EP --session-mode router`)
+    /// instead of a separate `fleet router` process: a tick's samples and torques, the
+    /// real-time critical path, go straight between the simulator and the agents, one hop
+    /// each instead of two (BENCHMARKS.md "The simulator as the router"). The simulator
+    /// starts first; its end ends every session, as it ends the run anyway.
+    #[arg(long, conflicts_with_all = ["connect", "proxy_hosts_router"])]
+    pub sim_hosts_router: bool,
     /// Zenoh's thread pools in the agents, the simulator and the tender-service: `compact`
     /// runs Zenoh's receive, transmit and network tasks on one thread per process (fewer
     /// wake-ups: lockstep 881 -> 1218 ticks/s on 2 cores, BENCHMARKS.md); `zenoh` keeps
@@ -605,8 +612,12 @@ pub struct NetBenchArgs {
     pub per_robot_wire: bool,
     /// Every run with the chaos proxy as the Zenoh router (`fleet up --proxy-hosts-router`):
     /// a tick's messages cross one process fewer. The ping-pong stays through `fleet router`.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "sim_hosts_router")]
     pub proxy_hosts_router: bool,
+    /// Every run with the simulator as the Zenoh router (`fleet up --sim-hosts-router`): the
+    /// samples and torques cross no other process.
+    #[arg(long)]
+    pub sim_hosts_router: bool,
     /// Horizon of the real-time runs (s); default --horizon.
     #[arg(long, value_parser = formation_bus::positive)]
     pub realtime_horizon: Option<f64>,
