@@ -81,7 +81,9 @@ impl Request {
             Some(Process::Agent(i)) if i <= robots => Ok(format!("agent-{i}")),
             Some(Process::Agent(_)) => Err(format!("process `{p}`: the fleet has agents 1..={robots}")),
             Some(Process::Router(n)) => match (routers, n) {
-                (0, _) => Err("this fleet uses an existing router (fleet up --connect): it did not start one".into()),
+                (0, _) => Err("this fleet started no router process (fleet up --connect uses an existing one; with \
+                               --proxy-hosts-router or --sim-hosts-router the proxy or the simulator routes)"
+                    .into()),
                 (1, 1) => Ok("router".into()),
                 (r, n) if n <= r => Ok(format!("router-{n}")),
                 (r, _) => Err(format!("process `{p}`: the fleet has router(s) 1..={r}")),
