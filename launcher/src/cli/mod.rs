@@ -615,7 +615,7 @@ pub struct NetBenchArgs {
     #[arg(long, conflicts_with = "sim_hosts_router")]
     pub proxy_hosts_router: bool,
     /// Every run with the simulator as the Zenoh router (`fleet up --sim-hosts-router`): the
-    /// samples and torques cross no other process.
+    /// samples and torques cross no other process. The ping-pong stays through `fleet router`.
     #[arg(long)]
     pub sim_hosts_router: bool,
     /// Horizon of the real-time runs (s); default --horizon.
