@@ -15,6 +15,10 @@
 //! stealing halves. A phase then costs a few microseconds of hand-over, which pays only for
 //! fleets of hundreds of robots: [`auto_threads`] (BENCHMARKS.md has the figures).
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
 use formation_core::plant::ArmSpan;
 use rayon::ThreadPool;
 
@@ -29,6 +33,46 @@ pub fn auto_threads(robots: usize) -> usize {
         return 1;
     }
     std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+/// How long a standing-by worker looks for a phase's work without finding any before it goes
+/// back to the pool's own sleeping (then it is woken for each phase again: slower, never wrong).
+/// A tick's serial part (sensing, torque limits, the state check, the recorder) lasts well
+/// under this even for 16 384 robots; the bound keeps a worker from spinning through a long
+/// pause of the machine or of the run's caller.
+const STAND_BY_IDLE: Duration = Duration::from_millis(20);
+
+/// Executes the pool's pending work (the halves of the phases) as it appears, until `done` or
+/// until `idle` passes without any.
+fn stand_by(done: &AtomicBool, idle: Duration) {
+    let mut last_work = Instant::now();
+    let mut polls = 0u32;
+    while !done.load(Ordering::Acquire) {
+        if rayon::yield_now() == Some(rayon::Yield::Executed) {
+            last_work = Instant::now();
+            polls = 0;
+            continue;
+        }
+        std::hint::spin_loop();
+        polls = polls.wrapping_add(1);
+        // Every 64 idle polls (a few microseconds): the clock, and the core to any other
+        // thread that is ready to run (several runs at once, the machine's own work).
+        if polls.is_multiple_of(64) {
+            if last_work.elapsed() > idle {
+                return;
+            }
+            std::thread::yield_now();
+        }
+    }
+}
+
+/// Sets its flag when dropped.
+struct SetOnDrop(Arc<AtomicBool>);
+
+impl Drop for SetOnDrop {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
 }
 
 /// Work that can be cut in two at any index and done on any thread.
@@ -116,11 +160,30 @@ impl Workers {
     }
 
     /// Runs `f` (the whole loop) on the run's threads.
+    ///
+    /// The other workers stand by for the loop's phases ([`stand_by`]) instead of going to
+    /// sleep between them: a tick has three phases, and a sleeping worker woken for each costs
+    /// tens to hundreds of microseconds on a virtual machine (BENCHMARKS.md).
     pub fn install<R: Send>(&self, f: impl FnOnce() -> R + Send) -> R {
-        match &self.pool {
-            Some(p) => p.install(f),
-            None => f(),
-        }
+        let Some(p) = &self.pool else { return f() };
+        p.install(|| {
+            let done = Arc::new(AtomicBool::new(false));
+            let lead = rayon::current_thread_index();
+            // Spawned from the loop's worker, the stand-by jobs sit at the bottom of its
+            // queue, where the other workers steal first.
+            for _ in 1..p.current_num_threads() {
+                let done = Arc::clone(&done);
+                rayon::spawn(move || {
+                    // The loop's own worker may pop one while it waits: it returns at once.
+                    if rayon::current_thread_index() != lead {
+                        stand_by(&done, STAND_BY_IDLE);
+                    }
+                });
+            }
+            // Also when `f` panics: the workers stop standing by.
+            let _end = SetOnDrop(done);
+            f()
+        })
     }
 
     /// `f` over every robot of `part`, split over the threads (call inside [`Self::install`]).
@@ -156,6 +219,38 @@ mod tests {
             assert!(seen.iter().all(|&s| s == 1), "threads {threads}, n {n}");
             assert!(index.iter().enumerate().all(|(k, &i)| i == k), "first indices, threads {threads}, n {n}");
         }
+    }
+
+    #[test]
+    fn a_worker_standing_by_returns_when_the_run_ends_or_idles() {
+        // Idle (here no pool at all, so never any work): it returns after the bound.
+        let start = Instant::now();
+        stand_by(&AtomicBool::new(false), Duration::from_millis(5));
+        assert!(start.elapsed() >= Duration::from_millis(5));
+        // A loop that panics still ends its stand-by jobs: the pool runs the next loop, whose
+        // halves the other worker takes.
+        let w = Workers::new(2, 1000);
+        let hit = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| w.install(|| panic!("in the loop"))));
+        assert!(hit.is_err());
+        let mut seen = vec![0u32; 1000];
+        let mut index = vec![0usize; 1000];
+        let other = std::sync::atomic::AtomicUsize::new(0);
+        for _ in 0..50 {
+            w.install(|| {
+                let lead = rayon::current_thread_index();
+                w.each(Robots::all(&mut seen, &mut index), &|p: Robots<'_, u32, usize>| {
+                    if rayon::current_thread_index() != lead {
+                        other.fetch_add(1, Ordering::Relaxed);
+                    }
+                    for s in p.a.iter_mut() {
+                        *s += 1;
+                    }
+                    std::thread::sleep(Duration::from_micros(200));
+                });
+            });
+        }
+        assert!(seen.iter().all(|&s| s == 50));
+        assert!(other.load(Ordering::Relaxed) > 0, "the second worker never took a part");
     }
 
     #[test]

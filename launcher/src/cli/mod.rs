@@ -682,7 +682,8 @@ pub struct SimArgs {
     pub compare_accurate: bool,
     /// Threads of the sampled run (0: every core for fleets of 128 robots or more, else one).
     /// Any count gives the same run bit for bit; runs with `[chaos]` faults and the
-    /// continuous controller use one.
+    /// continuous controller use one. The extra threads stay busy (standing by between a
+    /// tick's phases) until the run ends.
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
 }
