@@ -11,6 +11,11 @@
 //!    of work). A tick whose work ends after (k+1)·T is a deadline miss. No network, no other
 //!    process: this is the floor of any real-time run on this machine, since a fleet tick does
 //!    more work than this and crosses more scheduling decisions (sensor -> agent -> torque).
+//! 3. **chain**: the paced loop's tick handed through `--chain-threads` threads and back (a
+//!    blocking channel between each, the same total work split evenly), as a fleet tick goes
+//!    simulator -> controller -> simulator. A tick whose token is not back by (k+1)·T is a
+//!    miss. Still no network and no serialisation: what the machine's scheduling alone costs a
+//!    tick that needs several threads to run in turn within one period.
 
 use crate::cli::HiccupArgs;
 use anyhow::{Context, Result, ensure};
@@ -66,6 +71,26 @@ pub struct PacedReport {
     pub wake_late_us: [u64; 4],
 }
 
+/// What the chain phase found.
+#[derive(Debug, Serialize)]
+pub struct ChainReport {
+    /// Threads the tick crosses in turn (the pacing one included).
+    pub threads: usize,
+    /// Period (µs).
+    pub period_us: u64,
+    /// Work per tick, all threads together (µs).
+    pub work_us: u64,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Ticks whose token was not back by the end of their period.
+    pub deadline_misses: u64,
+    /// `deadline_misses / ticks`.
+    pub miss_share: f64,
+    /// From the tick's start (k·T) to its token back at the pacing thread, late ones included
+    /// (µs): p50, p99, p99.9, max.
+    pub round_trip_us: [u64; 4],
+}
+
 /// The whole report (`--json` prints it).
 #[derive(Debug, Serialize)]
 pub struct HiccupReport {
@@ -73,6 +98,8 @@ pub struct HiccupReport {
     pub spin: SpinReport,
     /// Paced phase.
     pub paced: PacedReport,
+    /// Chain phase (absent with `--chain-threads 0`).
+    pub chain: Option<ChainReport>,
 }
 
 /// `fleet hiccup`.
@@ -92,18 +119,22 @@ pub fn measure(a: &HiccupArgs) -> Result<HiccupReport> {
     ensure!(a.gap_us > 0, "--gap-us: must be at least 1");
     ensure!(a.period_us > 0, "--period-us: must be at least 1");
     ensure!(a.work_us < a.period_us, "--work-us {}: must be shorter than --period-us {}", a.work_us, a.period_us);
+    ensure!(a.chain_threads != 1, "--chain-threads 1: must be 0 (no chain phase) or at least 2");
+    ensure!(a.chain_threads <= 64, "--chain-threads {}: at most 64", a.chain_threads);
     let threads = match a.threads {
         Some(0) => anyhow::bail!("--threads: must be at least 1"),
         Some(n) => n,
         None => std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
     };
     let spin = spin(threads, Duration::from_secs_f64(a.seconds), Duration::from_micros(a.gap_us))?;
-    let paced = paced(
-        Duration::from_micros(a.period_us),
-        Duration::from_micros(a.work_us),
-        (a.seconds * 1e6 / a.period_us as f64).ceil() as u64,
-    )?;
-    Ok(HiccupReport { spin, paced })
+    let (period, work) = (Duration::from_micros(a.period_us), Duration::from_micros(a.work_us));
+    let ticks = (a.seconds * 1e6 / a.period_us as f64).ceil() as u64;
+    let paced = paced(period, work, ticks)?;
+    let chain = match a.chain_threads {
+        0 => None,
+        n => Some(chain(n, period, work, ticks)?),
+    };
+    Ok(HiccupReport { spin, paced, chain })
 }
 
 /// One line per figure, for humans (and for `fleet net-bench`).
@@ -113,10 +144,25 @@ pub fn render(r: &HiccupReport) -> String {
     let rates = |v: &[(u64, f64)]| {
         v.iter().map(|(us, n)| format!("> {} ms: {n:.2}/s", *us as f64 / 1000.0)).collect::<Vec<_>>().join(", ")
     };
+    let chain = r.chain.as_ref().map_or(String::new(), |c| {
+        format!(
+            "chain of {} threads, {} µs period, {} µs work in all, {} ticks: {} deadline misses ({:.3} %); back after p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs\n",
+            c.threads,
+            c.period_us,
+            c.work_us,
+            c.ticks,
+            c.deadline_misses,
+            100.0 * c.miss_share,
+            c.round_trip_us[0],
+            c.round_trip_us[1],
+            c.round_trip_us[2],
+            c.round_trip_us[3],
+        )
+    });
     format!(
         "spin, {} threads, {:.1} s: gaps per thread {}; longest {:.2} ms; wall time lost {:.2} %\n\
          machine-wide stalls (every thread at once): {}; longest {:.2} ms\n\
-         paced loop, {} µs period, {} µs work, {} ticks: {} deadline misses ({:.3} %); woke late p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs\n",
+         paced loop, {} µs period, {} µs work, {} ticks: {} deadline misses ({:.3} %); woke late p50 {} µs, p99 {} µs, p99.9 {} µs, max {} µs\n{chain}",
         s.threads,
         s.seconds,
         rates(&s.gaps_per_s_over_us),
@@ -230,9 +276,7 @@ fn paced(period: Duration, work: Duration, ticks: u64) -> Result<PacedReport> {
         }
         let woke = Instant::now();
         late.saturating_record(woke.saturating_duration_since(at).as_micros().max(1) as u64);
-        while woke.elapsed() < work {
-            std::hint::spin_loop();
-        }
+        work_from(woke, work);
         if Instant::now() > at + period {
             misses += 1;
         }
@@ -243,12 +287,95 @@ fn paced(period: Duration, work: Duration, ticks: u64) -> Result<PacedReport> {
         ticks,
         deadline_misses: misses,
         miss_share: misses as f64 / ticks.max(1) as f64,
-        wake_late_us: [
-            late.value_at_quantile(0.5),
-            late.value_at_quantile(0.99),
-            late.value_at_quantile(0.999),
-            late.max(),
-        ],
+        wake_late_us: quantiles(&late),
+    })
+}
+
+/// p50, p99, p99.9 and max of `h`.
+fn quantiles(h: &Histogram<u64>) -> [u64; 4] {
+    [h.value_at_quantile(0.5), h.value_at_quantile(0.99), h.value_at_quantile(0.999), h.max()]
+}
+
+/// Spins for `d` from `from`.
+fn work_from(from: Instant, d: Duration) {
+    while from.elapsed() < d {
+        std::hint::spin_loop();
+    }
+}
+
+/// Ticks a chain phase keeps in flight at most (a stalled thread backs the chain up; a tick
+/// that finds it full is a miss).
+const CHAIN_BACKLOG: usize = 64;
+
+fn chain(threads: usize, period: Duration, work: Duration, ticks: u64) -> Result<ChainReport> {
+    use std::sync::mpsc::{RecvTimeoutError, TrySendError, sync_channel};
+    let share = work / threads as u32;
+    let mut trip = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("histogram")?;
+    // Tokens are (tick, its start); bounded channels, so the phase allocates nothing per tick.
+    let (first_tx, mut rx) = sync_channel::<(u64, Instant)>(CHAIN_BACKLOG);
+    let mut hops = Vec::with_capacity(threads - 1);
+    for _ in 1..threads {
+        let (tx, next_rx) = sync_channel::<(u64, Instant)>(CHAIN_BACKLOG);
+        let inbox = std::mem::replace(&mut rx, next_rx);
+        hops.push(std::thread::spawn(move || {
+            // Ends when the previous thread hangs up (or the next one did).
+            while let Ok(token) = inbox.recv() {
+                work_from(Instant::now(), share);
+                if tx.send(token).is_err() {
+                    break;
+                }
+            }
+        }));
+    }
+    let back = rx;
+    let mut misses = 0u64;
+    let start = Instant::now() + Duration::from_millis(10);
+    for k in 0..ticks {
+        let at = start + period.mul_f64(k as f64);
+        let deadline = at + period;
+        let now = Instant::now();
+        if at > now {
+            std::thread::sleep(at - now);
+        }
+        work_from(Instant::now(), share);
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) = first_tx.try_send((k, at)) {
+            misses += 1;
+            continue;
+        }
+        let mut home = false;
+        loop {
+            let now = Instant::now();
+            match back.recv_timeout(deadline.saturating_duration_since(now)) {
+                Ok((j, t0)) => {
+                    trip.saturating_record(t0.elapsed().as_micros().max(1) as u64);
+                    if j == k {
+                        home = Instant::now() <= deadline;
+                        break;
+                    }
+                    // An earlier tick's token, late: already counted.
+                }
+                Err(RecvTimeoutError::Timeout) => break,
+                Err(RecvTimeoutError::Disconnected) => anyhow::bail!("a chain thread ended early"),
+            }
+        }
+        if !home {
+            misses += 1;
+        }
+    }
+    drop(first_tx);
+    // Late tokens still in flight are drained by the threads' hang-up.
+    drop(back);
+    for h in hops {
+        h.join().map_err(|_| anyhow::anyhow!("a chain thread panicked"))?;
+    }
+    Ok(ChainReport {
+        threads,
+        period_us: period.as_micros() as u64,
+        work_us: work.as_micros() as u64,
+        ticks,
+        deadline_misses: misses,
+        miss_share: misses as f64 / ticks.max(1) as f64,
+        round_trip_us: quantiles(&trip),
     })
 }
 
@@ -283,5 +410,19 @@ mod tests {
         assert_eq!(r.deadline_misses, 20);
         assert_eq!(r.ticks, 20);
         assert!(r.wake_late_us[3] >= r.wake_late_us[0]);
+    }
+
+    #[test]
+    fn a_chain_counts_a_tick_missed_when_its_token_is_not_back_in_time() {
+        // 2.1 ms of work over 3 threads in a 1 ms period: no token is ever back in time, and
+        // the round trip is at least the work.
+        let r = chain(3, Duration::from_millis(1), Duration::from_micros(2100), 20).unwrap();
+        assert_eq!((r.ticks, r.deadline_misses, r.threads), (20, 20, 3));
+        assert!(r.round_trip_us[0] >= 2100, "{:?}", r.round_trip_us);
+        // A 50 ms period with 0.3 ms of work: a tick misses only if the machine stalls for most
+        // of 50 ms, and the tokens come back.
+        let r = chain(2, Duration::from_millis(50), Duration::from_micros(300), 10).unwrap();
+        assert!(r.deadline_misses <= 3, "{r:?}");
+        assert!(r.round_trip_us[0] >= 300 && r.round_trip_us[0] < 50_000, "{:?}", r.round_trip_us);
     }
 }

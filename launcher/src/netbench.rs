@@ -6,8 +6,9 @@
 //! 2. the lockstep fleet on the scenario: ticks per wall second;
 //! 3. the real-time fleet at each `--rates-hz` and `--agents-per-process`: sensor-to-torque
 //!    latency p50 / p99 / max and the ticks missing a torque, each run right after the
-//!    machine's own floor at that period (`fleet hiccup`: its pauses, and the deadline misses
-//!    of a paced loop with no network), and the ratio of the two.
+//!    machine's own floor at that period (`fleet hiccup`: its pauses, the deadline misses of a
+//!    paced loop with no network, and of the same tick handed to a second thread and back),
+//!    and the ratio of the two.
 //!
 //! A lockstep tick has two dependent routed messages (sensor: simulator -> router -> agent,
 //! torque: agent -> router -> simulator), i.e. one ping-pong round trip; the neighbours' data
@@ -78,6 +79,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
                     gap_us: 50,
                     period_us: (1e6 / hz).round() as u64,
                     work_us: 100,
+                    chain_threads: 2,
                     json: false,
                 };
                 let r = tokio::task::spawn_blocking(move || crate::hiccup::measure(&h)).await??;
@@ -136,9 +138,9 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
     }
     let rtt50 = rtt.value_at_quantile(0.5) as f64;
     println!(
-        "\n| run | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | outcome | formation error at T |"
+        "\n| run | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | chain floor (2 threads): misses, back p99 (µs) | misses ÷ chain floor | outcome | formation error at T |"
     );
-    println!("|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|");
+    println!("|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---|---:|");
     for r in &rows {
         let m = &r.metrics;
         // A run that diverged or stopped early ran the ticks up to its end.
@@ -152,11 +154,17 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
         let us_tick = wall * 1e6 / ticks;
         let misses = f["deadline_misses"].as_f64().unwrap_or(f64::NAN);
         let share = misses / ticks;
+        // At least one miss counted, so that a clean floor gives a bound.
+        let over = |miss_share: f64, ticks: u64| format!("{:.1}", share / miss_share.max(1.0 / ticks.max(1) as f64));
         let (floor, ratio) = match &r.floor {
             Some(h) => (
                 format!("{:.3} %, {}", h.paced.miss_share * 100.0, h.paced.wake_late_us[1]),
-                format!("{:.1}", share / h.paced.miss_share.max(1.0 / h.paced.ticks.max(1) as f64)),
+                over(h.paced.miss_share, h.paced.ticks),
             ),
+            None => ("-".into(), "-".into()),
+        };
+        let (chain, chain_ratio) = match r.floor.as_ref().and_then(|h| h.chain.as_ref()) {
+            Some(c) => (format!("{:.3} %, {}", c.miss_share * 100.0, c.round_trip_us[1]), over(c.miss_share, c.ticks)),
             None => ("-".into(), "-".into()),
         };
         let (misses, lat_s) = match r.mode {
@@ -167,7 +175,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             formation_bus::Mode::Lockstep => ("-".into(), "-".into()),
         };
         println!(
-            "| {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {} | {:.3e} |",
+            "| {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {chain} | {chain_ratio} | {} | {:.3e} |",
             r.mode,
             r.rate_hz,
             r.per_process,
@@ -183,7 +191,9 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
     }
     println!(
         "\nmisses ÷ floor: the share of the fleet's ticks missing a torque over the share of deadlines the paced loop \
-         missed at the same period just before (at least one miss counted, so a clean floor gives a bound)"
+         missed at the same period just before (at least one miss counted, so a clean floor gives a bound); \
+         ÷ chain floor: the same over the loop whose tick a second thread must also run in time (simulator -> \
+         controller -> simulator without the network)"
     );
     Ok(())
 }

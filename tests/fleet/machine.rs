@@ -53,9 +53,20 @@ fn hiccup_measures_the_machine_and_refuses_a_loop_that_cannot_fit() {
     assert!(p["deadline_misses"].as_u64().unwrap() <= 200);
     let late = p["wake_late_us"].as_array().unwrap();
     assert!(late.windows(2).all(|w| w[0].as_u64() <= w[1].as_u64()), "percentiles must rise: {late:?}");
+    // The chain phase (default: two threads) runs as many ticks, each back no sooner than its work.
+    let c = &r["chain"];
+    assert_eq!((c["threads"].as_u64(), c["ticks"].as_u64()), (Some(2), Some(200)), "{c}");
+    assert!(c["deadline_misses"].as_u64().unwrap() <= 200);
+    let back = c["round_trip_us"].as_array().unwrap();
+    assert!(back[0].as_u64().unwrap() >= 100, "a tick is back before its 100 µs of work: {back:?}");
+    assert!(back.windows(2).all(|w| w[0].as_u64() <= w[1].as_u64()), "percentiles must rise: {back:?}");
 
     let bad = Command::new(bin_dir().join("fleet")).args(["hiccup", "--work-us", "1500"]).output().unwrap();
     assert!(!bad.status.success());
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(err.contains("--work-us 1500") && err.contains("--period-us"), "{err}");
+    let bad = Command::new(bin_dir().join("fleet")).args(["hiccup", "--chain-threads", "1"]).output().unwrap();
+    assert!(!bad.status.success());
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(err.contains("--chain-threads 1"), "{err}");
 }

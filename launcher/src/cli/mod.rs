@@ -626,7 +626,7 @@ pub struct NetBenchArgs {
 /// `fleet hiccup`.
 #[derive(Debug, Args)]
 pub struct HiccupArgs {
-    /// Seconds of each phase (spin, then paced).
+    /// Seconds of each phase (spin, paced, then chain).
     #[arg(long, default_value_t = 10.0, value_parser = formation_bus::positive)]
     pub seconds: f64,
     /// Spinning threads (default: one per CPU).
@@ -641,6 +641,11 @@ pub struct HiccupArgs {
     /// Work per tick of the paced loop (µs, spinning).
     #[arg(long, default_value_t = 100)]
     pub work_us: u64,
+    /// Threads of the chain phase: the paced loop's tick handed from thread to thread and back
+    /// before its deadline (the same total work, split evenly), as a fleet tick goes simulator
+    /// -> controller -> simulator; 0 skips the phase.
+    #[arg(long, default_value_t = 2)]
+    pub chain_threads: usize,
     /// Print the report as JSON.
     #[arg(long)]
     pub json: bool,
