@@ -9,12 +9,19 @@ use formation_sim::{Recording, RunOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::Path;
 
-/// Reads a scenario file without validating it (so CLI overrides can be applied first).
+/// Reads a scenario file without validating it (so CLI overrides can be applied first). A file
+/// over the size limit is refused from its length on disk, before it is read.
 pub fn read_file(path: &Path) -> Result<ScenarioFile> {
+    let limit = formation_core::scenario::bounds::MAX_SCENARIO_BYTES;
+    let len = std::fs::metadata(path).with_context(|| format!("reading scenario {}", path.display()))?.len();
+    if len > limit as u64 {
+        bail!(
+            "invalid scenario {}: {len} bytes: a scenario file may have at most {limit} (refused before reading)",
+            path.display()
+        );
+    }
     let text = std::fs::read_to_string(path).with_context(|| format!("reading scenario {}", path.display()))?;
-    toml::from_str(&text)
-        .map_err(|e| formation_core::scenario::ConfigError::Parse(e.to_string()))
-        .with_context(|| format!("invalid scenario {}", path.display()))
+    ScenarioFile::parse(&text).with_context(|| format!("invalid scenario {}", path.display()))
 }
 
 /// Reads a fault plan file (`seed` and `[[fault]]`; validated with the scenario).

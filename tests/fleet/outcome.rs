@@ -201,3 +201,34 @@ fn the_fleet_refuses_the_continuous_time_controller_before_starting_anything() {
     assert_eq!(m["controller"], "continuous");
     assert_eq!(m["integrator"], "dopri5");
 }
+
+/// Issue 31, bug 2: the 16 MiB scenario limit held only for `fleet check`; `fleet up` and
+/// `fleet sim` parsed a 51 MB file. A valid scenario padded with comments past the limit is
+/// refused by every command that reads one, naming the file and the limit, before anything
+/// starts.
+#[test]
+fn a_scenario_over_the_size_limit_is_refused_by_every_command_before_anything_starts() {
+    fleet_tests::ensure_binaries();
+    let dir = out_dir("oversize");
+    std::fs::create_dir_all(&dir).unwrap();
+    let paper = root().join("scenarios/paper/h1-g1-nft.toml");
+    let mut text = std::fs::read_to_string(paper).unwrap();
+    let limit = formation_core::scenario::bounds::MAX_SCENARIO_BYTES;
+    let pad = "# padding\n".repeat(limit / 10 + 1);
+    text.push_str(&pad);
+    let file = dir.join("big.toml");
+    std::fs::write(&file, &text).unwrap();
+    assert!(text.len() > limit);
+    let out = dir.join("out");
+    let out = out.to_str().unwrap();
+    let commands: [&[&str]; 3] =
+        [&["check"], &["sim", "--no-figures", "--horizon", "0.1", "--out", out], &["up", "--no-figures", "--out", out]];
+    for args in commands {
+        let o = Command::new(bin_dir().join("fleet")).args(args).arg(&file).output().unwrap();
+        // `fleet check` reports each file on stdout, the others on stderr.
+        let said = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert_eq!(o.status.code(), Some(1), "fleet {args:?} on a {} byte file: {said}", text.len());
+        assert!(said.contains("big.toml") && said.contains(&format!("at most {limit}")), "fleet {args:?}: {said}");
+        assert!(!dir.join("out").exists(), "fleet {args:?}: nothing may start");
+    }
+}

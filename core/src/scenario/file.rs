@@ -67,6 +67,20 @@ pub struct FaultsFile {
 }
 
 impl ScenarioFile {
+    /// Parses TOML text without validating it (so overrides can be applied first), refusing a
+    /// text over [`bounds::MAX_SCENARIO_BYTES`](super::bounds::MAX_SCENARIO_BYTES) before the
+    /// parser sees it. Every reader of a scenario file goes through here.
+    pub fn parse(text: &str) -> Result<Self, crate::error::ConfigError> {
+        use super::bounds::MAX_SCENARIO_BYTES;
+        if text.len() > MAX_SCENARIO_BYTES {
+            return Err(crate::error::ConfigError::Parse(format!(
+                "{} bytes: a scenario file may have at most {MAX_SCENARIO_BYTES} (refused before parsing)",
+                text.len()
+            )));
+        }
+        toml::from_str(text).map_err(|e| crate::error::ConfigError::Parse(e.to_string()))
+    }
+
     /// The same scenario with another horizon: tender phases and topology switches after it are
     /// dropped and phases that run past it are cut at it (so `--horizon` works on any file).
     pub fn with_horizon(mut self, horizon_s: f64) -> Self {

@@ -244,14 +244,7 @@ impl ActuatorWatchdog {
 impl Scenario {
     /// Parses and validates TOML text.
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
-        if text.len() > bounds::MAX_SCENARIO_BYTES {
-            return Err(ConfigError::Parse(format!(
-                "{} bytes: a scenario file may have at most {} (refused before parsing)",
-                text.len(),
-                bounds::MAX_SCENARIO_BYTES
-            )));
-        }
-        let file: ScenarioFile = toml::from_str(text).map_err(|e| ConfigError::Parse(e.to_string()))?;
+        let file = ScenarioFile::parse(text)?;
         validate(file)
     }
 
