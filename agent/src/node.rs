@@ -395,6 +395,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     // 10 ms is fine-grained enough against a deadline of seconds, and keeps eight agents from
     // waking a 2-core machine thousands of times a second.
     let mut watchdog = tokio::time::interval(Duration::from_millis(10));
+    let mut behind = Behind::default();
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
@@ -404,6 +405,9 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                     node.drive(now);
                 }
                 nodes[0].flush();
+                if behind.should_ask(&nodes, now) {
+                    rejoin_if_behind(&bus, &nodes, &robots, args.recover, s.sim.ticks as u64).await;
+                }
             }
         }
     }
@@ -545,6 +549,66 @@ impl Node {
 
 /// Resumes the machine from the newest checkpoint of `robot` the simulator holds, if there is
 /// a valid one (else the agent starts cold, and says so).
+/// When to ask the simulator whether the run left this host behind: samples are being refused
+/// as implausible (the sign of a process paused past Zenoh's lease: its session was dropped
+/// and came back without it seeing the simulator go), at most once a second.
+#[derive(Default)]
+struct Behind {
+    refused: u64,
+    asked: Option<Instant>,
+}
+
+impl Behind {
+    fn should_ask(&mut self, nodes: &[Arc<Node>], now: Instant) -> bool {
+        let refused: u64 = nodes.iter().map(|n| n.lock().counters().implausible_sensor).sum();
+        let due = self.asked.is_none_or(|t| now.saturating_duration_since(t) >= Duration::from_secs(1));
+        if refused > self.refused && due {
+            self.refused = refused;
+            self.asked = Some(now);
+            return true;
+        }
+        false
+    }
+}
+
+/// Asks `sim/state` for the run's tick and makes every robot of the host that the run left
+/// behind ([`AgentMachine::lost_the_run`]) rejoin it (from its checkpoint under
+/// `--recover checkpoint`), as a restarted agent does. A forged sample far ahead cannot do
+/// this: only the simulator's answer counts.
+async fn rejoin_if_behind(bus: &Bus, nodes: &[Arc<Node>], robots: &[RobotId], recovery: Recovery, ticks: u64) {
+    let Ok(replies) = bus.get(&keys::sim_state(bus.prefix()), None, Duration::from_secs(2)).await else {
+        return;
+    };
+    let Some(run) = replies
+        .iter()
+        .filter(|r| r.ok)
+        .filter_map(|r| decode_json::<SimState>(&r.payload).ok())
+        .map(|st| st.tick)
+        .max()
+    else {
+        return;
+    };
+    for (node, &robot) in nodes.iter().zip(robots) {
+        let at = {
+            let mut m = node.lock();
+            if !m.lost_the_run(run) {
+                continue;
+            }
+            m.rejoin();
+            m.state().tick
+        };
+        tracing::warn!(
+            robot = robot.get(),
+            at,
+            run,
+            "the run is at tick {run}, this robot's controller at {at}: its connection was lost (paused past the lease?): rejoining"
+        );
+        if recovery == Recovery::Checkpoint {
+            recover(bus, node, robot, ticks).await;
+        }
+    }
+}
+
 async fn recover(bus: &Bus, node: &Node, robot: RobotId, ticks: u64) {
     let key = keys::checkpoint(bus.prefix(), robot.get());
     let replies = match bus.get(&key, None, Duration::from_secs(2)).await {

@@ -50,6 +50,40 @@ fn a_paused_agent_only_slows_a_lockstep_run() {
     assert_eq!(m["fleet"]["agent_brakes"]["ignored_in_lockstep"], 0);
 }
 
+/// Issue 31, bug 1: SIGSTOP of agent 5 for 12 s, past Zenoh's 10 s lease. The router drops
+/// its session, so the simulator counts it lost and goes on (its robot braked); on SIGCONT its
+/// session and token come back. Before the fix the agent stayed at its old tick, refused every
+/// sample of the run as implausible, and the simulator waited its 60 s hang guard on every
+/// tick (2 of 2 tries): the run never ended. Now the agent sees from `sim/state` that the run
+/// left it behind, rejoins from its checkpoint, and the run ends `ok`.
+#[test]
+fn an_agent_paused_past_the_lease_rejoins_and_the_lockstep_run_ends() {
+    let scenario = "scenarios/chaos/base.toml";
+    let horizon = 30.0;
+    let mut f = Fleet::start("pause-past-lease", scenario, &["--horizon", "30", "--no-figures"]);
+    wait_until(Duration::from_secs(60), "sim time to pass 0.5 s", || f.sim_time().filter(|&t| t > 0.5));
+    let pid = Pid::from_raw(f.child_pid("agent", Some(5)));
+    kill(pid, Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_secs(12));
+    let before = f.sim_time().expect("the simulator answers while agent 5 is paused");
+    kill(pid, Signal::SIGCONT).unwrap();
+    println!("agent 5 woke at sim time {before} s (horizon {horizon} s)");
+    assert!(before < horizon - 5.0, "the run was (nearly) over before agent 5 woke: t = {before} s");
+    // Unpaused, the remaining ticks take seconds; 60 s guards each tick when the agent hangs.
+    let st = f.wait(Duration::from_secs(180));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let loss = &m["fleet"]["controller_loss"];
+    println!("controller loss {loss}; agent 5 {}", m["agents"][4]);
+    assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
+    assert_eq!((loss["losses"][4].as_u64(), loss["returns"][4].as_u64()), (Some(1), Some(1)), "{loss}");
+    assert!(loss["lost_ticks"][4].as_u64().unwrap() > 0, "robot 5 ran without its controller: {loss}");
+    let a5 = m["agents"].as_array().unwrap().iter().find(|a| a["id"] == 5).expect("agent 5 answers at the end");
+    assert!(a5["recovered_from"].is_u64(), "agent 5 rejoined from a checkpoint: {a5}");
+    let log = std::fs::read_to_string(f.out.join("logs/agent-5.log")).unwrap_or_default();
+    assert!(log.contains("rejoining"), "agent 5's log says it rejoined: {log}");
+}
+
 /// Runs the chaos base (H4 on G1, 500 Hz) to 35 s with `--restart on-failure` and `extra`,
 /// kills agent 3 with SIGKILL once the run passes 5 s, and returns the metrics and the sim
 /// time after which the formation error stays below 1e-3.

@@ -20,4 +20,4 @@ pub mod process;
 pub use engine::{Engine, Verdict};
 pub use plan::{Channel, ChaosFile, ChaosPlan, Effect, Fault, FaultFile, Jitter, Scope};
 pub use plant_links::PlantLinks;
-pub use process::{AgentOutage, Process, ProcessAction, ProcessFault, Recovery};
+pub use process::{AgentOutage, MAX_PAUSE_S, Process, ProcessAction, ProcessFault, Recovery};

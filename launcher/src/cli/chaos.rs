@@ -72,6 +72,10 @@ pub struct NemesisPauseArgs {
     /// `agent/<i>`, `simulator`, `chaos`, `tender`, `router` or `router/<n>` (`--routers 2`).
     pub process: String,
     /// Resume after this many seconds (wall clock); without it, until `fleet chaos resume`.
+    /// Past Zenoh's 10 s lease the router drops the stopped process's session: an agent
+    /// rejoins the run when it wakes (lockstep: the plant goes on without it meanwhile, by
+    /// `faults.controller_loss`), so unlike a planned pause (at most 8 s, replayed bit for bit
+    /// in process) such a run is not its in-process twin. Said on stderr when it applies.
     #[arg(long = "for", value_parser = formation_bus::positive)]
     pub for_s: Option<f64>,
     /// Connection.
@@ -116,9 +120,10 @@ pub struct ChaosProbeArgs {
 /// `fleet chaos sweep`.
 #[derive(Debug, Args)]
 pub struct ChaosSweepArgs {
-    /// Scenario (formation; its own `[chaos]` is replaced at every grid point).
-    #[arg(long, default_value = "scenarios/paper/h4-g1-ft.toml")]
-    pub scenario: PathBuf,
+    /// Scenario (formation; its own `[chaos]` is replaced at every grid point); default: the
+    /// paper's h4-g1-ft, built into this binary.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
     /// Fixed delays of the grid (ms), on every link.
     #[arg(long, value_delimiter = ',', default_value = "0,20,50,100,200,300,400,500,600,800")]
     pub delays_ms: Vec<f64>,

@@ -405,6 +405,17 @@ impl AgentMachine {
         self.rejoin = true;
     }
 
+    /// True when the run is at `run_tick` by the simulator's own account (its `sim/state`
+    /// queryable, not a sample) and that is further ahead of this agent than a sensor sample
+    /// may be: the agent lost the run without seeing the simulator go (its process was paused
+    /// past Zenoh's lease, the router dropped its session, and it came back with every sample
+    /// refused as implausible), so it must [`Self::rejoin`]. False while a rejoin is pending
+    /// and for a tick past the horizon. The same rule as a sample's plausibility: a forged
+    /// sample far ahead does not move it, only the simulator's answer does.
+    pub fn lost_the_run(&self, run_tick: u64) -> bool {
+        !self.rejoin && run_tick <= self.ticks && run_tick >= self.next_tick() + self.max_ahead
+    }
+
     /// The law's part.
     pub fn step(&self) -> &AgentStep {
         &self.step

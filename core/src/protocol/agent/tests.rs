@@ -134,6 +134,34 @@ fn a_rejoining_agent_takes_its_first_sample_at_any_tick_and_runs_it_at_once() {
     assert!(collect(&mut rt, now).iter().any(|o| matches!(o, Output::Torque(c) if c.tick == 5000)));
 }
 
+/// Issue 31, bug 1: an agent paused past Zenoh's lease came back at its old tick and refused
+/// every sample of the run as implausible. The simulator's own tick (sim/state) tells it that
+/// it lost the run; its own next tick, or one within reach, does not.
+#[test]
+fn an_agent_left_behind_by_the_run_knows_it_from_the_simulators_tick() {
+    let s = scenario();
+    let now = Instant::now();
+    let mut m = machine(&s, Mode::Lockstep);
+    m.on_sensor(sample(0), now);
+    m.on_bundle(bundle0(&s, 0));
+    let _ = collect(&mut m, now);
+    assert_eq!(m.state().tick, 0);
+    assert!(!m.lost_the_run(0) && !m.lost_the_run(1), "the run at this agent's tick or the next");
+    assert!(m.lost_the_run(2), "the run two ticks ahead: a lockstep agent takes only the next");
+    assert!(m.lost_the_run(500));
+    assert!(!m.lost_the_run(s.sim.ticks as u64 + 1), "a tick past the horizon is no run's");
+    // Once told, it takes the run's sample at once, and is no longer behind.
+    m.rejoin();
+    assert!(!m.lost_the_run(500), "a rejoin is pending");
+    m.on_sensor(sample(500), now);
+    assert!(collect(&mut m, now).iter().any(|o| matches!(o, Output::Torque(c) if c.tick == 500)));
+    assert!(!m.lost_the_run(501));
+    // Real time allows a second of samples ahead.
+    let rt = machine(&s, Mode::Realtime);
+    let second = (1.0 / s.sim.control_period).ceil() as u64;
+    assert!(!rt.lost_the_run(second - 1) && rt.lost_the_run(second));
+}
+
 #[test]
 fn a_refused_step_resends_the_previous_torque() {
     let s = scenario();
