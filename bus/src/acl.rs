@@ -34,6 +34,14 @@ pub fn is_identity(name: &str) -> bool {
     ROLES.contains(&name) || name.strip_prefix("agent-").and_then(|n| n.parse::<usize>().ok()).is_some_and(|n| n >= 1)
 }
 
+/// The ids of the rules every identity holds.
+const COMMON: [&str; 4] = [
+    "in: learn declarations",
+    "in: queries to own queryables, replies to own queries",
+    "out: watch and query liveliness",
+    "in: liveliness replies",
+];
+
 struct Rules {
     out: Vec<Value>,
 }
@@ -57,27 +65,21 @@ pub fn access_control(p: &str, robots: usize) -> Value {
     // routes either only where a declaration matches), and the liveliness of the fleet.
     let common = vec![
         r.add(
-            "in: learn declarations".into(),
+            COMMON[0].into(),
             "allow",
             "egress",
             &["declare_subscriber", "declare_queryable", "liveliness_token"],
             vec![all.clone()],
         ),
+        r.add(COMMON[1].into(), "allow", "egress", &["query", "reply"], vec![all.clone()]),
         r.add(
-            "in: queries to own queryables, replies to own queries".into(),
-            "allow",
-            "egress",
-            &["query", "reply"],
-            vec![all.clone()],
-        ),
-        r.add(
-            "out: watch and query liveliness".into(),
+            COMMON[2].into(),
             "allow",
             "ingress",
             &["declare_liveliness_subscriber", "liveliness_query"],
             vec![alive.clone()],
         ),
-        r.add("in: liveliness replies".into(), "allow", "egress", &["reply"], vec![alive.clone()]),
+        r.add(COMMON[3].into(), "allow", "egress", &["reply"], vec![alive.clone()]),
     ];
     let mut subjects = Vec::new();
     let mut policies = Vec::new();
@@ -273,6 +275,61 @@ pub fn access_control(p: &str, robots: usize) -> Value {
     })
 }
 
+/// The access control as the Markdown table of README "Security" (`fleet acl --table`): one row
+/// per identity with what it may send (ingress), what the router sends it (egress) and what is
+/// explicitly denied, written with the prefix `P` and agent `i`, from the same rules the router
+/// enforces, so the documentation cannot disagree with them (a test compares the two).
+pub fn table() -> String {
+    let acl = access_control("P", 1);
+    let rules = acl["rules"].as_array().map(Vec::as_slice).unwrap_or_default();
+    let by_id = |id: &str| rules.iter().find(|r| r["id"] == id);
+    let everyone: Vec<&str> = COMMON.to_vec();
+    // Each (permission, flow) as "message, message: key, key; ...", the keys in rule order.
+    let cell = |ids: &[&str], permission: &str, flow: &str| -> String {
+        let parts: Vec<String> = ids
+            .iter()
+            .filter_map(|id| by_id(id))
+            .filter(|r| r["permission"] == permission && r["flows"][0] == flow)
+            .map(|r| {
+                let list = |v: &Value| -> Vec<String> {
+                    v.as_array()
+                        .map_or_else(Vec::new, |a| a.iter().filter_map(Value::as_str).map(String::from).collect())
+                };
+                let keys: Vec<String> = list(&r["key_exprs"]).iter().map(|k| format!("`{k}`")).collect();
+                format!("{} {}", list(&r["messages"]).join(", "), keys.join(", "))
+            })
+            .collect();
+        if parts.is_empty() { "—".into() } else { parts.join("; ") }
+    };
+    let mut out = String::from(
+        "| identity | ingress (what it may send) | egress (what the router sends it) | denied |\n|---|---|---|---|\n",
+    );
+    let mut row = |name: &str, ids: &[&str]| {
+        let shown = if name == "agent-1" { "agent-i" } else { name };
+        let line = format!(
+            "| `{shown}` | {} | {} | {} |\n",
+            cell(ids, "allow", "ingress"),
+            cell(ids, "allow", "egress"),
+            cell(ids, "deny", "ingress")
+        );
+        out.push_str(&line.replace("P/agent/1/", "P/agent/i/").replace("P/alive/agent/1`", "P/alive/agent/i`"));
+    };
+    row("everyone", &everyone);
+    for p in acl["policies"].as_array().map(Vec::as_slice).unwrap_or_default() {
+        let name = p["id"].as_str().unwrap_or_default();
+        let own: Vec<&str> = p["rules"]
+            .as_array()
+            .map(Vec::as_slice)
+            .unwrap_or_default()
+            .iter()
+            .filter_map(Value::as_str)
+            .filter(|id| !everyone.contains(id))
+            .collect();
+        row(name, &own);
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -336,6 +393,115 @@ mod tests {
         }
         let link = policy(&acl, "router");
         assert!(link.iter().any(|r| r["flows"][0] == "ingress" && r["messages"].as_array().unwrap().len() == 9));
+    }
+
+    /// Zenoh's decision for one message, as its ACL interceptor takes it: allowed when an
+    /// allow rule of the identity's policy for that flow and message has a key expression that
+    /// includes the message's key, and no such deny rule does.
+    fn allowed(acl: &Value, identity: &str, flow: &str, message: &str, key: &str) -> bool {
+        use zenoh::key_expr::keyexpr;
+        let key = keyexpr::new(key).unwrap();
+        let hits = |permission: &str| {
+            policy(acl, identity).iter().any(|r| {
+                r["permission"] == permission
+                    && r["flows"][0] == flow
+                    && r["messages"].as_array().unwrap().contains(&json!(message))
+                    && r["key_exprs"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .any(|k| keyexpr::new(k.as_str().unwrap()).unwrap().includes(key))
+            })
+        };
+        hits("allow") && !hits("deny")
+    }
+
+    /// One case per row of README's table (issue 31, bug 5: agent-5 got a reply from
+    /// `P/sim/state`, which the hand-written table did not grant; the table is now generated,
+    /// `table()`, and these cases pin each row to what Zenoh will decide).
+    #[test]
+    fn each_row_of_the_table_allows_what_it_says_and_no_more() {
+        let acl = access_control("P", 8);
+        let cases: &[(&str, &str, &str, &str, bool)] = &[
+            // everyone
+            ("agent-5", "ingress", "liveliness_query", "P/alive/**", true),
+            ("observer", "egress", "declare_subscriber", "P/agent/3/sensor", true),
+            ("agent-5", "ingress", "liveliness_query", "P/agent/**", false),
+            // agent-i
+            ("agent-5", "ingress", "put", "P/agent/5/torque", true),
+            ("agent-5", "ingress", "put", "P/agent/5/checkpoint", true),
+            ("agent-5", "ingress", "put", "P/agent/3/torque", false),
+            ("agent-5", "ingress", "put", "P/agent/3/sensor", false),
+            ("agent-5", "ingress", "put", "P/agent/5/sensor", false),
+            ("agent-5", "ingress", "query", "P/sim/state", true),
+            ("agent-5", "ingress", "query", "P/tender/state", true),
+            ("agent-5", "ingress", "query", "P/tender/award", false),
+            ("agent-5", "ingress", "query", "P/agent/3/state", false),
+            ("agent-5", "ingress", "query", "P/agent/3/checkpoint", false),
+            ("agent-5", "egress", "put", "P/agent/5/sensor", true),
+            ("agent-5", "egress", "put", "P/agent/3/sensor", false),
+            ("agent-5", "ingress", "liveliness_token", "P/alive/agent/5", true),
+            ("agent-5", "ingress", "liveliness_token", "P/alive/agent/3", false),
+            // simulator
+            ("simulator", "ingress", "put", "P/agent/3/sensor", true),
+            ("simulator", "ingress", "put", "P/sim/progress", true),
+            ("simulator", "ingress", "put", "P/agent/3/torque", false),
+            ("simulator", "egress", "put", "P/agent/3/torque", true),
+            ("simulator", "ingress", "query", "P/agent/3/state", true),
+            ("simulator", "ingress", "query", "P/tender/award", false),
+            // chaos
+            ("chaos", "ingress", "put", "P/agent/3/inbox", true),
+            ("chaos", "ingress", "put", "P/agent/3/shared", false),
+            ("chaos", "egress", "put", "P/agent/3/shared", true),
+            ("chaos", "ingress", "declare_queryable", "P/chaos/topology/4", true),
+            // tender
+            ("tender", "ingress", "put", "P/tender/schedule", true),
+            ("tender", "ingress", "put", "P/sim/progress", false),
+            ("tender", "egress", "put", "P/sim/progress", true),
+            ("tender", "ingress", "declare_queryable", "P/tender/award", true),
+            // operator
+            ("operator", "ingress", "query", "P/tender/award", true),
+            ("operator", "ingress", "query", "@/router/**", true),
+            ("operator", "ingress", "put", "P/agent/3/torque", false),
+            // observer
+            ("observer", "ingress", "query", "P/agent/3/state", true),
+            ("observer", "ingress", "query", "P/tender/award", false),
+            ("observer", "ingress", "query", "P/chaos/plan", false),
+            ("observer", "ingress", "query", "P/launcher/nemesis", false),
+            ("observer", "ingress", "put", "P/agent/3/torque", false),
+            // router
+            ("router", "ingress", "put", "P/agent/3/torque", true),
+            ("router", "egress", "query", "@/router/**", true),
+        ];
+        for &(who, flow, message, key, want) in cases {
+            assert_eq!(allowed(&acl, who, flow, message, key), want, "{who} {flow} {message} {key}");
+        }
+        // Every identity of the table has its cases.
+        for name in ["agent-5", "simulator", "chaos", "tender", "operator", "observer", "router"] {
+            assert!(cases.iter().any(|c| c.0 == name), "{name}");
+        }
+    }
+
+    #[test]
+    fn the_table_names_every_identity_and_the_agents_own_keys() {
+        let t = table();
+        for name in ["everyone", "agent-i", "simulator", "chaos", "tender", "operator", "observer", "router"] {
+            assert!(t.contains(&format!("| `{name}` |")), "{name}: {t}");
+        }
+        assert!(t.contains("`P/agent/i/torque`") && t.contains("`P/sim/state`"), "{t}");
+        assert!(!t.contains("agent/1/"), "agent 1's keys are shown as agent i's: {t}");
+    }
+
+    /// Issue 31, bug 5: README's access-control table was written by hand and did not grant
+    /// what the rules grant (agents query `P/sim/state`). It is `fleet acl --table` now.
+    #[test]
+    fn the_readme_shows_the_generated_table() {
+        let readme = include_str!("../../README.md");
+        assert!(
+            readme.contains(&table()),
+            "README \"Security\" must hold the table `fleet acl --table` prints; regenerate it:\n{}",
+            table()
+        );
     }
 
     #[test]

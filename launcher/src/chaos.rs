@@ -28,6 +28,17 @@ pub async fn run(a: ChaosArgs) -> Result<()> {
         ChaosAction::Sweep(a) => sweep(a),
         ChaosAction::Kill(n) => nemesis(&n.bus, Request::new(Action::Kill, n.process)).await,
         ChaosAction::Pause(n) => {
+            let past_lease = n.for_s.is_none_or(|w| w > formation_core::faults::MAX_PAUSE_S);
+            if past_lease {
+                let how_long = n.for_s.map_or_else(|| "until `fleet chaos resume`".into(), |w| format!("for {w} s"));
+                eprintln!(
+                    "note: {} is paused {how_long}; past Zenoh's 10 s lease the router drops its session and the \
+                     fleet goes on without it (a planned pause takes at most {} s so that it replays in process); \
+                     an agent rejoins the run when it wakes",
+                    n.process,
+                    formation_core::faults::MAX_PAUSE_S
+                );
+            }
             nemesis(&n.bus, Request { for_s: n.for_s, ..Request::new(Action::Pause, n.process) }).await
         }
         ChaosAction::Resume(n) => nemesis(&n.bus, Request::new(Action::Resume, n.process)).await,
@@ -379,14 +390,12 @@ fn sweep(a: ChaosSweepArgs) -> Result<()> {
     {
         bail!("--until-s {u} must be in (0, --horizon {}) so the fleet has time to recover", a.horizon);
     }
-    let mut base = crate::sim::read_file(&a.scenario)?.with_horizon(a.horizon);
+    let (base, shown) = crate::paper::file_or(a.scenario.as_deref(), "h4-g1-ft")?;
+    let mut base = base.with_horizon(a.horizon);
     if let Some(t) = a.neighbour_timeout_s {
         base.simulation.neighbour_timeout_s = t;
     }
-    let timeout = validate(base.clone())
-        .with_context(|| format!("invalid scenario {}", a.scenario.display()))?
-        .sim
-        .neighbour_timeout;
+    let timeout = validate(base.clone()).with_context(|| format!("invalid scenario {shown}"))?.sim.neighbour_timeout;
     let mut grid = Vec::new();
     for &d in &a.delays_ms {
         for &l in &a.losses {
@@ -476,7 +485,9 @@ fn sweep_markdown(a: &ChaosSweepArgs, points: &[SweepPoint], timeout_s: f64) -> 
         "Final formation error (rad) at T = {} s of `{}` (silence timeout {} s), faults on every link {} \
          (delay d ± {:.0} % d uniform, independent loss), seed {}; **bold** = above the tolerance {:.0e}.\n\n",
         a.horizon,
-        a.scenario.display(),
+        a.scenario
+            .as_ref()
+            .map_or_else(|| "scenarios/paper/h4-g1-ft.toml (built in)".into(), |p| p.display().to_string()),
         timeout_s,
         match a.until_s {
             Some(u) => format!("from 0 to {u} s"),

@@ -10,6 +10,7 @@ mod hiccup;
 mod live;
 pub mod nemesis;
 mod netbench;
+mod paper;
 mod record;
 pub mod recording;
 mod report;

@@ -102,13 +102,12 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
     let both = a.controller == "both";
     let mut files = Vec::new();
     for name in PAPER {
-        let path = a.scenarios.join(format!("{name}.toml"));
-        let mut file = crate::sim::read_file(&path)?;
+        let (mut file, shown) = crate::paper::read(a.scenarios.as_deref(), name)?;
         if a.controller == "continuous" {
             file = continuous(file, &a);
         }
-        let s = formation_core::scenario::validate(file.clone())
-            .with_context(|| format!("invalid scenario {}", path.display()))?;
+        let s =
+            formation_core::scenario::validate(file.clone()).with_context(|| format!("invalid scenario {shown}"))?;
         files.push((file, s));
     }
     let mut variants = Vec::new(); // (label, scenario), longest first
@@ -177,7 +176,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
     let studies = if both && !a.no_study {
         let mut out = Vec::new();
         for name in STUDY {
-            let mut file = crate::sim::read_file(&a.scenarios.join(format!("{name}.toml")))?;
+            let (mut file, _) = crate::paper::read(a.scenarios.as_deref(), name)?;
             file.simulation.rtol = a.continuous_rtol;
             file.simulation.atol = a.continuous_atol;
             let st = formation_sim::study::sampling_study(&file, STUDY_PERIODS, a.study_window)

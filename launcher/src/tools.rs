@@ -70,6 +70,10 @@ pub fn certs(a: crate::cli::CertsArgs) -> Result<()> {
 /// `fleet acl`.
 pub fn acl(a: crate::cli::AclArgs) -> Result<()> {
     keys::check_prefix(&a.prefix).map_err(|e| anyhow::anyhow!("--prefix: {e}"))?;
+    if a.table {
+        print!("{}", formation_bus::acl::table());
+        return Ok(());
+    }
     let robots = crate::up::scenario_robots(a.scenario.as_deref())?;
     println!("{}", serde_json::to_string_pretty(&formation_bus::acl::access_control(&a.prefix, robots))?);
     Ok(())

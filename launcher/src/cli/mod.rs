@@ -471,6 +471,10 @@ pub struct AclArgs {
     /// Key prefix of the fleet.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
+    /// Print the rules as the Markdown table of the README (prefix `P`, agent `i`) instead of
+    /// the JSON the router loads.
+    #[arg(long)]
+    pub table: bool,
 }
 
 /// `fleet get`.
@@ -699,9 +703,10 @@ pub struct ReproduceArgs {
     /// Output directory: one sub-directory per scenario plus report.md.
     #[arg(long, default_value = "out/reproduce")]
     pub out: PathBuf,
-    /// Directory holding the paper scenarios.
-    #[arg(long, default_value = "scenarios/paper")]
-    pub scenarios: PathBuf,
+    /// Directory holding the paper scenarios (`<name>.toml` each); default: the copies built
+    /// into this binary (so it runs from any directory).
+    #[arg(long)]
+    pub scenarios: Option<PathBuf>,
     /// Skip the figures.
     #[arg(long)]
     pub no_figures: bool,
