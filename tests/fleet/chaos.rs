@@ -59,7 +59,7 @@ fn settled_at(error: &[(f64, f64)], bound: f64) -> Option<f64> {
 fn assert_recovers(name: &str, r: &Run, cleared: f64, bound: f64, within: f64) -> f64 {
     let at = settled_at(&r.error, bound);
     let fin = r.error.last().unwrap().1;
-    let worst = r.error.iter().filter(|p| p.0 >= cleared).map(|p| p.1).fold(0.0, f64::max);
+    let worst = fleet_tests::max_or_nan(r.error.iter().filter(|p| p.0 >= cleared).map(|p| p.1));
     println!(
         "{name}: formation error below {bound:e} from t = {} s (last fault cleared at {cleared} s, allowed {within} s); \
          at T: {fin:.3e}; worst after clearing: {worst:.3e}",
@@ -222,14 +222,10 @@ fn twin_run(name: &str, plan: &str) -> PathBuf {
     fleet_sim_metrics(name, &[BASE, "--chaos", plan, "--horizon", "8", "--record-every", "0.002"]).1
 }
 
-/// Largest |difference| over every cell of two runs' trajectory.csv (same shape required).
+/// Largest |difference| over every cell of two runs' trajectory.csv (same header and shape,
+/// NaN only against NaN: `fleet_tests::trajectory_difference`).
 fn max_difference(a: &Path, b: &Path) -> f64 {
-    let (ra, rb) = (read_csv(&a.join("trajectory.csv")).1, read_csv(&b.join("trajectory.csv")).1);
-    assert_eq!(ra.len(), rb.len());
-    ra.iter()
-        .zip(&rb)
-        .flat_map(|(x, y)| x.iter().zip(y).filter(|(u, v)| !(u.is_nan() && v.is_nan())).map(|(u, v)| (u - v).abs()))
-        .fold(0.0f64, f64::max)
+    fleet_tests::trajectory_difference(&a.join("trajectory.csv"), &b.join("trajectory.csv"))
 }
 
 /// The seed is the run: two lockstep runs of one plan are bit-identical, another seed gives

@@ -20,20 +20,22 @@ fn lockstep_fleet_equals_the_in_process_previous_tick_run() {
     assert_eq!(ha, hb);
     assert_eq!(a.len(), 3001, "one row per tick plus the final state");
     assert_eq!(a.len(), b.len());
-    let mut worst = 0.0f64;
-    for (ra, rb) in a.iter().zip(&b) {
-        for (x, y) in ra.iter().zip(rb) {
-            if x.is_nan() && y.is_nan() {
-                continue;
-            }
-            worst = worst.max((x - y).abs());
-        }
-    }
+    let worst = fleet_tests::rows_difference(&a, &b);
     println!("lockstep vs in-process: max |difference| over {} ticks x {} columns = {worst:e}", a.len(), ha.len());
     assert_eq!(worst, 0.0, "lockstep fleet differs from the in-process run by {worst:e}: it must be bit-identical");
     let m = f.metrics();
     assert_eq!(m["fleet"]["deadline_misses"], 0);
     assert_eq!(m["fleet"]["mode"], "lockstep");
+    // The outputs say the information pattern the run used (issue 31: they said the file's
+    // `same-tick`), and report.md has the fleet's section.
+    assert_eq!(m["neighbour_data"], "previous-tick", "the lockstep fleet's information pattern");
+    let report = std::fs::read_to_string(f.out.join("report.md")).unwrap();
+    assert!(report.contains("neighbour data `previous-tick`"), "{report}");
+    assert!(
+        report.contains("## Fleet") && report.contains(&format!("`{}`", m["fleet"]["run_id"].as_str().unwrap())),
+        "{report}"
+    );
+    assert!(report.contains("| deadline misses (ticks with a torque missing) | 0 |"), "{report}");
     // The run really moved and switched: robots 1-3 tracked, then 4-8.
     assert!(m["formation_error_final"].as_f64().unwrap() > 0.0);
 }

@@ -2,8 +2,7 @@
 //! lockstep fleet runs: nothing crashes, nothing reaches a robot, the drops are counted, and the
 //! run is still the in-process run.
 
-use fleet_tests::{Fleet, fleet_sim_metrics, read_csv, root, wait_until};
-use std::process::Command;
+use fleet_tests::{Fleet, fleet_sim_metrics, root, wait_until};
 use std::time::Duration;
 
 #[test]
@@ -11,7 +10,7 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
     let scenario = "scenarios/test/switching.toml";
     let mut f = Fleet::start("malformed", scenario, &["--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.05));
-    let o = Command::new("python3")
+    let o = fleet_tests::python()
         .arg(root().join("tests/python/garbage.py"))
         .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--robots", "8", "--rounds", "5"])
         .args(["--run-id", &f.run_id()]) // past the run-id filter, into the decoders
@@ -33,16 +32,7 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
 
     // And the run is still exactly the in-process one: nothing malformed reached a robot.
     let (_, inproc) = fleet_sim_metrics("malformed-inprocess", &[scenario, "--neighbour-data", "previous-tick"]);
-    let (_, a) = read_csv(&f.out.join("trajectory.csv"));
-    let (_, b) = read_csv(&inproc.join("trajectory.csv"));
-    assert_eq!(a.len(), b.len());
-    let worst = a
-        .iter()
-        .zip(&b)
-        .flat_map(|(x, y)| x.iter().zip(y))
-        .filter(|(x, y)| !(x.is_nan() && y.is_nan()))
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max);
+    let worst = fleet_tests::trajectory_difference(&f.out.join("trajectory.csv"), &inproc.join("trajectory.csv"));
     assert_eq!(worst, 0.0, "malformed traffic changed the run by {worst:e}");
 }
 
@@ -54,7 +44,7 @@ fn malformed_and_alien_batches_on_every_host_key_are_refused() {
     let scenario = "scenarios/test/switching.toml";
     let mut f = Fleet::start("malformed-hosts", scenario, &["--agents-per-process", "3", "--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.05));
-    let o = Command::new("python3")
+    let o = fleet_tests::python()
         .arg(root().join("tests/python/garbage.py"))
         .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--robots", "8", "--rounds", "5"])
         .args(["--host", "1-3", "--host", "4-6", "--host", "7-8", "--run-id", &f.run_id()])
@@ -90,7 +80,7 @@ fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     let mut f = Fleet::start("forged", scenario, &["--horizon", horizon, "--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.2));
     let forge = |run_id: Option<&str>| {
-        let mut cmd = Command::new("python3");
+        let mut cmd = fleet_tests::python();
         cmd.arg(root().join("tests/python/forged.py")).args([
             "--connect",
             &f.endpoint,

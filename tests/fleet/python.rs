@@ -2,14 +2,13 @@
 //! `fleet/agent/*/state` while the fleet runs and gets one well-formed reply per agent.
 
 use fleet_tests::{Fleet, root, wait_until};
-use std::process::Command;
 use std::time::Duration;
 
 #[test]
 fn python_zenoh_client_reads_every_agent_state() {
     let f = Fleet::start("python", "scenarios/paper/h4-g2-b2.toml", &["--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
-    let o = Command::new("python3")
+    let o = fleet_tests::python()
         .arg(root().join("tests/python/query_states.py"))
         .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--robots", "8", "--timeout", "30"])
         .output()

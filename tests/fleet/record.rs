@@ -20,7 +20,7 @@ fn read_json(path: &std::path::Path) -> serde_json::Value {
 }
 
 fn read_mcap(path: &std::path::Path) -> serde_json::Value {
-    let o = Command::new("python3")
+    let o = fleet_tests::python()
         .arg(root().join("tests/python/read_mcap.py"))
         .arg(path)
         .output()
@@ -133,7 +133,7 @@ fn a_recorded_run_holds_every_message_and_replays() {
     assert_eq!(rep["rebuilt_from"]["states_checked"], 8 * ticks);
     assert_eq!(rep["rebuilt_from"]["states_differing"], 0);
     let tampered = rebuilt.join("tampered.mcap");
-    let o = Command::new("python3")
+    let o = fleet_tests::python()
         .arg(root().join("tests/python/tamper_mcap.py"))
         .args([rec.as_os_str(), tampered.as_os_str()])
         .args(["3", "100", "1.0"])

@@ -22,7 +22,7 @@ fn every_attack_on_a_secure_fleet_is_refused_and_the_run_is_the_in_process_run()
     let o = fleet(&["certs", "--out", other.to_str().unwrap(), "--robots", "8"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 
-    let o = Command::new("python3")
+    let o = fleet_tests::python()
         .arg(root().join("tests/python/secure_attacks.py"))
         .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--run-id", &f.run_id()])
         .arg("--certs")

@@ -47,7 +47,7 @@ fn first_lines(mut cmd: Command, lines: usize, timeout: Duration, file: &Path) -
 }
 
 fn zenoh_cli(endpoint: &str) -> Command {
-    let mut c = Command::new("python3");
+    let mut c = fleet_tests::python();
     c.args(["-m", "zenoh_cli", "--mode", "client", "--connect", endpoint]);
     c.args(["--cfg", "scouting/multicast/enabled:false"]);
     c

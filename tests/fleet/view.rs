@@ -4,7 +4,6 @@
 //! robots shown tracking J(t). The screenshot goes to OUT/view.png.
 
 use fleet_tests::{Fleet, bin_dir, free_port, http_get, root, wait_until};
-use std::process::Command;
 use std::time::Duration;
 
 #[test]
@@ -22,7 +21,7 @@ fn the_live_view_draws_the_fleet_in_a_browser_and_follows_an_award() {
 
     let shot = f.out.join("view.png");
     let fleet = bin_dir().join("fleet");
-    let o = Command::new("python3")
+    let o = fleet_tests::python()
         .arg(root().join("tests/python/view_browser.py"))
         .arg(format!("http://{addr}/"))
         .arg("--screenshot")

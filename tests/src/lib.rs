@@ -80,6 +80,17 @@ pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
 
+/// The Python the interop tests run (the unmodified `eclipse-zenoh` client, zenoh-cli, the
+/// MCAP reader): `FLEET_TEST_PYTHON`, else the virtual environment `tools/setup-tests` makes
+/// (target/test-venv), else `python3` from PATH.
+pub fn python() -> Command {
+    if let Some(p) = std::env::var_os("FLEET_TEST_PYTHON") {
+        return Command::new(p);
+    }
+    let venv = root().join("target/test-venv/bin/python3");
+    Command::new(if venv.is_file() { venv.into_os_string() } else { "python3".into() })
+}
+
 /// A fresh output directory under target/fleet-tests.
 pub fn out_dir(name: &str) -> PathBuf {
     let d = profile_dir().join("fleet-tests").join(format!("{name}-{}", std::process::id()));
@@ -336,13 +347,49 @@ impl Fleet {
 /// True when two trajectory.csv files hold exactly the same header and numbers (NaN equal to
 /// NaN): "the fleet equals the in-process run" means this, a difference of 0.
 pub fn same_trajectory(a: &Path, b: &Path) -> bool {
+    trajectory_difference(a, b) == 0.0
+}
+
+/// Largest |x - y| over every cell of two trajectory.csv files, compared strictly: the headers
+/// must be equal and the rows as many and as wide (else the difference is infinite, and the
+/// mismatch is printed); a cell that is empty (NaN) on one side only is an infinite difference,
+/// NaN on both sides is no difference. `f64::max` would ignore the NaN and count such a cell as 0.
+pub fn trajectory_difference(a: &Path, b: &Path) -> f64 {
     let ((ha, ra), (hb, rb)) = (read_csv(a), read_csv(b));
-    ha == hb
-        && ra.len() == rb.len()
-        && ra
-            .iter()
-            .zip(&rb)
-            .all(|(x, y)| x.len() == y.len() && x.iter().zip(y).all(|(p, q)| p == q || (p.is_nan() && q.is_nan())))
+    if ha != hb {
+        eprintln!("headers differ: {} has {} columns, {} has {}", a.display(), ha.len(), b.display(), hb.len());
+        return f64::INFINITY;
+    }
+    rows_difference(&ra, &rb)
+}
+
+/// [`trajectory_difference`] of rows already read.
+pub fn rows_difference(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
+    if a.len() != b.len() {
+        eprintln!("{} rows against {}", a.len(), b.len());
+        return f64::INFINITY;
+    }
+    let mut worst = 0.0f64;
+    for (k, (x, y)) in a.iter().zip(b).enumerate() {
+        if x.len() != y.len() {
+            eprintln!("row {k}: {} cells against {}", x.len(), y.len());
+            return f64::INFINITY;
+        }
+        for (p, q) in x.iter().zip(y) {
+            let d = match (p.is_nan(), q.is_nan()) {
+                (true, true) => 0.0,
+                (false, false) => (p - q).abs(),
+                _ => f64::INFINITY,
+            };
+            worst = worst.max(d);
+        }
+    }
+    worst
+}
+
+/// The largest of `values`, where a NaN is the largest of all (`f64::max` drops it).
+pub fn max_or_nan(values: impl IntoIterator<Item = f64>) -> f64 {
+    values.into_iter().fold(0.0, |m: f64, v| if v.is_nan() || m.is_nan() { f64::NAN } else { m.max(v) })
 }
 
 /// Splits `fleet get` output ("key:\n{json}\n" per reply) into JSON values.
@@ -430,5 +477,43 @@ impl Drop for Reaped {
     fn drop(&mut self) {
         let _ = self.0.kill();
         let _ = self.0.wait();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_nan_on_one_side_only_is_an_infinite_difference() {
+        let nan = f64::NAN;
+        assert_eq!(rows_difference(&[vec![1.0, nan]], &[vec![1.0, nan]]), 0.0);
+        assert_eq!(rows_difference(&[vec![1.0, nan]], &[vec![1.0, 2.0]]), f64::INFINITY);
+        assert_eq!(rows_difference(&[vec![1.0, 2.0]], &[vec![1.0, nan]]), f64::INFINITY);
+        assert_eq!(rows_difference(&[vec![1.0, 2.5]], &[vec![1.0, 2.0]]), 0.5);
+    }
+
+    #[test]
+    fn rows_of_another_count_or_width_are_an_infinite_difference() {
+        assert_eq!(rows_difference(&[vec![1.0]], &[vec![1.0], vec![2.0]]), f64::INFINITY);
+        assert_eq!(rows_difference(&[vec![1.0, 2.0]], &[vec![1.0]]), f64::INFINITY);
+    }
+
+    #[test]
+    fn different_headers_are_an_infinite_difference() {
+        let dir = std::env::temp_dir().join(format!("fleet-tests-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (a, b) = (dir.join("a.csv"), dir.join("b.csv"));
+        std::fs::write(&a, "t,x\n0,1\n").unwrap();
+        std::fs::write(&b, "t,y\n0,1\n").unwrap();
+        assert_eq!(trajectory_difference(&a, &b), f64::INFINITY);
+        assert!(same_trajectory(&a, &a));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_max_of_values_with_a_nan_is_nan() {
+        assert!(max_or_nan([1.0, f64::NAN, 3.0]).is_nan());
+        assert_eq!(max_or_nan([1.0, 3.0]), 3.0);
     }
 }
