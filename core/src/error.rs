@@ -10,8 +10,9 @@ pub enum ConfigError {
     /// The TOML did not parse or had an unknown field or a wrong type (toml's message).
     #[error("scenario file: {0}")]
     Parse(String),
-    /// A field has a bad value.
-    #[error("{field}: {reason}")]
+    /// A field has a bad value (numbers in the reason printed compactly: 1e-300, not 300
+    /// digits; [`crate::num::compact_numbers`]).
+    #[error("{field}: {}", crate::num::compact_numbers(.reason))]
     Invalid {
         /// Dotted path of the field, e.g. `gains.robot[2].k1`.
         field: String,

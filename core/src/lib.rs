@@ -30,6 +30,7 @@ pub mod graph;
 pub mod ids;
 pub mod messages;
 pub mod network;
+pub mod num;
 pub mod plant;
 pub mod protocol;
 pub mod scenario;

@@ -285,6 +285,22 @@ impl Restarts {
         if let Ok(text) = serde_json::to_string_pretty(&m) {
             let _ = std::fs::write(&path, text);
         }
+        // report.md's "Fleet" section came from the simulator, before the launcher knew.
+        let report = out.join("report.md");
+        if let Ok(mut md) = std::fs::read_to_string(&report) {
+            let per: Vec<String> = m["fleet"]["restarts"]["per_process"]
+                .as_object()
+                .map(|o| o.iter().map(|(k, v)| format!("{k} × {v}")).collect())
+                .unwrap_or_default();
+            md.push_str(&format!(
+                "## Restarts\n\nThe launcher restarted {} process(es){}; {} nemesis action(s) (metrics.json \
+                 `fleet.restarts`, `fleet.nemesis`).\n",
+                self.total(),
+                if per.is_empty() { String::new() } else { format!(": {}", per.join(", ")) },
+                self.nemesis.len()
+            ));
+            let _ = std::fs::write(&report, md);
+        }
     }
 }
 

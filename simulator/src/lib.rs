@@ -284,6 +284,14 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     let out = planned::serve(&bus, &mut calls_rx, done_rx).await??;
 
     let mut metrics = serde_json::to_value(out.rec.metrics(&s))?;
+    // The information pattern the fleet ran, not the file's `simulation.neighbour_data` (which
+    // only an in-process run follows): lockstep agents use their neighbours' data of the tick
+    // before (the in-process `previous-tick` run, bit for bit); real-time agents the newest
+    // data that has reached them.
+    metrics["neighbour_data"] = match mode {
+        Mode::Lockstep => "previous-tick".into(),
+        Mode::Realtime => "newest-received".into(),
+    };
     metrics["fleet"] = serde_json::json!({
         "mode": mode.as_str(),
         "rate": (mode == Mode::Realtime).then_some(args.rate),

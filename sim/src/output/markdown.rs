@@ -2,6 +2,7 @@
 
 use crate::Recording;
 use crate::record::End;
+use formation_core::num::Compact;
 use formation_core::scenario::Scenario;
 use std::fmt::Write;
 
@@ -67,15 +68,20 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
                 out,
                 "> **Outcome: DIVERGED** at t = {} s: robot {}, {}. The run stopped there; every figure, \
                  table and metric below covers [0, {} s] only and is not a result of the scenario.\n",
-                d.t_s, d.robot, d.what, d.t_s
+                Compact(d.t_s),
+                d.robot,
+                d.what,
+                Compact(d.t_s)
             );
         }
         Some(End::Aborted(why)) => {
             let t = rec.times.last().copied().unwrap_or(0.0);
             let _ = writeln!(
                 out,
-                "> **Outcome: ABORTED** at t = {t} s of {} s: {why}. What follows covers [0, {t} s] only.\n",
-                s.sim.horizon
+                "> **Outcome: ABORTED** at t = {} s of {} s: {why}. What follows covers [0, {} s] only.\n",
+                Compact(t),
+                Compact(s.sim.horizon),
+                Compact(t)
             );
         }
     }
@@ -89,7 +95,9 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
         s.sim.control_period,
         s.sim.dt,
         s.sim.integrator.as_str(),
-        s.sim.neighbour_pattern.as_str()
+        // What the run used: a fleet says its own pattern (lockstep: previous-tick, whatever
+        // the file says), an in-process run the scenario's.
+        metrics["neighbour_data"].as_str().unwrap_or(s.sim.neighbour_pattern.as_str())
     );
     let _ = writeln!(out, "| metric | value |\n|---|---:|");
     let _ = writeln!(
@@ -142,6 +150,9 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
             "Note: the formulas of eqs (42)-(43) are used as printed; their two polygons are not concentric (ERRATA 9).\n"
         );
     }
+    if let Some(fleet) = metrics.get("fleet").filter(|f| f.is_object()) {
+        out.push_str(&fleet_section(fleet, metrics));
+    }
     if figures {
         let _ = writeln!(out, "## Figures\n");
         for (f, cap) in [
@@ -158,5 +169,71 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
     } else {
         let _ = writeln!(out, "(figures not drawn)\n");
     }
+    out
+}
+
+/// The "Fleet" section of a networked run's report.md: how it ran (mode, rate, processes, run
+/// id), what it missed and how fast it answered, what failed and came back. From metrics.json's
+/// `fleet` object, so the report says what the file says.
+fn fleet_section(fl: &serde_json::Value, metrics: &serde_json::Value) -> String {
+    let mut out = String::from("## Fleet\n\n| | |\n|---|---|\n");
+    let mut row = |k: &str, v: String| {
+        let _ = writeln!(out, "| {k} | {v} |");
+    };
+    let text = |v: &serde_json::Value| match v {
+        serde_json::Value::Null => "—".to_string(),
+        serde_json::Value::String(s) => s.clone(),
+        serde_json::Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |x| Compact(x).to_string()),
+        o => o.to_string(),
+    };
+    let mode = text(&fl["mode"]);
+    row(
+        "mode",
+        match fl["rate"].as_f64() {
+            Some(r) => format!("{mode} at {} × the wall clock", Compact(r)),
+            None => mode.clone(),
+        },
+    );
+    row("run id", format!("`{}`", text(&fl["run_id"])));
+    row("neighbour data", text(&metrics["neighbour_data"]));
+    let b = &fl["batches"];
+    if b["hosts"].as_u64().is_some_and(|h| h > 0) {
+        row("agent processes", format!("{} agent hosts (batched samples, torques and bundles)", text(&b["hosts"])));
+    } else {
+        row("agent processes", "one per robot".into());
+    }
+    row("ticks", text(&metrics["ticks"]));
+    row("deadline misses (ticks with a torque missing)", text(&fl["deadline_misses"]));
+    row("robot-ticks without their torque", text(&fl["missing_torques"]));
+    let lat = &fl["sensor_to_torque_latency_us"];
+    row(
+        "sensor-to-torque latency",
+        format!(
+            "p50 {} µs, p99 {} µs, max {} µs ({} samples)",
+            text(&lat["p50"]),
+            text(&lat["p99"]),
+            text(&lat["max"]),
+            text(&lat["samples"])
+        ),
+    );
+    let loss = &fl["controller_loss"];
+    let sum = |v: &serde_json::Value| v.as_array().map_or(0, |a| a.iter().filter_map(|x| x.as_u64()).sum::<u64>());
+    row(
+        "controllers lost / back",
+        format!(
+            "{} / {} (policy {}, {} robot-ticks without a controller)",
+            sum(&loss["losses"]),
+            sum(&loss["returns"]),
+            text(&loss["policy"]),
+            sum(&loss["lost_ticks"])
+        ),
+    );
+    if let Some(r) = fl.get("restarts").filter(|r| r.is_object()) {
+        row("restarts", text(&r["total"]));
+    }
+    row("stalls of the plant loop", format!("{} ({} s)", text(&fl["stalls"]["count"]), text(&fl["stalls"]["wall_s"])));
+    row("dropped torques (malformed or refused)", text(&fl["dropped_torques"]));
+    row("stray messages (another run's, or none)", text(&fl["stray_total"]));
+    out.push('\n');
     out
 }
