@@ -356,6 +356,10 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
         Ok(r) => metrics["chaos"] = json_replies(r).into_iter().next().unwrap_or_default(),
         Err(e) => tracing::warn!(err = %e, "reading chaos/state for metrics.json"),
     }
+    match bus.get(&keys::tender_state(&p), None, query_wait).await {
+        Ok(r) => metrics["tender"] = json_replies(r).into_iter().next().unwrap_or_default(),
+        Err(e) => tracing::warn!(err = %e, "reading tender/state for metrics.json"),
+    }
     match bus.get(&keys::all_agent_states(&p), None, query_wait).await {
         Ok(r) => {
             let mut agents = json_replies(r);

@@ -55,8 +55,17 @@ fn settled_at(error: &[(f64, f64)], bound: f64) -> Option<f64> {
 }
 
 /// Asserts the objective: below `bound` within `within` s after `cleared` (the end of the last
-/// fault), and stays there to the horizon.
+/// fault), and stays there to the horizon. The horizon must leave at least 3 s past
+/// `cleared + within`, or a run that never settled before its last rows would pass (issue 31:
+/// every case had `cleared + within` at the horizon, so the time bound could not fail). The
+/// lockstep chaos runs replay bit for bit from their seed, so each case's `within` is its
+/// measured recovery time (printed, and stated at the call) plus about 2 s.
 fn assert_recovers(name: &str, r: &Run, cleared: f64, bound: f64, within: f64) -> f64 {
+    let horizon = r.error.last().unwrap().0;
+    assert!(
+        horizon - (cleared + within) >= 3.0,
+        "{name}: horizon {horizon} s leaves no room past {cleared} + {within} s: this check could not fail"
+    );
     let at = settled_at(&r.error, bound);
     let fin = r.error.last().unwrap().1;
     let worst = fleet_tests::max_or_nan(r.error.iter().filter(|p| p.0 >= cleared).map(|p| p.1));
@@ -66,7 +75,11 @@ fn assert_recovers(name: &str, r: &Run, cleared: f64, bound: f64, within: f64) -
         at.map_or("never".into(), |t| format!("{t:.2}"))
     );
     let at = at.unwrap_or_else(|| panic!("{name}: the formation error never stays below {bound:e} (final {fin:e})"));
-    assert!(at - cleared <= within, "{name}: below {bound:e} only {:.2} s after the last fault cleared", at - cleared);
+    assert!(
+        at - cleared <= within,
+        "{name}: below {bound:e} only {:.2} s after the last fault cleared (allowed {within} s)",
+        at - cleared
+    );
     at
 }
 
@@ -110,7 +123,8 @@ fn window_messages(from_s: f64, until_s: f64) -> u64 {
 #[test]
 fn delay_20ms_jitter_5ms_on_every_link() {
     let r = fleet_run("chaos-delay", "scenarios/chaos/delay.toml", 35.0, &[]);
-    assert_recovers("delay 20 ± 5 ms", &r, 20.0, 1e-3, 15.0);
+    // Measured 2026-12-22: below 1e-3 from 25.98 s.
+    assert_recovers("delay 20 ± 5 ms", &r, 20.0, 1e-3, 8.0);
     let l = links(&r);
     assert_eq!(sum(&l, "delayed"), window_messages(2.0, 20.0), "every message in the window is delayed");
     assert_eq!(sum(&l, "dropped"), 0);
@@ -119,14 +133,16 @@ fn delay_20ms_jitter_5ms_on_every_link() {
 #[test]
 fn ten_percent_independent_loss() {
     let r = fleet_run("chaos-loss", "scenarios/chaos/loss.toml", 35.0, &[]);
-    assert_recovers("10 % loss", &r, 20.0, 1e-3, 15.0);
+    // Measured 2026-12-22: below 1e-3 from 28.11 s.
+    assert_recovers("10 % loss", &r, 20.0, 1e-3, 10.0);
     assert_rate("proxy loss", sum(&links(&r), "dropped"), window_messages(2.0, 20.0), 0.1);
 }
 
 #[test]
 fn thirty_percent_gilbert_elliott_loss_on_robot_4() {
     let r = fleet_run("chaos-burst", "scenarios/chaos/burst.toml", 35.0, &[]);
-    assert_recovers("Gilbert-Elliott 30 % on robot 4", &r, 20.0, 1e-3, 15.0);
+    // Measured 2026-12-22: below 1e-3 from 28.07 s.
+    assert_recovers("Gilbert-Elliott 30 % on robot 4", &r, 20.0, 1e-3, 10.0);
     let l = links(&r);
     let on4: Vec<_> = l.iter().filter(|x| x["from"] == 4 || x["to"] == 4).cloned().collect();
     let others: Vec<_> = l.iter().filter(|x| x["from"] != 4 && x["to"] != 4).cloned().collect();
@@ -143,7 +159,8 @@ fn thirty_percent_gilbert_elliott_loss_on_robot_4() {
 #[test]
 fn duplication_and_reordering() {
     let r = fleet_run("chaos-dup", "scenarios/chaos/dup-reorder.toml", 35.0, &[]);
-    assert_recovers("20 % duplication + 20 % reordering", &r, 20.0, 1e-3, 15.0);
+    // Measured 2026-12-22: below 1e-3 from 28.01 s.
+    assert_recovers("20 % duplication + 20 % reordering", &r, 20.0, 1e-3, 10.0);
     let l = links(&r);
     let n = window_messages(2.0, 20.0);
     assert_rate("proxy duplicated", sum(&l, "duplicated"), n, 0.2);
@@ -157,7 +174,8 @@ fn duplication_and_reordering() {
 #[test]
 fn robot_4_isolated_for_5s_then_healed() {
     let r = fleet_run("chaos-isolate", "scenarios/chaos/isolate.toml", 46.0, &[]);
-    assert_recovers("robot 4 isolated 5-10 s", &r, 10.0, 1e-3, 35.0);
+    // Measured 2026-12-22: below 1e-3 from 40.22 s.
+    assert_recovers("robot 4 isolated 5-10 s", &r, 10.0, 1e-3, 32.0);
     // Silence rule: robot 4 holds its neighbours' last data for 0.5 s (the timeout), then
     // leaves them out: 4.5 s of ticks without neighbours, then fresh data after healing.
     let expected = ticks(4.5);
@@ -178,7 +196,8 @@ fn robot_4_isolated_for_5s_then_healed() {
 #[test]
 fn spanning_tree_graph_changes_every_5s() {
     let r = fleet_run("chaos-switches", "scenarios/chaos/spanning-switches.toml", 46.0, &[]);
-    assert_recovers("a new spanning-tree graph every 5 s, 5-20 s", &r, 20.0, 1e-3, 25.0);
+    // Measured 2026-12-22: below 1e-3 from 40.75 s.
+    assert_recovers("a new spanning-tree graph every 5 s, 5-20 s", &r, 20.0, 1e-3, 22.0);
     for i in 1..=8 {
         let v =
             r.metrics["agents"].as_array().unwrap().iter().find(|a| a["id"] == i).unwrap()["topology_version"].clone();
@@ -190,14 +209,16 @@ fn spanning_tree_graph_changes_every_5s() {
 #[test]
 fn graph_without_spanning_tree_for_5s_and_back() {
     let r = fleet_run("chaos-nospan", "scenarios/chaos/no-spanning-tree.toml", 46.0, &[]);
-    assert_recovers("two islands 5-10 s", &r, 10.0, 1e-3, 35.0);
+    // Measured 2026-12-22: below 1e-3 from 40.29 s.
+    assert_recovers("two islands 5-10 s", &r, 10.0, 1e-3, 32.0);
 }
 
 #[test]
 fn switch_from_g1_to_g2_gives_the_mirrored_formation() {
     let r = fleet_run("chaos-g2", "scenarios/chaos/g1-to-g2.toml", 60.0, &["--record-every", "0.1"]);
     // The recorder measures the error under the gauge in force: after the switch, Φ of G2.
-    assert_recovers("G1 -> G2 at 1 s (mirrored formation)", &r, 1.0, 1e-3, 58.0);
+    // Measured 2026-12-22: below 1e-3 from 55.30 s.
+    assert_recovers("G1 -> G2 at 1 s (mirrored formation)", &r, 1.0, 1e-3, 55.5);
     // Under Φ = diag(-1,-1,-1,1,...,1) an error below 1e-3 means r̄_i = -r̄_j for robots
     // i in {1,2,3}, j in {4..8} (Remark 3): the mirrored formation.
     assert_eq!(r.metrics["chaos"]["topology_version"], 2);

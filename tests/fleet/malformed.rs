@@ -18,15 +18,14 @@ fn malformed_traffic_on_every_key_is_dropped_and_counted() {
         .expect("python3 with eclipse-zenoh");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     println!("garbage sent: {}", String::from_utf8_lossy(&o.stdout).trim());
-    // Counters while the fleet still runs (it may also have finished: then skip).
-    let states = f.get("agent/*/state");
-    let dropped: u64 = states.iter().map(|s| s["counters"]["dropped_malformed"].as_u64().unwrap_or(0)).sum();
-    if !states.is_empty() {
-        assert!(dropped > 0, "agents dropped nothing: {states:?}");
-    }
     let st = f.wait(Duration::from_secs(240));
     assert!(st.success(), "the fleet did not survive malformed traffic: {}", f.stderr());
     let m = f.metrics();
+    // Every agent's counters at the end of the run (the simulator reads them into metrics.json).
+    let agents = m["agents"].as_array().expect("every agent's state in metrics.json");
+    assert_eq!(agents.len(), 8, "{agents:?}");
+    let dropped: u64 = agents.iter().map(|a| a["counters"]["dropped_malformed"].as_u64().unwrap()).sum();
+    assert!(dropped > 0, "agents dropped nothing: {agents:?}");
     assert!(m["fleet"]["dropped_torques"].as_u64().unwrap() > 0, "the simulator counted no malformed torque");
     assert_eq!(m["fleet"]["deadline_misses"], 0);
 
@@ -72,11 +71,17 @@ fn malformed_and_alien_batches_on_every_host_key_are_refused() {
     assert!(f.equals_in_process("malformed-hosts", scenario, "3"), "malformed batches changed the run");
 }
 
+/// Forged but well-formed messages (tests/python/forged.py) on every key, first without the
+/// run's id and with another run's (stray: dropped before decoding), then with it (refused by
+/// the plausibility checks). Every check needs its reply: forged.py fails when the run does not
+/// answer on sim/state, the stray counts are read while the run goes on (20 s of sim time,
+/// ~13 s of wall time on 2 cores against ~4 s of forging and reading), and the final counts
+/// come from metrics.json, which the simulator fills from every process at the end.
 #[test]
 fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     let scenario = "scenarios/paper/h4-g2-b2.toml";
-    let horizon = "6";
-    let ticks = "6000";
+    let horizon = "20";
+    let ticks = "20000";
     let mut f = Fleet::start("forged", scenario, &["--horizon", horizon, "--no-figures"]);
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.2));
     let forge = |run_id: Option<&str>| {
@@ -103,64 +108,58 @@ fn forged_but_well_formed_messages_are_refused_counted_and_change_nothing() {
     // it landed.
     forge(None);
     forge(Some("another-run"));
+    let t_read = f.sim_time().expect("the run answers after the stray forgeries");
     let stray_agents = f.get("agent/*/state");
     let stray_tender = f.get("tender/state");
     let stray_chaos = f.get("chaos/state");
-    if let Some(a3) = stray_agents.iter().find(|a| a["id"] == 3) {
-        assert!(a3["counters"]["stray"].as_u64().unwrap() >= 10, "{a3}");
-        assert_eq!(a3["counters"]["implausible_sensor"], 0, "a stray sample reached the decoder: {a3}");
-    }
-    if let Some(a4) = stray_agents.iter().find(|a| a["id"] == 4) {
-        assert!(a4["counters"]["stray"].as_u64().unwrap() >= 40, "{a4}");
-        assert_eq!(a4["counters"]["implausible_bundles"], 0, "{a4}");
-    }
-    if let Some(t) = stray_tender.first() {
-        assert!(t["stray"].as_u64().unwrap() >= 10, "{t}");
-        assert_eq!(t["refused_progress"], 0, "{t}");
-    }
-    if let Some(c) = stray_chaos.first() {
-        assert!(c["stray"].as_u64().unwrap() >= 10, "{c}");
-    }
+    println!("stray counts read at sim time {t_read} s of {horizon}");
+    let agent = |states: &[serde_json::Value], i: u64| {
+        states.iter().find(|a| a["id"] == i).cloned().unwrap_or_else(|| panic!("agent {i} did not answer: {states:?}"))
+    };
+    let a3 = agent(&stray_agents, 3);
+    assert!(a3["counters"]["stray"].as_u64().unwrap() >= 10, "{a3}");
+    assert_eq!(a3["counters"]["implausible_sensor"], 0, "a stray sample reached the decoder: {a3}");
+    let a4 = agent(&stray_agents, 4);
+    assert!(a4["counters"]["stray"].as_u64().unwrap() >= 40, "{a4}");
+    assert_eq!(a4["counters"]["implausible_bundles"], 0, "{a4}");
+    let t = stray_tender.first().expect("the tender-service answers");
+    assert!(t["stray"].as_u64().unwrap() >= 10, "{t}");
+    assert_eq!(t["refused_progress"], 0, "{t}");
+    let c = stray_chaos.first().expect("the proxy answers");
+    assert!(c["stray"].as_u64().unwrap() >= 10, "{c}");
+
     // Then with it (an attacker who read OUT/run_id): the plausibility checks refuse them.
     forge(Some(&f.run_id()));
-    let agents = f.get("agent/*/state");
-    let tender = f.get("tender/state");
-    let chaos = f.get("chaos/state");
     let st = f.wait(Duration::from_secs(240));
     assert!(st.success(), "the fleet did not survive forged traffic: {}", f.stderr());
     let m = f.metrics();
     assert_eq!(m["fleet"]["deadline_misses"], 0, "a forged sample stalled the lockstep run");
     assert_eq!(m["fleet"]["run_id"].as_str(), Some(f.run_id().as_str()));
-    if !stray_agents.is_empty() {
-        assert!(m["fleet"]["stray_total"].as_u64().unwrap() >= 60, "{}", m["fleet"]);
-    }
+    assert!(m["fleet"]["stray_total"].as_u64().unwrap() >= 60, "{}", m["fleet"]);
 
-    // Each attack was refused where it landed, and counted (if the run was still going when
-    // we asked; it may finish first on a fast machine).
-    if let Some(a3) = agents.iter().find(|a| a["id"] == 3) {
-        assert!(a3["counters"]["implausible_sensor"].as_u64().unwrap() >= 1, "{a3}");
-    }
-    if let Some(a4) = agents.iter().find(|a| a["id"] == 4) {
-        assert!(a4["counters"]["implausible_bundles"].as_u64().unwrap() >= 1, "{a4}");
-        assert_eq!(a4["topology_version"], 1, "a forged topology was installed: {a4}");
-    }
-    if let Some(t) = tender.first() {
-        assert!(t["refused_progress"].as_u64().unwrap() >= 1, "{t}");
-        assert!(t["t_s"].as_f64().unwrap() <= 6.0, "the tender-service's clock was moved: {t}");
-    }
-    if let Some(c) = chaos.first() {
-        assert!(c["dropped_malformed"].as_u64().unwrap_or(0) >= 1, "the proxy took shared data past the horizon: {c}");
-    }
-    if !agents.is_empty() {
-        // The forged brakes came while the run went on: a lockstep plant ignores (and counts) them.
-        let brakes = &m["fleet"]["agent_brakes"];
-        assert!(brakes["ignored_in_lockstep"].as_u64().unwrap() >= 1, "{brakes}");
-        assert!(brakes["commands"].as_array().unwrap().iter().all(|c| c == 0), "a forged brake was taken: {brakes}");
-    }
+    // Each attack was refused where it landed, and counted (metrics.json: every process's
+    // state at the end of the run).
+    let agents = m["agents"].as_array().expect("every agent's state in metrics.json").clone();
+    assert_eq!(agents.len(), 8, "{agents:?}");
+    let a3 = agent(&agents, 3);
+    assert!(a3["counters"]["implausible_sensor"].as_u64().unwrap() >= 1, "{a3}");
+    let a4 = agent(&agents, 4);
+    assert!(a4["counters"]["implausible_bundles"].as_u64().unwrap() >= 1, "{a4}");
+    let t = &m["tender"];
+    assert!(t["refused_progress"].as_u64().unwrap() >= 1, "{t}");
+    assert!(t["t_s"].as_f64().unwrap() <= 20.0, "the tender-service's clock was moved: {t}");
     assert!(
-        m["agents"].as_array().unwrap().iter().all(|a| a["topology_version"] == 1),
-        "every agent ends on the scenario's topology: {}",
-        m["agents"]
+        m["chaos"]["dropped_malformed"].as_u64().unwrap_or(0) >= 1,
+        "the proxy took shared data past the horizon: {}",
+        m["chaos"]
+    );
+    // The forged brakes came while the run went on: a lockstep plant ignores (and counts) them.
+    let brakes = &m["fleet"]["agent_brakes"];
+    assert!(brakes["ignored_in_lockstep"].as_u64().unwrap() >= 1, "{brakes}");
+    assert!(brakes["commands"].as_array().unwrap().iter().all(|c| c == 0), "a forged brake was taken: {brakes}");
+    assert!(
+        agents.iter().all(|a| a["topology_version"] == 1),
+        "every agent ends on the scenario's topology (a forged one was installed): {agents:?}"
     );
 
     // Nothing reached a robot: the run is exactly the in-process one.

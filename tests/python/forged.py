@@ -13,10 +13,11 @@ Each of them decodes, and each was once accepted and poisoned a run for good:
   - a brake command (`formation/brake/v1`) for robot 5 for the tick under way: in lockstep
     the plant waits for the torque and ignores it (counted), in real time it would brake the
     robot until its agent's next torque (an access-control matter: `--secure`).
-Prints what it sent as JSON; exits 0.
+Prints what it sent as JSON; exits 0, or 2 when the run does not answer on sim/state.
 """
 import json
 import struct
+import sys
 
 from fleet_client import arg_parser, header, open_client, putter
 
@@ -55,9 +56,14 @@ def main():
         for r in s.get(f"{p}/chaos/topology/4", timeout=3.0):
             table = [(e["from"], e["weight"]) for e in json.loads(r.ok.payload.to_string())[0]["edges"]]
         for _ in range(a.rounds):
-            now = 0
+            now = None
             for r in s.get(f"{p}/sim/state", timeout=3.0):
                 now = json.loads(r.ok.payload.to_string())["tick"]
+            if now is None:
+                # The forgeries below are aimed at the ticks under way: without the run's
+                # tick they would hit nothing, and the test would check nothing.
+                print("no reply on sim/state: is the run still going?", file=sys.stderr)
+                return 2
             put(f"{p}/agent/3/sensor", sensor(3, a.ticks))
             sent["sensor"] += 1
             put(f"{p}/agent/2/shared", shared(2, 10**12, 2**62))
