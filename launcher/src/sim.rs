@@ -144,24 +144,31 @@ pub fn check(a: CheckArgs) -> Result<()> {
     let mut bad = 0;
     for p in &a.scenarios {
         match crate::load_scenario(p) {
-            Ok(s) => {
-                let root = formation_core::graph::spanning_tree_root(&s.graph).map(|r| r + 1).unwrap_or(0);
-                let phi: Vec<String> = s.gauge.phi.iter().map(|x| format!("{x:+}")).collect();
-                println!(
-                    "{}: ok — {} robots, {} edges, Φ = diag({}), spanning-tree root robot {root}, {} ticks of {} s, {} controller, {}{}",
-                    p.display(),
-                    s.len(),
-                    s.graph.edges().len(),
-                    phi.join(","),
-                    s.sim.ticks,
-                    s.sim.control_period,
-                    s.sim.controller.as_str(),
-                    s.protocol.as_str(),
-                    s.tracking
-                        .as_ref()
-                        .map_or(String::new(), |t| format!(", {} tender phases", t.tenders.phases.len())),
-                );
+            Ok(s) if s.sim.controller == formation_core::scenario::Controller::Sampled => {
+                // The sampled law's plant on its own schedule, first (issue 31: a tender value
+                // within the bounds that the plant cannot take passed `fleet check`).
+                use formation_sim::dry_run::{DryRun, dry_run};
+                match dry_run(&s) {
+                    DryRun::Diverges(d) => {
+                        bad += 1;
+                        println!(
+                            "{}: the plant diverges in its in-process dry run: robot {} leaves its bounds at t = {} s ({}); \
+                             `fleet sim` runs it and reports the divergence",
+                            p.display(),
+                            d.robot.get(),
+                            formation_core::num::Compact(d.t_s),
+                            formation_core::num::compact_numbers(&d.what)
+                        );
+                        continue;
+                    }
+                    DryRun::TooLarge(work) => {
+                        println!("{}: (not dry-run: {work} robot-ticks; `fleet sim` runs it)", p.display())
+                    }
+                    DryRun::Survives => {}
+                }
+                describe(p, &s);
             }
+            Ok(s) => describe(p, &s),
             Err(e) => {
                 bad += 1;
                 println!("{}: {e:#}", p.display());
@@ -172,4 +179,22 @@ pub fn check(a: CheckArgs) -> Result<()> {
         bail!("{bad} of {} scenario files are invalid", a.scenarios.len());
     }
     Ok(())
+}
+
+/// `fleet check`'s line for a valid scenario.
+fn describe(p: &Path, s: &Scenario) {
+    let root = formation_core::graph::spanning_tree_root(&s.graph).map(|r| r + 1).unwrap_or(0);
+    let phi: Vec<String> = s.gauge.phi.iter().map(|x| format!("{x:+}")).collect();
+    println!(
+        "{}: ok — {} robots, {} edges, Φ = diag({}), spanning-tree root robot {root}, {} ticks of {} s, {} controller, {}{}",
+        p.display(),
+        s.len(),
+        s.graph.edges().len(),
+        phi.join(","),
+        s.sim.ticks,
+        s.sim.control_period,
+        s.sim.controller.as_str(),
+        s.protocol.as_str(),
+        s.tracking.as_ref().map_or(String::new(), |t| format!(", {} tender phases", t.tenders.phases.len())),
+    );
 }

@@ -13,6 +13,7 @@
 //! The plant itself (every arm, RK4 and Dormand-Prince) is [`formation_core::plant`].
 
 pub mod continuous;
+pub mod dry_run;
 pub mod inprocess;
 pub mod output;
 pub mod parallel;

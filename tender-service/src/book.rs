@@ -55,8 +55,15 @@ impl TenderBook {
         self.tracking.as_ref().map(|t| t.tenders.clone()).unwrap_or_default()
     }
 
-    /// Tries an award; on success the schedule version increases.
-    pub fn award(&mut self, req: &AwardRequest) -> Result<(), String> {
+    /// Tries an award; on success the schedule version increases. `survives` is asked last,
+    /// with the schedule the award would make: the service passes the scenario's dry run
+    /// (`formation_sim::dry_run`), so a value within the bounds that the plant cannot take is
+    /// refused too.
+    pub fn award(
+        &mut self,
+        req: &AwardRequest,
+        survives: impl FnOnce(&TrackingFile) -> Result<(), String>,
+    ) -> Result<(), String> {
         let Some(tracking) = &self.tracking else {
             return Err("this scenario has no tracking signal ([tracking] section): nothing to award".into());
         };
@@ -79,6 +86,7 @@ impl TenderBook {
         let mut candidate = tracking.clone();
         candidate.tenders.push(tender);
         validate_tracking(&candidate, self.robots, self.horizon).map_err(|e| e.to_string())?;
+        survives(&candidate)?;
         self.tracking = Some(candidate);
         self.version += 1;
         Ok(())
@@ -129,11 +137,28 @@ mod tests {
         AwardRequest { robots, from_s, until_s, b: None }
     }
 
+    /// Issue 31, bug 4: an award within the bounds that the plant cannot take is refused by
+    /// the survival check, and the schedule stays as it was.
+    #[test]
+    fn an_award_the_plant_cannot_take_is_refused_and_changes_nothing() {
+        let mut b = book();
+        b.observe_time(10.0);
+        let e = b
+            .award(&AwardRequest { b: Some(1000.0), ..req(vec![5], 12.0, None) }, |t| {
+                assert_eq!(t.tenders.len(), 2, "the check sees the schedule with the award");
+                Err("the plant diverges".into())
+            })
+            .unwrap_err();
+        assert_eq!(e, "the plant diverges");
+        assert_eq!(b.version(), 1);
+        assert_eq!(b.tenders().len(), 1);
+    }
+
     #[test]
     fn a_valid_award_changes_the_schedule_and_b() {
         let mut b = book();
         b.observe_time(10.0);
-        b.award(&req(vec![5, 6], 12.0, Some(20.0))).unwrap();
+        b.award(&req(vec![5, 6], 12.0, Some(20.0)), |_| Ok(())).unwrap();
         assert_eq!(b.version(), 2);
         b.observe_time(13.0);
         let st = b.state();
@@ -145,21 +170,21 @@ mod tests {
     fn invalid_awards_are_refused_with_a_reason() {
         let mut b = book();
         b.observe_time(10.0);
-        let e = b.award(&req(vec![2], 12.0, None)).unwrap_err();
+        let e = b.award(&req(vec![2], 12.0, None), |_| Ok(())).unwrap_err();
         assert!(e.contains("robot 2 is already tendered"), "{e}");
-        let e = b.award(&req(vec![9], 20.0, None)).unwrap_err();
+        let e = b.award(&req(vec![9], 20.0, None), |_| Ok(())).unwrap_err();
         assert!(e.contains("robot 9 is out of range"), "{e}");
-        let e = b.award(&req(vec![4], 9.0, None)).unwrap_err();
+        let e = b.award(&req(vec![4], 9.0, None), |_| Ok(())).unwrap_err();
         assert!(e.contains("too early"), "{e}");
-        let e = b.award(&req(vec![4], 20.0, Some(60.0))).unwrap_err();
+        let e = b.award(&req(vec![4], 20.0, Some(60.0)), |_| Ok(())).unwrap_err();
         assert!(e.contains("past the horizon"), "{e}");
-        let e = b.award(&req(vec![4], f64::NAN, None)).unwrap_err();
+        let e = b.award(&req(vec![4], f64::NAN, None), |_| Ok(())).unwrap_err();
         assert!(e.contains("finite"), "{e}");
-        let e = b.award(&req(vec![], 20.0, None)).unwrap_err();
+        let e = b.award(&req(vec![], 20.0, None), |_| Ok(())).unwrap_err();
         assert!(e.contains("at least one robot"), "{e}");
         assert_eq!(b.version(), 1, "a refused award must not change the schedule");
         let mut none = TenderBook::new(8, 50.0, None, 0.05);
-        assert!(none.award(&req(vec![1], 1.0, None)).unwrap_err().contains("no tracking signal"));
+        assert!(none.award(&req(vec![1], 1.0, None), |_| Ok(())).unwrap_err().contains("no tracking signal"));
     }
 
     #[test]

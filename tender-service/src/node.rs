@@ -116,7 +116,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
                         "the award query carries no payload: send JSON {\"robots\": [..], \"from_s\": ..}".to_string()
                     })
                     .and_then(|b| decode_json::<AwardRequest>(&b).map_err(|e| format!("malformed award: {e}")));
-                let outcome = parsed.and_then(|req| book.award(&req).map(|()| req));
+                let outcome = parsed.and_then(|req| book.award(&req, |t| survives(&s, t)).map(|()| req));
                 match outcome {
                     Ok(req) => {
                         tracing::info!(robots = ?req.robots, from_s = req.from_s, until_s = ?req.until_s, version = book.version(), "award accepted");
@@ -143,6 +143,40 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     tasks.shutdown(std::time::Duration::from_secs(2)).await;
     bus.close().await;
     Ok(())
+}
+
+/// The award's schedule on the scenario's plant, run in process first (the lockstep fleet's
+/// pattern, from the initial state; `formation_sim::dry_run`): a schedule whose plant leaves
+/// the finite numbers is refused with when, which robot and what.
+fn survives(
+    s: &formation_core::scenario::Scenario,
+    tracking: &formation_core::scenario::TrackingFile,
+) -> Result<(), String> {
+    use formation_sim::dry_run::{DryRun, dry_run};
+    let mut file = s.file.clone();
+    file.tracking = Some(tracking.clone());
+    let candidate = formation_core::scenario::validate(file).map_err(|e| e.to_string())?;
+    let started = std::time::Instant::now();
+    let verdict = dry_run(&candidate);
+    tracing::debug!(elapsed_ms = started.elapsed().as_secs_f64() * 1e3, ?verdict, "dry run of the award");
+    match verdict {
+        DryRun::Survives => Ok(()),
+        DryRun::Diverges(d) => Err(format!(
+            "with this award the plant diverges: in the scenario's in-process run (lockstep pattern, from its \
+             initial state) robot {} leaves its bounds at t = {} s ({}); the law cannot follow that reference on \
+             these arms (lower b, or another window)",
+            d.robot.get(),
+            formation_core::num::Compact(d.t_s),
+            formation_core::num::compact_numbers(&d.what)
+        )),
+        DryRun::TooLarge(work) => {
+            tracing::warn!(
+                robot_ticks = work,
+                "award accepted without a dry run: the scenario is too large to run first"
+            );
+            Ok(())
+        }
+    }
 }
 
 #[cfg(test)]

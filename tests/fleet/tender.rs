@@ -30,6 +30,13 @@ fn runtime_award_changes_who_tracks_and_invalid_awards_are_refused() {
     }
     let past = f.cli(&["tender", "award", "--robots", "8", "--from", "0.0"]);
     assert!(!past.status.success() && String::from_utf8_lossy(&past.stderr).contains("too early"));
+    // Issue 31, bug 4: b = 1000 lies within the bounds ([0, 1e3]) but the plant cannot take
+    // it (it diverged ~2 ms after the award took effect): refused by the service's dry run.
+    let huge = f.cli(&["tender", "award", "--robots", "8", "--from", &from_s, "--until", "14", "--b", "1000"]);
+    let err = String::from_utf8_lossy(&huge.stderr);
+    assert!(!huge.status.success(), "b = 1000 must be refused");
+    assert!(err.contains("award refused") && err.contains("diverges"), "{err}");
+    println!("b = 1000: {}", err.trim());
 
     wait_until(Duration::from_secs(120), "sim time past the award start", || f.sim_time().filter(|&t| t > from + 0.2));
     assert_eq!(b_of(&f, 6), Some(1.0), "robot 6 tracks after the award");
