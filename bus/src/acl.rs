@@ -236,6 +236,13 @@ pub fn access_control(p: &str, robots: usize) -> Value {
         &["declare_queryable", "reply"],
         vec![keys::nemesis(p)],
     ));
+    operator.push(r.add(
+        "operator claims the prefix (fleet up --connect)".into(),
+        "allow",
+        "ingress",
+        &["liveliness_token"],
+        vec![keys::launcher_claims(p)],
+    ));
     grant("operator", operator, &mut subjects);
     let mut observer = read;
     observer.push(r.add(
@@ -463,6 +470,9 @@ mod tests {
             ("operator", "ingress", "query", "P/tender/award", true),
             ("operator", "ingress", "query", "@/router/**", true),
             ("operator", "ingress", "put", "P/agent/3/torque", false),
+            ("operator", "ingress", "liveliness_token", "P/alive/launcher/1766400000000-ab12", true),
+            ("operator", "ingress", "liveliness_token", "P/alive/agent/3", false),
+            ("observer", "ingress", "liveliness_token", "P/alive/launcher/1766400000000-ab12", false),
             // observer
             ("observer", "ingress", "query", "P/agent/3/state", true),
             ("observer", "ingress", "query", "P/tender/award", false),

@@ -428,13 +428,30 @@ impl Bus {
     }
 
     /// Declares a queryable on `key`; queries arrive on the channel.
+    ///
+    /// A query that carries another run's id as its attachment (a process of another run on
+    /// the same prefix) is dropped unanswered, counted in [`Bus::stray`] under `key` and logged
+    /// once; a query without one (a tool, a third-party Zenoh client) is served.
     pub async fn queryable(&self, key: &str) -> Result<(WatchedSub, mpsc::UnboundedReceiver<QueryRequest>), BusError> {
         let (tx, rx) = mpsc::unbounded_channel();
         let reply_key = key.to_string();
+        let expected = self.run.as_ref().map(|z| z.to_bytes().into_owned());
+        let stray = self.stray.counter(key);
         let q = self
             .session
             .declare_queryable(key.to_string())
             .callback(move |query| {
+                if let (Some(want), Some(got)) = (&expected, query.attachment().map(|a| a.to_bytes()))
+                    && got.as_ref() != want.as_slice()
+                {
+                    if stray.fetch_add(1, Ordering::Relaxed) == 0 {
+                        tracing::warn!(
+                            key = %query.key_expr(), queryable = %reply_key, run_id = %String::from_utf8_lossy(&got),
+                            "dropped a query of another run; further ones on this key are only counted"
+                        );
+                    }
+                    return;
+                }
                 let _ = tx.send(QueryRequest { query, reply_key: reply_key.clone() });
             })
             .await
@@ -443,8 +460,13 @@ impl Bus {
     }
 
     /// Sends a query and collects every reply until all repliers answered or `timeout`.
+    /// A session with a run id sends it as the query's attachment, so the queryables of another
+    /// run on the same prefix drop the query ([`Bus::queryable`]).
     pub async fn get(&self, selector: &str, payload: Option<Vec<u8>>, timeout: Duration) -> Result<Replies, BusError> {
         let mut b = self.session.get(selector.to_string()).timeout(timeout);
+        if let Some(run) = &self.run {
+            b = b.attachment(run.clone());
+        }
         if let Some(p) = payload {
             b = b.payload(p).encoding(Encoding::APPLICATION_JSON);
         }

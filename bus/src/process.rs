@@ -171,6 +171,42 @@ mod tests {
         assert_eq!(t.count(), 100);
     }
 
+    /// Issue 31, bug 3: queries were not filtered by run id, so checkpoint, state, award and
+    /// nemesis queries of one run reached another on the same prefix. Over a real loopback
+    /// router: a query of another run is dropped unanswered and counted; one of the same run,
+    /// and one with no run id (a tool, a third-party client), are answered.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_query_of_another_run_is_dropped_and_one_of_the_run_or_of_none_answered() {
+        let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+        let ep = format!("tcp/127.0.0.1:{port}");
+        let args = |run: Option<&str>, listen: bool| crate::BusArgs {
+            connect: if listen { Vec::new() } else { vec![ep.clone()] },
+            listen: if listen { vec![ep.clone()] } else { Vec::new() },
+            session_mode: Some(if listen { crate::SessionMode::Router } else { crate::SessionMode::Client }),
+            prefix: "qrun".into(),
+            run_id: run.map(String::from),
+            ..Default::default()
+        };
+        let server = Bus::open(&args(Some("runa"), true), crate::SessionMode::Router).await.unwrap();
+        let tasks = Tasks::new(CancellationToken::new());
+        let _q = serve_json(&server, "qrun/sim/state", &tasks, || Some(serde_json::json!({"tick": 7}))).await.unwrap();
+        let ask = |run: Option<&'static str>| {
+            let a = args(run, false);
+            async move {
+                let c = Bus::open(&a, crate::SessionMode::Client).await.unwrap();
+                let r = c.get("qrun/sim/state", None, Duration::from_secs(2)).await.unwrap();
+                c.close().await;
+                r.iter().filter(|r| r.ok).count()
+            }
+        };
+        assert_eq!(ask(Some("runa")).await, 1, "the run's own query is answered");
+        assert_eq!(ask(None).await, 1, "a query without a run id (a tool) is answered");
+        assert_eq!(ask(Some("runb")).await, 0, "another run's query must not be answered");
+        assert_eq!(server.stray().total(), 1, "the dropped query is counted");
+        tasks.shutdown(Duration::from_secs(1)).await;
+        server.close().await;
+    }
+
     #[tokio::test]
     async fn tasks_stop_on_shutdown() {
         let tasks = Tasks::new(CancellationToken::new());

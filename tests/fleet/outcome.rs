@@ -144,6 +144,43 @@ fn a_second_run_on_a_prefix_in_use_is_refused_and_the_first_is_unharmed() {
     assert_eq!(f.metrics()["agents"].as_array().unwrap().len(), 8, "the first run's metrics list only its own agents");
 }
 
+/// Issue 31, bug 3: two `fleet up` on one shared router and one prefix, started together
+/// (1 of 3 tries, both ran when they started within ~40 ms). Each claims the prefix with a
+/// liveliness token and waits for the other's: exactly one runs, the later claim is refused.
+#[test]
+fn two_runs_started_together_on_one_prefix_one_runs_and_the_other_is_refused() {
+    // A fleet whose router the two share (on another prefix).
+    let mut host =
+        Fleet::start("prefixrace-host", "scenarios/paper/h4-g2-b2.toml", &["--horizon", "30", "--no-figures"]);
+    wait_until(Duration::from_secs(60), "the host fleet to run", || host.sim_time().filter(|&t| t > 0.1));
+    let prefix = format!("{}race", host.prefix);
+    let start = |k: usize| {
+        let dir = out_dir(&format!("prefixrace-{k}"));
+        let mut c = Command::new(bin_dir().join("fleet"));
+        c.current_dir(root())
+            .args(["up", "scenarios/paper/h4-g2-b2.toml", "--horizon", "2", "--no-figures", "--quiet"])
+            .args(["--connect", &host.endpoint, "--prefix", &prefix])
+            .arg("--out")
+            .arg(dir.join("out"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped());
+        std::os::unix::process::CommandExt::process_group(&mut c, 0);
+        c.spawn().unwrap()
+    };
+    let (a, b) = (start(1), start(2));
+    let (a, b) = (a.wait_with_output().unwrap(), b.wait_with_output().unwrap());
+    let said = |o: &std::process::Output| String::from_utf8_lossy(&o.stderr).into_owned();
+    println!("first: {:?} {}\nsecond: {:?} {}", a.status.code(), said(&a), b.status.code(), said(&b));
+    let mut codes = [a.status.code(), b.status.code()];
+    codes.sort();
+    assert_eq!(codes, [Some(0), Some(1)], "exactly one of the two runs: {} / {}", said(&a), said(&b));
+    let refused = if a.status.code() == Some(1) { said(&a) } else { said(&b) };
+    assert!(refused.contains("is in use"), "{refused}");
+    assert!(processes_with(&format!("--prefix {prefix}")).is_empty(), "children of the race left behind");
+    let st = host.wait(Duration::from_secs(120));
+    assert!(st.success(), "the host fleet must be unharmed: {}", host.stderr());
+}
+
 #[test]
 fn fleet_up_refuses_more_robots_than_it_can_start_before_starting_anything() {
     fleet_tests::ensure_binaries();

@@ -36,6 +36,8 @@ pub mod role {
     pub const TENDER: &str = "tender";
     /// The relay / chaos proxy.
     pub const CHAOS: &str = "chaos";
+    /// A `fleet up` that joined a shared router (`--connect`): its claim on the prefix.
+    pub const LAUNCHER: &str = "launcher";
 }
 
 /// Checks a prefix: non-empty Zenoh key made of plain chunks (no wildcards, no `$`, no leading
@@ -177,6 +179,19 @@ pub fn all_checkpoints(p: &str) -> String {
 /// for_s?}`): kill, pause or resume one of its processes.
 pub fn nemesis(p: &str) -> String {
     format!("{p}/launcher/nemesis")
+}
+
+/// `{p}/alive/launcher/{claim}`: the liveliness token by which a `fleet up` on a shared router
+/// claims the prefix; `claim` is `<start time, ms since 1970, 13 digits>-<run id>`, so claims
+/// sort by when they were made and the earliest runs (one run per prefix, also when two
+/// launchers start at once).
+pub fn launcher_claim(p: &str, claim: &str) -> String {
+    format!("{p}/alive/{}/{claim}", role::LAUNCHER)
+}
+
+/// `{p}/alive/launcher/*`: every launcher's claim on the prefix.
+pub fn launcher_claims(p: &str) -> String {
+    format!("{p}/alive/{}/*", role::LAUNCHER)
 }
 
 /// `{p}/alive/agent/*`: every agent's liveliness token.

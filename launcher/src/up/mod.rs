@@ -86,6 +86,52 @@ fn scenario_file(path: Option<&Path>) -> Result<formation_core::scenario::Scenar
     }
 }
 
+/// The claim of a `fleet up` on a shared router's prefix (its liveliness token, dropped with
+/// the session at the end of the run).
+struct PrefixClaim {
+    _token: formation_bus::Token,
+    _bus: Bus,
+}
+
+/// How long a claim waits for every other claim made at the same time to reach it through the
+/// router (a token crosses loopback in about a millisecond; two launchers started 40 ms apart
+/// both ran before, issue 31).
+const CLAIM_SETTLE: Duration = Duration::from_millis(500);
+
+/// Claims `prefix` on a shared router for run `run_id`: declares the claim token
+/// ([`keys::launcher_claim`]), waits [`CLAIM_SETTLE`], then refuses when a process of another
+/// run is alive under the prefix or another launcher claimed it earlier. Of two launchers that
+/// start together each sees the other's claim, and only the earlier claim goes on.
+async fn claim_prefix(bus_args: &BusArgs, prefix: &str, run_id: &str, endpoint: &str) -> Result<PrefixClaim> {
+    let bus = Bus::open(bus_args, SessionMode::Client).await?;
+    let ms = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_millis());
+    let mine = keys::launcher_claim(prefix, &format!("{ms:013}-{run_id}"));
+    let token = bus.token(&mine).await?;
+    tokio::time::sleep(CLAIM_SETTLE).await;
+    let tokens = bus.alive_tokens(&keys::all_alive(prefix), Duration::from_secs(2)).await?;
+    let claims = keys::launcher_claims(prefix);
+    let claims = claims.trim_end_matches('*');
+    let (launchers, processes): (Vec<&String>, Vec<&String>) =
+        tokens.iter().filter(|t| **t != mine).partition(|t| t.starts_with(claims));
+    if !processes.is_empty() {
+        bail!(
+            "the prefix `{prefix}` is in use on {endpoint}: {} process(es) of another run are alive ({}); \
+             pick another prefix with --prefix NAME (every key of a run is under it)",
+            processes.len(),
+            processes.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    if let Some(first) = launchers.iter().filter(|t| t.as_str() < mine.as_str()).min() {
+        bail!(
+            "the prefix `{prefix}` is in use on {endpoint}: another `fleet up` claimed it first ({first}, run {}); \
+             pick another prefix with --prefix NAME (every key of a run is under it)",
+            first.rsplit('-').next().unwrap_or("?")
+        );
+    }
+    tracing::info!(prefix, claim = %mine, "claimed the prefix on the shared router");
+    Ok(PrefixClaim { _token: token, _bus: bus })
+}
+
 /// The robot count of a scenario (validated), for `fleet acl`.
 pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
     let shown = path.map_or_else(|| DEFAULT_SCENARIO.to_string(), |p| p.display().to_string());
@@ -221,23 +267,12 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     } else {
         routers.start(&mut sup, &fleet, secure.as_ref(), a.insecure)?;
     }
-    if a.connect.is_some() {
-        // One run per prefix: on a shared router, a second fleet on the same prefix would
-        // start on the first one's liveliness tokens and mix with its traffic.
-        let probe = Bus::open(&as_id("operator".into()), SessionMode::Client).await?;
-        let tokens = probe.alive_tokens(&keys::all_alive(&a.prefix), Duration::from_secs(2)).await;
-        probe.close().await;
-        let tokens = tokens?;
-        if !tokens.is_empty() {
-            bail!(
-                "the prefix `{}` is in use on {endpoint}: {} process(es) of another run are alive ({}); \
-                 pick another prefix with --prefix NAME (every key of a run is under it)",
-                a.prefix,
-                tokens.len(),
-                tokens.join(", ")
-            );
-        }
-    }
+    // One run per prefix: on a shared router, a second fleet on the same prefix would start on
+    // the first one's liveliness tokens and mix with its traffic. Held to the end of the run.
+    let _claim = match a.connect.is_some() {
+        true => Some(claim_prefix(&as_id("operator".into()), &a.prefix, &run_id, &endpoint).await?),
+        false => None,
+    };
     // The recorder subscribes before any other process starts: it sees every token and tick 0.
     let recording = match &a.record {
         Some(path) => Some(start_recording(&a, &as_id("operator".into()), path, &file, &s).await?),
