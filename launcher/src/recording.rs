@@ -21,7 +21,7 @@
 //! a kill is readable up to its last complete chunk: at most the last second is lost.
 
 use crate::view::{self, Decoded};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use formation_core::messages::WireMessage;
 use serde_json::{Value, json};
 use std::collections::{BTreeMap, HashMap};
@@ -535,6 +535,13 @@ impl Recording {
     /// short (then [`Self::truncated`] says why).
     pub fn read(path: &Path) -> Result<Self> {
         let buf = std::fs::read(path).with_context(|| format!("reading the recording {}", path.display()))?;
+        if !buf.starts_with(mcap::MAGIC) {
+            bail!(
+                "{} is not an MCAP file: it does not start with the MCAP magic bytes ({} bytes read)",
+                path.display(),
+                buf.len()
+            );
+        }
         let mut out = Self::default();
         let opts = enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic);
         let mut chunks = 0usize;
@@ -677,6 +684,13 @@ mod tests {
             r.messages.iter().enumerate().all(|(k, m)| m.sequence as usize == k),
             "in order, none lost before the cut"
         );
+
+        // Not a recording at all (issue 31: random bytes read as "no scenario.toml attachment").
+        let junk = dir.path().join("junk.mcap");
+        std::fs::write(&junk, (0..5000u32).map(|k| (k.wrapping_mul(2_654_435_761) >> 24) as u8).collect::<Vec<_>>())
+            .unwrap();
+        let e = Recording::read(&junk).unwrap_err().to_string();
+        assert!(e.contains("junk.mcap") && e.contains("not an MCAP file"), "{e}");
     }
 
     #[test]

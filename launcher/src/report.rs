@@ -133,6 +133,8 @@ pub fn run(a: ReportArgs) -> Result<()> {
     }
     let recording = pr.finish(start.elapsed().as_secs_f64());
     let mut metrics = serde_json::to_value(recording.metrics(&s))?;
+    // A lockstep fleet's information pattern, as the simulator writes it.
+    metrics["neighbour_data"] = "previous-tick".into();
     metrics["rebuilt_from"] = serde_json::json!({
         "recording": file_name,
         "prefix": prefix,
@@ -166,11 +168,13 @@ pub fn run(a: ReportArgs) -> Result<()> {
         );
     }
     if let Some((k, i)) = gap {
-        tracing::warn!(
-            tick = k,
-            robot = i,
-            truncated = ?rec.truncated,
-            "the recording does not cover the whole run: the outputs end at the first torque it lacks (outcome `aborted`)"
+        // Exit 0 means the horizon was reached (README "Exit codes"): a recording that stops
+        // short is an error, with what was rebuilt kept.
+        bail!(
+            "{file_name} does not cover the whole run: it holds no torque of robot {i} for tick {k} of {ticks}{}; the \
+             outputs in {} end there (outcome `aborted`)",
+            rec.truncated.as_ref().map_or(String::new(), |t| format!(" (the file is cut short: {t})")),
+            a.out.display()
         );
     }
     Ok(())

@@ -144,6 +144,21 @@ fn a_recorded_run_holds_every_message_and_replays() {
         fleet(&["report", tampered.to_str().unwrap(), "--no-figures", "--out", rebuilt.join("t").to_str().unwrap()]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("robot 3 at tick 101"), "{err}");
+    // A recording whose torques stop before the horizon is no success (issue 31: exit 0 with
+    // outcome `aborted`): the rebuilt outputs are kept, the command fails saying where it ends.
+    let short = rebuilt.join("short.mcap");
+    let o = fleet_tests::python()
+        .arg(root().join("tests/python/tamper_mcap.py"))
+        .args([rec.as_os_str(), short.as_os_str()])
+        .args(["3", "100", "drop-from"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "tamper_mcap.py: {}", String::from_utf8_lossy(&o.stderr));
+    let o = fleet(&["report", short.to_str().unwrap(), "--no-figures", "--out", rebuilt.join("s").to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("does not cover the whole run") && err.contains("robot 3 for tick 100"), "{err}");
+    assert_eq!(read_json(&rebuilt.join("s/metrics.json"))["outcome"], "aborted");
 
     // `fleet view --play` shows what the recording holds: every sensor sample, the last
     // formation error, the scenario's graph and tender schedule.

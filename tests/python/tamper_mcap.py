@@ -1,9 +1,10 @@
 #!/usr/bin/env python3
 """Copies a fleet recording with the `mcap` package, changing one torque command: robot ROBOT's
 torque of tick TICK gets DELTA added to its first joint. `fleet report` must then find the
-recorded states after that tick different from its re-run.
+recorded states after that tick different from its re-run. With `drop-from` instead of DELTA,
+robot ROBOT's torques from tick TICK on are left out (a recording that stops short).
 
-usage: tamper_mcap.py IN.mcap OUT.mcap ROBOT TICK DELTA
+usage: tamper_mcap.py IN.mcap OUT.mcap ROBOT TICK (DELTA | drop-from)
 """
 
 import json
@@ -14,7 +15,9 @@ from mcap.writer import Writer
 
 
 def main() -> int:
-    src, dst, robot, tick, delta = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), float(sys.argv[5])
+    src, dst, robot, tick = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+    drop = sys.argv[5] == "drop-from"
+    delta = 0.0 if drop else float(sys.argv[5])
     changed = 0
     with open(src, "rb") as f, open(dst, "wb") as g:
         reader = make_reader(f)
@@ -35,7 +38,10 @@ def main() -> int:
             data = msg.data
             if schema is not None and schema.name == "formation/torque/v1":
                 v = json.loads(data)
-                if v["robot"] == robot and v["tick"] == tick:
+                if drop and v["robot"] == robot and v["tick"] >= tick:
+                    changed += 1
+                    continue
+                if not drop and v["robot"] == robot and v["tick"] == tick:
                     v["tau"][0] += delta
                     data = json.dumps(v).encode()
                     changed += 1
