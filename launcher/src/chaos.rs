@@ -64,10 +64,18 @@ async fn query_print(
     let bus = Bus::open(&b.bus_args(), SessionMode::Client).await?;
     let key = key(bus.prefix());
     let replies = bus.get(&key, payload, Duration::from_secs(5)).await?;
-    bus.close().await;
     let Some(r) = replies.into_iter().next() else {
-        bail!("no reply on {key}: is a fleet running (fleet up) on {}?", b.describe());
+        // The nemesis is the launcher's (its claim token exists only on a shared router), the
+        // rest the proxy's.
+        let (token, server) = match what {
+            "nemesis" => (keys::all_alive(bus.prefix()), "a fleet"),
+            _ => (keys::alive(bus.prefix(), keys::role::CHAOS, 0), "the chaos proxy"),
+        };
+        let why = crate::tools::silence(&bus, b, &key, &token, server).await;
+        bus.close().await;
+        return Err(why);
     };
+    bus.close().await;
     let body: serde_json::Value = serde_json::from_slice(&r.payload)
         .unwrap_or_else(|_| serde_json::Value::String(String::from_utf8_lossy(&r.payload).into_owned()));
     if !r.ok {

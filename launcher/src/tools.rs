@@ -314,10 +314,13 @@ async fn award(a: AwardArgs) -> Result<()> {
     let key = keys::tender_award(bus.prefix());
     let req = AwardRequest { robots: a.robots.clone(), from_s: a.from_s, until_s: a.until_s, b: a.b };
     let replies = bus.get(&key, Some(serde_json::to_vec(&req)?), Duration::from_secs(5)).await?;
-    bus.close().await;
     let Some(r) = replies.into_iter().next() else {
-        bail!("no reply on {key}: is the tender-service running?");
+        let why =
+            silence(&bus, &a.bus, &key, &keys::alive(bus.prefix(), keys::role::TENDER, 0), "the tender-service").await;
+        bus.close().await;
+        return Err(why);
     };
+    bus.close().await;
     if !r.ok {
         let reason = serde_json::from_slice::<serde_json::Value>(&r.payload)
             .ok()
@@ -331,4 +334,32 @@ async fn award(a: AwardArgs) -> Result<()> {
         println!("  robots {:?} track from {} s until {} s (b = {})", t.robots, t.from_s, t.until_s, t.b);
     }
     Ok(())
+}
+
+/// Why a command query got no reply, told apart: the process that serves `key` holds the
+/// liveliness token `server_token` (a liveliness query every identity may send), so if it is
+/// alive the silence is the router's access control refusing this identity's query (Zenoh drops
+/// a denied query without an answer), and if it is not the fleet is not there.
+pub(crate) async fn silence(
+    bus: &Bus,
+    tb: &crate::cli::ToolBus,
+    key: &str,
+    server_token: &str,
+    server: &str,
+) -> anyhow::Error {
+    let alive = bus.alive_tokens(server_token, Duration::from_secs(2)).await.is_ok_and(|t| !t.is_empty());
+    match (alive, &tb.identity) {
+        (true, Some(id)) => anyhow::anyhow!(
+            "no reply on {key}, although {server} is alive: the router's access control refused the query of \
+             identity `{id}` (only `operator` may send commands; an `observer` reads)"
+        ),
+        (true, None) => anyhow::anyhow!(
+            "no reply on {key} within 5 s, although {server} is alive on {}: it may be overloaded, or a router's \
+             access control refused the query",
+            tb.describe()
+        ),
+        (false, _) => {
+            anyhow::anyhow!("no reply on {key}: {server} is not alive on {} (is a fleet running?)", tb.describe())
+        }
+    }
 }

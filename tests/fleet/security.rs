@@ -76,6 +76,10 @@ fn the_operator_may_award_and_the_observer_may_not() {
     let award = ["tender", "award", "--robots", "4,5", "--from", "40", "--until", "50"];
     let o = f.cli_as("observer", &award);
     assert!(!o.status.success(), "the observer's award was accepted: {}", String::from_utf8_lossy(&o.stdout));
+    // It says why (issue 31: "is the tender-service running?"): the service is alive, the
+    // router's access control refused the observer's query.
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("access control refused") && err.contains("`observer`"), "{err}");
     let o = f.cli_as("operator", &award);
     assert!(o.status.success(), "the operator's award was refused: {}", String::from_utf8_lossy(&o.stderr));
     assert!(String::from_utf8_lossy(&o.stdout).contains("award accepted"));
