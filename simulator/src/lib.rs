@@ -704,6 +704,11 @@ fn run_loop(
             for (i, f) in done_frac.iter().enumerate() {
                 plant.advance_span(i, 1.0 - f);
             }
+            // A robot whose agent is gone ran this tick without its controller (issue 31: the
+            // real-time branch never counted it, so `lost_ticks` read 0 with `losses` 1).
+            for i in (0..n).filter(|&i| !fresh[i] && !ctl.alive[i]) {
+                ctl.lost_ticks[i] += 1;
+            }
             let missed = fresh.iter().filter(|f| !**f).count();
             if missed > 0 {
                 misses += 1;

@@ -36,6 +36,35 @@ fn agents_simulator_and_tender_run_zenoh_on_one_thread_the_router_and_proxy_keep
     assert!(st.success(), "fleet up failed: {}", f.stderr());
 }
 
+/// `fleet hiccup` sees a stall it is given (issue 31: the test asserted a share in [0, 1),
+/// which no output can miss): stopped with SIGSTOP for 300 ms in the middle of its 2 s spin
+/// phase, it must report a gap of at least 200 ms and at least that share of time lost. The
+/// bound is a ratio to the stall injected (2/3 of it), not a wall-clock figure of the machine.
+#[test]
+fn hiccup_reports_a_stall_it_was_given() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    fleet_tests::ensure_binaries();
+    let child = Command::new(bin_dir().join("fleet"))
+        .args(["hiccup", "--seconds", "2", "--threads", "1", "--chain-threads", "0", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = Pid::from_raw(child.id() as i32);
+    std::thread::sleep(Duration::from_millis(800));
+    kill(pid, Signal::SIGSTOP).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    kill(pid, Signal::SIGCONT).unwrap();
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (lost, longest) = (r["spin"]["lost_share"].as_f64().unwrap(), r["spin"]["longest_gap_us"].as_f64().unwrap());
+    println!("a 300 ms stop: longest gap {longest} µs, lost share {lost}");
+    assert!(longest >= 200_000.0, "the 300 ms stop shows as a gap of {longest} µs");
+    assert!(lost >= 0.1, "300 ms of 2 s stopped, lost share {lost}");
+}
+
 #[test]
 fn hiccup_measures_the_machine_and_refuses_a_loop_that_cannot_fit() {
     let o = Command::new(bin_dir().join("fleet"))
@@ -47,7 +76,12 @@ fn hiccup_measures_the_machine_and_refuses_a_loop_that_cannot_fit() {
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["spin"]["threads"], 1);
     let lost = r["spin"]["lost_share"].as_f64().unwrap();
-    assert!((0.0..1.0).contains(&lost), "lost share {lost}");
+    let longest = r["spin"]["longest_gap_us"].as_f64().unwrap();
+    // A gap is time lost: the share holds at least the longest one.
+    assert!(lost >= longest / 0.2e6 - 1e-9 && lost <= 1.0, "lost share {lost}, longest gap {longest} µs of 0.2 s");
+    let gaps: Vec<f64> =
+        r["spin"]["gaps_per_s_over_us"].as_array().unwrap().iter().map(|g| g[1].as_f64().unwrap()).collect();
+    assert!(gaps.windows(2).all(|w| w[0] >= w[1]), "fewer gaps over a lower threshold: {gaps:?}");
     let p = &r["paced"];
     assert_eq!(p["ticks"], 200);
     assert!(p["deadline_misses"].as_u64().unwrap() <= 200);

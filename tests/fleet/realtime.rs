@@ -42,12 +42,16 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
         (wall - stalled - waited - 12.0).abs() < 0.4,
         "wall time {wall} s with {stalled} s of stalls and {waited} s waited while settling, expected 12 s"
     );
-    // Accounting: every robot-tick is either answered in time or counted missing.
+    // Accounting: the torques that came and the robot-ticks that went without. At 100 Hz the
+    // fleet answers in time: measured 2026-12-22, 0 of 9600 robot-ticks missing on a quiet
+    // machine and 62 (0.65 %) beside two busy loops; the bound, 5 %, tells a working fleet
+    // from one whose torques do not come (the sum of misses could not exceed 8 × 1200 anyway).
     let lat = &fl["sensor_to_torque_latency_us"];
     assert!(lat["samples"].as_u64().unwrap() > 0 && lat["p50"].as_u64().unwrap() > 0);
     let missing = fl["missing_torques"].as_u64().unwrap();
-    assert!(missing <= 8 * 1200);
-    assert!(fl["deadline_misses"].as_u64().unwrap() <= 1200);
+    let misses = fl["deadline_misses"].as_u64().unwrap();
+    assert!(missing >= misses && missing <= 8 * misses, "{missing} robot-ticks missing in {misses} ticks missed");
+    assert!((missing as f64) < 0.05 * 8.0 * 1200.0, "{missing} of 9600 robot-ticks without their torque");
 
     let (reference, _) = fleet_sim_metrics("realtime-inprocess", &[scenario, "--horizon", "12"]);
     println!(
@@ -64,7 +68,11 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
         fl["stalls"],
         fl["watchdog"]
     );
-    assert!(m["formation_error_final"].as_f64().is_some_and(f64::is_finite), "the real-time run stays finite");
+    // The objective, not only finite numbers: the error at 12 s within 1.5× the in-process
+    // run's (measured 1.003× on a quiet machine, 1.001× beside two busy loops, 2026-12-22).
+    let (got, want) =
+        (m["formation_error_final"].as_f64().unwrap(), reference["formation_error_final"].as_f64().unwrap());
+    assert!(got.is_finite() && got < 1.5 * want, "the formation at 12 s: {got}, in process {want}");
     // The scenario itself forms: in process over its full 60 s, below 1e-3.
     let (full, _) = fleet_sim_metrics("realtime-inprocess-full", &[scenario]);
     assert!(
@@ -234,8 +242,27 @@ fn realtime_fleet_restarts_a_killed_agent_from_its_checkpoint() {
         "agent 3 resumed from a checkpoint after 4 s"
     );
     assert!(fl["watchdog"]["engaged"][2].as_u64().unwrap() >= 1, "robot 3 braked while its agent was down");
+    // The ticks robot 3 ran without its controller are counted (issue 31: 0 with losses 1),
+    // and none of the others'.
+    let lost: Vec<u64> =
+        fl["controller_loss"]["lost_ticks"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+    assert!(lost[2] > 0, "robot 3's ticks without a controller: {lost:?}");
+    assert!(lost.iter().enumerate().all(|(i, &l)| i == 2 || l == 0), "{lost:?}");
+    // The objective: a resumed controller finishes near the fault-free run (measured 2.6e-4
+    // and 4.8e-4; fault-free real time 1.7e-4), a cold one far from it (0.3-0.4 in lockstep).
+    // A machine that stood still brakes robots whose agents never died (a CI run on
+    // 2026-12-17: 7 of 8 braked, 53 ticks, 7.8e-3 at T); only then is the bound 2e-2.
     let fin = m["formation_error_final"].as_f64().unwrap();
-    assert!(fin < 2e-2, "formation error {fin} at 60 s");
+    let others_braked: u64 = fl["watchdog"]["braked_ticks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != 2)
+        .map(|(_, b)| b.as_u64().unwrap())
+        .sum();
+    let bound = if others_braked == 0 { 5e-3 } else { 2e-2 };
+    assert!(fin < bound, "formation error {fin} at 60 s (bound {bound}: other robots braked {others_braked} ticks)");
 }
 
 /// Real time with `--routers 2` (issue 16, item 4): kill -9 of router 1 once the run passes
