@@ -443,9 +443,51 @@ impl Recording {
             final_q: self.final_state.iter().map(|r| r.q).collect(),
             max_abs_torque: self.max_abs_torque.clone(),
             tracking_error: self.tracking.clone(),
+            schedule_change_at_t: self.schedule_change_at_t(s),
             inputs: inputs_json(s),
         }
     }
+
+    /// When a tender phase ends exactly at the horizon (a `--horizon` that cuts it, or a file
+    /// whose phase runs to T), B(T) is already the next schedule, so the error at T is measured
+    /// against a reference that just jumped (h4-g2-b2 `--horizon 10`: 0.22 at 9.99 s, 1.15 at
+    /// T). Says so, with the error at the last recorded time before T, under the phase's own
+    /// schedule. None when B does not change at T.
+    fn schedule_change_at_t(&self, s: &Scenario) -> Option<ScheduleChangeAtT> {
+        let tr = s.tracking.as_ref()?;
+        let horizon = s.sim.horizon;
+        let ending: Vec<&formation_core::scenario::TenderPhase> =
+            tr.tenders.phases.iter().filter(|p| (p.until - horizon).abs() <= 1e-9 * horizon.max(1.0)).collect();
+        if ending.is_empty() || self.end.is_some() {
+            return None;
+        }
+        let k = self.times.len().checked_sub(2)?;
+        let mut robots: Vec<usize> = ending.iter().flat_map(|p| p.robots.iter().map(|i| i + 1)).collect();
+        robots.sort_unstable();
+        robots.dedup();
+        Some(ScheduleChangeAtT {
+            robots,
+            before_t_s: self.times[k],
+            formation_error_before_t: self.formation_error[k],
+            why: "a tender phase ends at the horizon: at T these robots' b is already that of the next schedule, so \
+                  the error at T is measured against a reference that jumped; formation_error_before_t is the error \
+                  at the last recorded time under the phase's own schedule"
+                .into(),
+        })
+    }
+}
+
+/// metrics.json `schedule_change_at_t` (see [`Recording::metrics`]).
+#[derive(Debug, Clone, Serialize)]
+pub struct ScheduleChangeAtT {
+    /// The robots whose tender phase ends at T.
+    pub robots: Vec<usize>,
+    /// The last recorded time before T (s).
+    pub before_t_s: f64,
+    /// The formation error then (rad).
+    pub formation_error_before_t: f64,
+    /// Why the two differ.
+    pub why: String,
 }
 
 /// metrics.json (documented field by field in README "Metrics").
@@ -511,6 +553,9 @@ pub struct Metrics {
     pub max_abs_torque: Vec<[f64; 2]>,
     /// Per tender phase.
     pub tracking_error: Vec<PhaseTracking>,
+    /// Set when B(t) changes at T (a tender phase ends at the horizon): the error just before.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub schedule_change_at_t: Option<ScheduleChangeAtT>,
     /// The resolved scenario.
     pub inputs: serde_json::Value,
 }

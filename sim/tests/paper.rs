@@ -239,3 +239,22 @@ fn finite_time_formations_end_at_the_analytic_end_point_and_slow_ones_do_not_set
     assert!(m.final_q_star.is_some() && m.settling_time_q_star_s.is_none());
     assert!(m.q_star_note.as_deref().unwrap().starts_with("tracking"));
 }
+
+/// Issue 31: a `--horizon` that cuts a tender phase made the headline error jump (h4-g2-b2
+/// `--horizon 10`: 0.226 at 9.99 s, 1.153 at T) with nothing said. The metrics now carry the
+/// error at the last recorded time of the phase and why the two differ; a horizon that ends
+/// no phase carries nothing.
+#[test]
+fn a_horizon_that_ends_a_tender_phase_reports_the_error_before_t_beside_the_one_at_t() {
+    let s = validate(file("h4-g2-b2").with_horizon(10.0)).unwrap();
+    let rec = simulate(&s);
+    let m = serde_json::to_value(rec.metrics(&s)).unwrap();
+    let c = &m["schedule_change_at_t"];
+    assert_eq!(c["robots"], serde_json::json!([1, 2, 3]), "{c}");
+    let before = c["formation_error_before_t"].as_f64().unwrap();
+    let at_t = m["formation_error_final"].as_f64().unwrap();
+    assert!(before < 0.5 && at_t > 2.0 * before, "before T {before}, at T {at_t}");
+    assert!(c["why"].as_str().unwrap().contains("next schedule"));
+    let full = scenario("h4-g2-b2");
+    assert!(serde_json::to_value(simulate(&full).metrics(&full)).unwrap().get("schedule_change_at_t").is_none());
+}

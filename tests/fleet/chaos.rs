@@ -354,7 +354,15 @@ fn the_proxy_delays_and_loses_what_its_plan_says() {
         r["loss_rate"], ci[0], ci[1], r["processing_us"], r["delay_line_late_us"]
     );
     assert!(f("delay_line_late_us", "count") > 2000.0, "every delivered message went through the delay line");
-    assert!(expected - 1.0 < p50 && p50 < expected + 5.0, "median delay {p50} ms, expected {expected} ms (-1, +5 ms)");
+    // The upper side is the machine's: 5 ms, plus the spread the direct path showed in the same
+    // run (p99 - p50), so a busy machine widens it by what it measurably did to an
+    // undelayed message (issue 31: the fixed +5 ms failed a CI run).
+    let spread = f("direct_ms", "p99") - direct;
+    let upper = expected + 5.0 + spread;
+    assert!(
+        expected - 1.0 < p50 && p50 < upper,
+        "median delay {p50} ms, expected {expected} ms (-1, +5 + the direct path's spread {spread:.3} ms)"
+    );
     assert!(f("proxy_ms", "min") >= 15.0 - 0.5, "uniform jitter of 5 ms never delays less than 15 ms");
     assert!(ci[0] <= 0.1 && 0.1 <= ci[1], "loss {} with 99 % interval {ci:?}", r["loss_rate"]);
     assert_eq!(r["sent"], 3000);

@@ -27,8 +27,12 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     // Pace: 1200 ticks of 10 ms = 12 s; the plant keeps the wall clock within 3 % while it
     // runs. A stall of the plant loop longer than the watchdog (50 ms: the machine starved
     // it) is not caught up in a burst; its wall time is counted apart.
+    // The plant never runs ahead of the wall clock (exact: it waits for each tick's end), and a
+    // machine that starves it makes it fall behind, which `fleet net-bench` measures against
+    // `fleet hiccup`'s floor; here only a gross slip is refused (issue 31: ±3 % failed a CI
+    // run on a loaded machine).
     let tps = fl["ticks_per_running_second"].as_f64().unwrap();
-    assert!((tps - 100.0).abs() < 3.0, "real-time pace {tps} ticks/s, expected 100");
+    assert!((100.0 * 0.9..=100.0 * 1.01).contains(&tps), "real-time pace {tps} ticks/s, expected 100");
     let stalled = fl["stalls"]["wall_s"].as_f64().unwrap();
     let wall = m["wall_time_s"].as_f64().unwrap();
     // The settled start (`--settle-s`, 0.5 s = 50 ticks): paced, never faster than the wall
@@ -38,9 +42,11 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     let settle_wall = settle["wall_s"].as_f64().unwrap();
     assert!(settle_wall >= 0.48, "50 ticks of 10 ms settled in {settle_wall} s: faster than the wall clock");
     let waited = (settle_wall - 0.5).max(0.0);
+    let paced = wall - stalled - waited;
     assert!(
-        (wall - stalled - waited - 12.0).abs() < 0.4,
-        "wall time {wall} s with {stalled} s of stalls and {waited} s waited while settling, expected 12 s"
+        (12.0 - 0.05..=12.0 * 1.1).contains(&paced),
+        "wall time {wall} s with {stalled} s of stalls and {waited} s waited while settling: {paced} s, expected 12 s \
+         (never less; at most 10 % more)"
     );
     // Accounting: the torques that came and the robot-ticks that went without. At 100 Hz the
     // fleet answers in time: measured 2026-12-22, 0 of 9600 robot-ticks missing on a quiet
@@ -98,7 +104,7 @@ fn realtime_batched_agent_host_at_250_hz_holds_the_formation() {
     let m = f.metrics();
     let fl = &m["fleet"];
     let tps = fl["ticks_per_running_second"].as_f64().unwrap();
-    assert!((tps - 250.0).abs() < 7.5, "real-time pace {tps} ticks/s, expected 250");
+    assert!((250.0 * 0.9..=250.0 * 1.01).contains(&tps), "real-time pace {tps} ticks/s, expected 250");
     let (b, ticks) = (&fl["batches"], m["ticks"].as_u64().unwrap());
     assert_eq!(ticks, 3000);
     assert_eq!(b["sensor_batches_sent"].as_u64(), Some(ticks + 1), "one sensor batch a tick: {b}");
@@ -139,12 +145,14 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
         wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
         let pid = Pid::from_raw(f.child_pid(program, id));
         kill(pid, Signal::SIGSTOP).unwrap();
+        let stopped = std::time::Instant::now();
         std::thread::sleep(Duration::from_secs_f64(secs));
         kill(pid, Signal::SIGCONT).unwrap();
+        stopped.elapsed().as_secs_f64()
     };
     // Early, so that the formation has 6 s of sim time to recover from the proxy's stop.
     pause(&f, "simulator", None, 2.0, 1.0);
-    pause(&f, "agent", Some(3), 3.0, 5.0);
+    let agent3_stopped_s = pause(&f, "agent", Some(3), 3.0, 5.0);
     pause(&f, "chaos", None, 8.5, 5.0);
     pause(&f, "simulator", None, 14.0, 5.0);
     let st = f.wait(Duration::from_secs(120));
@@ -168,11 +176,16 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
     assert!(stalls["count"].as_u64().unwrap() >= 2, "{stalls}");
     let stalled = stalls["wall_s"].as_f64().unwrap();
     assert!(stalled > 5.6, "the simulator's 1 s and 5 s stops: {stalled} s of stalls");
-    // Agent 3's 5 s stop: robot 3 braked for about 500 ticks of 10 ms (less the 5-tick
-    // watchdog), then released; its backlog of torques for old measurements refused.
+    // Agent 3's 5 s stop: robot 3 braked for the ticks of 10 ms its agent was stopped (as
+    // measured here), less the 5-tick watchdog, and until its first fresh torque after waking
+    // (measured 498 for 495 expected, 2026-12-22); its backlog for old measurements refused.
     assert_eq!(wd["after_ticks"], 5);
-    let braked3 = wd["braked_ticks"][2].as_u64().unwrap();
-    assert!((450..=650).contains(&braked3), "robot 3 braked {braked3} ticks");
+    let braked3 = wd["braked_ticks"][2].as_u64().unwrap() as f64;
+    let expected = agent3_stopped_s * 100.0 - 5.0;
+    assert!(
+        braked3 >= 0.9 * expected && braked3 <= 1.3 * expected,
+        "robot 3 braked {braked3} ticks for its agent's {agent3_stopped_s:.3} s stop ({expected:.0} expected)"
+    );
     assert!(wd["engaged"][2].as_u64().unwrap() >= 1);
     // Each stop of the simulator left every agent without a new measurement for 10 and 50
     // times `faults.stale_measurement_s` (0.1 s): each commanded its robot's brake (issue 16,

@@ -105,6 +105,14 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
         "| formation error at T (max over edges ‖φ_i r̄_i − φ_j r̄_j‖) | {:.3e} rad |",
         rec.formation_error_final
     );
+    if let Some(c) = metrics.get("schedule_change_at_t").filter(|c| c.is_object()) {
+        let _ = writeln!(
+            out,
+            "| formation error at t = {} s, the last recorded time of the tender phase that ends at T | {:.3e} rad |",
+            Compact(c["before_t_s"].as_f64().unwrap_or(f64::NAN)),
+            c["formation_error_before_t"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
     let _ = writeln!(
         out,
         "| max speed at T (max_i ‖q̇_i‖) | {:.3e} rad/s |",
@@ -142,6 +150,17 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
             "The literal ‖r_i − b_i J‖ does not go to zero even when tracking is perfect: with ε_i = q̄_i + (L s̄)_i \
              the formation settles with a common offset φ_i c (ERRATA 13). The formation error of r̄ and the velocity \
              error measure what the law can deliver.\n"
+        );
+    }
+    if let Some(c) = metrics.get("schedule_change_at_t").filter(|c| c.is_object()) {
+        let _ = writeln!(
+            out,
+            "Note: a tender phase of robots {} ends at T = {} s (a `--horizon` that cuts it, or the file's own \
+             schedule). At T their b is already that of the next schedule, so the error at T is measured against a \
+             reference that jumped; the error at t = {} s, under the phase's own schedule, is the figure of the phase.\n",
+            c["robots"],
+            Compact(s.sim.horizon),
+            Compact(c["before_t_s"].as_f64().unwrap_or(f64::NAN))
         );
     }
     if s.file.formation.preset.as_deref().is_some_and(|p| p == "H3" || p == "H4") {
