@@ -285,62 +285,69 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             .await?,
         );
     }
-    // The host's batches (the simulator's samples, the relay's bundles), whichever robots of
-    // the host they hold: every entry is checked as on its robot's own key, then each goes to
-    // its robot's machine and the commands of the whole batch go out together.
-    let mut slot = vec![None; n + 1];
-    for (k, r) in robots.iter().enumerate() {
-        slot[r.get()] = Some(k);
+    // The host's batches (only with --batch: the simulator and the relay send batches only to
+    // the hosts `fleet up` names; unbatched, the router's access control has no rule for these
+    // keys, and a subscription it refused made it log `ERROR Unknown subscriber` when the
+    // agent closed, issue 31).
+    if args.batch {
+        // The host's batches (the simulator's samples, the relay's bundles), whichever robots of
+        // the host they hold: every entry is checked as on its robot's own key, then each goes to
+        // its robot's machine and the commands of the whole batch go out together.
+        let mut slot = vec![None; n + 1];
+        for (k, r) in robots.iter().enumerate() {
+            slot[r.get()] = Some(k);
+        }
+        let (slot, host) = (Arc::new(slot), args.id.to_string());
+        let (bn, bs, bh) = (nodes.clone(), slot.clone(), host.clone());
+        subs.push(
+            subscribe_batch(&bus, &keys::host_sensor(&p, &args.id), nodes.clone(), move |sample| {
+                let entries = batch::entries(&sample.payload, SENSOR_BATCH)?;
+                let of = |e: &[u8]| -> Result<(usize, SensorSample), DecodeError> {
+                    let m = SensorSample::decode(e)?;
+                    match bs.get(m.robot.get()).copied().flatten() {
+                        Some(k) => Ok((k, m)),
+                        None => Err(DecodeError::Range {
+                            field: "robot",
+                            reason: format!("{} in host {bh}'s batch", m.robot),
+                        }),
+                    }
+                };
+                for e in entries {
+                    of(e)?;
+                }
+                let age = sample.clock_age_s();
+                for e in entries {
+                    let (k, m) = of(e)?;
+                    bn[k].on_event(Event::Sensor(m, age));
+                }
+                Ok(())
+            })
+            .await?,
+        );
+        let (bn, bs) = (nodes.clone(), slot.clone());
+        subs.push(
+            subscribe_batch(&bus, &keys::host_inbox(&p, &args.id), nodes.clone(), move |sample| {
+                let mut got = Vec::new();
+                for e in batch::entries(&sample.payload, BUNDLE_BATCH)? {
+                    let bd = Bundle::decode(e, n)?;
+                    match bs.get(bd.to.get()).copied().flatten() {
+                        Some(k) => got.push((k, bd)),
+                        None => {
+                            return Err(DecodeError::Range {
+                                field: "to",
+                                reason: format!("bundle for {} in host {host}'s batch", bd.to),
+                            });
+                        }
+                    }
+                }
+                for (k, bd) in got {
+                    bn[k].on_event(Event::Inbox(bd));
+                }
+                Ok(())
+            })
+            .await?,
+        );
     }
-    let (slot, host) = (Arc::new(slot), args.id.to_string());
-    let (bn, bs, bh) = (nodes.clone(), slot.clone(), host.clone());
-    subs.push(
-        subscribe_batch(&bus, &keys::host_sensor(&p, &args.id), nodes.clone(), move |sample| {
-            let entries = batch::entries(&sample.payload, SENSOR_BATCH)?;
-            let of = |e: &[u8]| -> Result<(usize, SensorSample), DecodeError> {
-                let m = SensorSample::decode(e)?;
-                match bs.get(m.robot.get()).copied().flatten() {
-                    Some(k) => Ok((k, m)),
-                    None => {
-                        Err(DecodeError::Range { field: "robot", reason: format!("{} in host {bh}'s batch", m.robot) })
-                    }
-                }
-            };
-            for e in entries {
-                of(e)?;
-            }
-            let age = sample.clock_age_s();
-            for e in entries {
-                let (k, m) = of(e)?;
-                bn[k].on_event(Event::Sensor(m, age));
-            }
-            Ok(())
-        })
-        .await?,
-    );
-    let (bn, bs) = (nodes.clone(), slot.clone());
-    subs.push(
-        subscribe_batch(&bus, &keys::host_inbox(&p, &args.id), nodes.clone(), move |sample| {
-            let mut got = Vec::new();
-            for e in batch::entries(&sample.payload, BUNDLE_BATCH)? {
-                let bd = Bundle::decode(e, n)?;
-                match bs.get(bd.to.get()).copied().flatten() {
-                    Some(k) => got.push((k, bd)),
-                    None => {
-                        return Err(DecodeError::Range {
-                            field: "to",
-                            reason: format!("bundle for {} in host {host}'s batch", bd.to),
-                        });
-                    }
-                }
-            }
-            for (k, bd) in got {
-                bn[k].on_event(Event::Inbox(bd));
-            }
-            Ok(())
-        })
-        .await?,
-    );
     // One subscription to the schedule for every robot of the host.
     let sched_nodes = nodes.clone();
     let _schedule = bus

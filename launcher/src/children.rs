@@ -269,14 +269,26 @@ impl Supervisor {
     /// Stops every child: SIGTERM to its process group, SIGKILL after `grace`, then reaps all.
     /// Returns the names of children that had to be killed.
     pub fn stop_all(&mut self, grace: Duration) -> Vec<String> {
-        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+        // The routers last: a router stopped with its clients tears its tables down while their
+        // undeclarations arrive, and logs `ERROR Unknown subscriber` for each (issue 31: at
+        // every secure or view shutdown). Each group has the whole grace period.
+        let mut killed = self.stop_group(|name| !name.starts_with("router"), grace);
+        killed.extend(self.stop_group(|_| true, grace));
+        killed
+    }
+
+    /// SIGTERM (and SIGCONT, for a paused one) to the running children `pick` names, SIGKILL
+    /// to those still running after `grace`; returns the names killed.
+    fn stop_group(&mut self, pick: impl Fn(&str) -> bool, grace: Duration) -> Vec<String> {
+        let chosen = |p: &&mut Proc| p.status.is_none() && pick(&p.name);
+        for p in self.procs.iter_mut().filter(chosen) {
             let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGTERM);
             let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGCONT);
         }
         let deadline = Instant::now() + grace;
         while Instant::now() < deadline {
             let mut alive = false;
-            for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+            for p in self.procs.iter_mut().filter(chosen) {
                 match p.child.try_wait() {
                     Ok(Some(st)) => p.status = Some(st),
                     _ => alive = true,
@@ -288,7 +300,7 @@ impl Supervisor {
             std::thread::sleep(Duration::from_millis(20));
         }
         let mut killed = Vec::new();
-        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+        for p in self.procs.iter_mut().filter(chosen) {
             let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGKILL);
             let _ = p.child.kill();
             p.status = p.child.wait().ok();

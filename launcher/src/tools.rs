@@ -160,7 +160,7 @@ fn print_stats(window: &BTreeMap<String, Tally>, secs: f64, json: bool, label: &
 /// `fleet sub`.
 pub async fn sub(a: SubArgs) -> Result<()> {
     let bus = Bus::open(&a.bus.bus_args(), SessionMode::Client).await?;
-    let (_sub, mut rx) = bus.subscribe_channel(&a.key_expr).await?;
+    let (sub, mut rx) = bus.subscribe_channel(&a.key_expr).await?;
     tracing::info!(key_expr = %a.key_expr, "subscribed");
     let shutdown = formation_bus::cancel_on_signals();
     let started = tokio::time::Instant::now();
@@ -204,6 +204,12 @@ pub async fn sub(a: SubArgs) -> Result<()> {
     if a.stats {
         print_stats(&total, started.elapsed().as_secs_f64(), a.json, "total")?;
     }
+    // Undeclare first and let what is in flight arrive: closing a session with samples still
+    // coming made Zenoh log `ERROR Received Data for unknown key_expr` once per sample
+    // (issue 31: 24 lines at the end of `fleet sub --stats` of a running fleet).
+    drop(sub);
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    drop(rx);
     bus.close().await;
     Ok(())
 }

@@ -90,6 +90,18 @@ fn the_operator_may_award_and_the_observer_may_not() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = f.cli_as("root", &["get", &format!("{}/sim/state", f.prefix)]);
     assert_eq!(o.status.code(), Some(2), "an unknown identity is a usage error");
+    // Stopped (SIGTERM to fleet up), the fleet shuts down without an alarm in any log (issue
+    // 31: the router logged `ERROR Unknown subscriber` at every secure shutdown: it was
+    // stopped with its clients; now after them).
+    let mut f = f;
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(f.pid()), nix::sys::signal::Signal::SIGTERM).unwrap();
+    let st = f.wait(Duration::from_secs(60));
+    assert_eq!(st.code(), Some(143), "{}", f.stderr());
+    for e in std::fs::read_dir(f.out.join("logs")).unwrap().flatten() {
+        let text = std::fs::read_to_string(e.path()).unwrap_or_default();
+        let errors: Vec<&str> = text.lines().filter(|l| l.contains(" ERROR ")).collect();
+        assert!(errors.is_empty(), "{} at a clean stop: {errors:?}", e.file_name().to_string_lossy());
+    }
 }
 
 #[test]

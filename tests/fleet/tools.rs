@@ -214,6 +214,14 @@ fn standard_zenoh_tools_and_the_scriptable_cli_read_a_running_fleet() {
         assert_eq!(s["bytes"].as_u64().unwrap(), 64 * s["messages"].as_u64().unwrap(), "a sensor sample is 64 bytes");
     }
     assert!(stats.iter().any(|s| s["window"] == "1s"), "per-second lines: {stats:?}");
+    // A clean end says nothing alarming (issue 31: 24 `ERROR Received Data for unknown
+    // key_expr` lines when the session closed with samples in flight; 3 of 5 tries before the
+    // fix, 0 of 10 after).
+    for _ in 0..3 {
+        let o = bounded(fleet_env(&f, &["sub", &format!("{p}/**"), "--stats", "--duration", "1"]), wait);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("ERROR"), "fleet sub --stats logged errors at its end: {err}");
+    }
 
     // `fleet keys`: the keys in use, from the admin space.
     let o = bounded(fleet_env(&f, &["keys", "--json"]), wait);

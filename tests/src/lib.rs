@@ -316,6 +316,11 @@ impl Fleet {
         .collect()
     }
 
+    /// The pid of `fleet up` (the leader of its process group).
+    pub fn pid(&self) -> i32 {
+        self.child.as_ref().map_or(0, |c| c.id() as i32)
+    }
+
     /// Sim time of the running fleet, if the simulator answers.
     pub fn sim_time(&self) -> Option<f64> {
         self.get("sim/state").first().and_then(|v| v["t"].as_f64())
