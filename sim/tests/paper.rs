@@ -258,3 +258,25 @@ fn a_horizon_that_ends_a_tender_phase_reports_the_error_before_t_beside_the_one_
     let full = scenario("h4-g2-b2");
     assert!(serde_json::to_value(simulate(&full).metrics(&full)).unwrap().get("schedule_change_at_t").is_none());
 }
+
+/// Issue 31: a full disk under `--out` said "No space left on device" without the file, left a
+/// truncated trajectory.csv and no metrics.json. /dev/full stands in for the full disk (every
+/// write fails with ENOSPC): metrics.json is written first, the error names trajectory.csv,
+/// and no partial table is left.
+#[test]
+fn a_full_disk_names_the_file_keeps_the_metrics_and_leaves_no_truncated_table() {
+    let s = validate(file("h4-g2-b2").with_horizon(0.5)).unwrap();
+    let rec = simulate(&s);
+    let metrics = serde_json::to_value(rec.metrics(&s)).unwrap();
+    let dir = std::env::temp_dir().join(format!("full-disk-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    std::os::unix::fs::symlink("/dev/full", dir.join("trajectory.csv.partial")).unwrap();
+    let e = formation_sim::output::write_run(&dir, &s, &rec, &metrics, false).unwrap_err();
+    let said = format!("{e:#}");
+    assert!(said.contains("trajectory.csv") && said.contains("No space left"), "{said}");
+    assert!(dir.join("metrics.json").is_file(), "the metrics come first");
+    assert!(!dir.join("trajectory.csv").exists(), "no truncated table");
+    assert!(std::fs::symlink_metadata(dir.join("trajectory.csv.partial")).is_err(), "the partial file is removed");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

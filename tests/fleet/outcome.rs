@@ -177,8 +177,12 @@ fn two_runs_started_together_on_one_prefix_one_runs_and_the_other_is_refused() {
     let refused = if a.status.code() == Some(1) { said(&a) } else { said(&b) };
     assert!(refused.contains("is in use"), "{refused}");
     assert!(processes_with(&format!("--prefix {prefix}")).is_empty(), "children of the race left behind");
-    let st = host.wait(Duration::from_secs(120));
-    assert!(st.success(), "the host fleet must be unharmed: {}", host.stderr());
+    // The host fleet is unharmed: still running, and it stops cleanly (no need to wait for its
+    // horizon, which only had to outlast the race).
+    assert!(host.sim_time().is_some_and(|t| t < 30.0), "the host fleet still runs");
+    kill(Pid::from_raw(host.pid()), Signal::SIGTERM).unwrap();
+    let st = host.wait(Duration::from_secs(60));
+    assert_eq!(st.code(), Some(143), "the host fleet must be unharmed: {}", host.stderr());
 }
 
 #[test]

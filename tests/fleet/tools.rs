@@ -314,6 +314,42 @@ fn fleet_up_runs_from_any_directory_and_ends_with_one_json_line() {
     assert!(f.stderr().contains("export FLEET_CONNECT="), "the export line goes to stderr with --json");
 }
 
+/// Issue 31: `fleet reproduce` and `fleet chaos sweep` failed outside the repository (their
+/// scenarios were repo-relative paths); the paper scenarios are built in, so both run from a
+/// directory with no scenarios/ in it and write only under --out.
+#[test]
+fn reproduce_and_the_sweep_run_from_any_directory() {
+    fleet_tests::ensure_binaries();
+    let elsewhere = out_dir("elsewhere-tools");
+    assert!(!elsewhere.join("scenarios").exists());
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(&elsewhere)
+        .args(["chaos", "sweep", "--delays-ms", "0", "--losses", "0", "--horizon", "2", "--out", "sweep"])
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "fleet chaos sweep from {}: {}",
+        elsewhere.display(),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(elsewhere.join("sweep/sweep.csv").is_file());
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(&elsewhere)
+        .args(["reproduce", "--controller", "sampled", "--no-figures", "--out", "repro"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "fleet reproduce from {}: {}", elsewhere.display(), String::from_utf8_lossy(&o.stderr));
+    assert!(elsewhere.join("repro/report.md").is_file() && elsewhere.join("repro/h4-g2-b2/metrics.json").is_file());
+    let o = Command::new(bin_dir().join("fleet"))
+        .current_dir(&elsewhere)
+        .args(["reproduce", "--controller", "sampled", "--scenarios", "nowhere", "--out", "repro2"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("nowhere"), "a --scenarios directory given is read: {err}");
+}
+
 #[test]
 fn fleet_up_json_reports_a_failed_run_with_its_exit_code() {
     let mut f = Fleet::start("up-json-diverged", "scenarios/test/diverges.toml", &["--no-figures", "--json"]);

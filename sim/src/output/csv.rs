@@ -12,6 +12,10 @@ use std::path::Path;
 pub fn write_trajectory(path: &Path, rec: &Recording) -> Result<()> {
     let f = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut w = BufWriter::new(f);
+    rows(&mut w, rec).and_then(|()| w.flush()).with_context(|| format!("writing {}", path.display()))
+}
+
+fn rows(w: &mut impl Write, rec: &Recording) -> std::io::Result<()> {
     write!(w, "t")?;
     for i in 1..=rec.n {
         write!(w, ",q1_{i},q2_{i},dq1_{i},dq2_{i},tau1_{i},tau2_{i},theta_hat_norm_{i}")?;
@@ -31,5 +35,5 @@ pub fn write_trajectory(path: &Path, rec: &Recording) -> Result<()> {
         }
         writeln!(w, ",{}", rec.formation_error[k])?;
     }
-    w.flush().with_context(|| format!("writing {}", path.display()))
+    Ok(())
 }

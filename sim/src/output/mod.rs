@@ -12,12 +12,22 @@ use formation_core::scenario::Scenario;
 use std::path::Path;
 
 /// Writes every output of one run into `dir`.
+///
+/// metrics.json first (small: the outcome survives a disk that fills up), then trajectory.csv
+/// written whole or not at all (to `trajectory.csv.partial`, renamed when complete; removed on
+/// an error, so no truncated table is left to be mistaken for the run), then figures and
+/// report.md. Every error names the file.
 pub fn write_run(dir: &Path, s: &Scenario, rec: &Recording, metrics: &serde_json::Value, figures: bool) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    csv::write_trajectory(&dir.join("trajectory.csv"), rec)?;
     let json = serde_json::to_string_pretty(metrics)?;
     std::fs::write(dir.join("metrics.json"), json)
         .with_context(|| format!("writing {}/metrics.json", dir.display()))?;
+    let (csv_path, partial) = (dir.join("trajectory.csv"), dir.join("trajectory.csv.partial"));
+    if let Err(e) = csv::write_trajectory(&partial, rec) {
+        let _ = std::fs::remove_file(&partial);
+        return Err(e.context(format!("{} not written (metrics.json was)", csv_path.display())));
+    }
+    std::fs::rename(&partial, &csv_path).with_context(|| format!("renaming {} into place", partial.display()))?;
     let drawn = figures && plots::draw_run(dir, s, rec)?;
     std::fs::write(dir.join("report.md"), run_report(s, rec, metrics, drawn))
         .with_context(|| format!("writing {}/report.md", dir.display()))?;
