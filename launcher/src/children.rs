@@ -39,6 +39,9 @@ pub struct Supervisor {
     bar: ProgressBar,
     log_dir: PathBuf,
     quiet_logs: bool,
+    /// The lab host each child runs on (`fleet up --lab-hosts`), by child name: it is started
+    /// (and restarted) through `ip netns exec` there. Children not named run here.
+    hosts: std::collections::HashMap<String, (crate::lab::Lab, usize)>,
 }
 
 /// Describes an exit status for humans.
@@ -58,7 +61,17 @@ impl Supervisor {
     /// progress bar stays intact. With `quiet_logs`, only warnings and errors are echoed.
     pub fn new(log_dir: &Path, bar: ProgressBar, quiet_logs: bool) -> Result<Self> {
         std::fs::create_dir_all(log_dir).with_context(|| format!("creating {}", log_dir.display()))?;
-        Ok(Self { procs: Vec::new(), bar, log_dir: log_dir.into(), quiet_logs })
+        Ok(Self { procs: Vec::new(), bar, log_dir: log_dir.into(), quiet_logs, hosts: Default::default() })
+    }
+
+    /// Runs child `name` (when it is started, and at every restart) on host `k` of `lab`.
+    pub fn place(&mut self, name: &str, lab: &crate::lab::Lab, k: usize) {
+        self.hosts.insert(name.to_string(), (lab.clone(), k));
+    }
+
+    /// The lab namespace child `name` runs in, if any.
+    pub fn namespace(&self, name: &str) -> Option<String> {
+        self.hosts.get(name).map(|(lab, k)| lab.ns(*k))
     }
 
     /// Starts a child in its own process group.
@@ -137,8 +150,12 @@ impl Supervisor {
         env: Option<(String, String)>,
         append: bool,
     ) -> Result<Proc> {
-        let mut cmd = Command::new(program);
-        cmd.args(args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
+        let (run, run_args) = match self.hosts.get(name) {
+            Some((lab, k)) => lab.wrap(*k, program, args),
+            None => (program.to_path_buf(), args.to_vec()),
+        };
+        let mut cmd = Command::new(&run);
+        cmd.args(&run_args).stdin(Stdio::piped()).stdout(Stdio::piped()).stderr(Stdio::piped()).process_group(0);
         cmd.env("NO_COLOR", "1").env(formation_bus::WATCH_PARENT_ENV, "1");
         // Every child's session is on its command line, nothing from the caller's shell.
         for var in formation_bus::SESSION_ENV {

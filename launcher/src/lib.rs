@@ -7,6 +7,7 @@ mod chaos;
 pub mod children;
 mod cli;
 mod hiccup;
+pub mod lab;
 mod live;
 pub mod nemesis;
 mod netbench;
@@ -87,6 +88,7 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::Chaos(a) => chaos::run(a).await,
         Command::NetBench(a) => netbench::run(a).await,
         Command::Hiccup(a) => hiccup::run(a),
+        Command::Lab(a) => lab::cmd::run(a),
     }
 }
 

@@ -26,6 +26,8 @@ use std::time::{Duration, Instant};
 /// One fleet run of the bench.
 struct Row {
     mode: formation_bus::Mode,
+    /// Lab hosts the run crossed (none: loopback).
+    lab: Option<u16>,
     rate_hz: f64,
     per_process: u32,
     metrics: serde_json::Value,
@@ -58,15 +60,29 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
         rtt.max()
     );
     let first_k = a.agents_per_process.first().copied().unwrap_or(1);
-    let mut plan = vec![(formation_bus::Mode::Lockstep, native_hz, first_k)];
+    // With --lab-hosts every run is made twice, on loopback then over the lab, one right
+    // after the other: the lab's cost is a ratio to a baseline measured beside it.
+    let nets: Vec<Option<u16>> = match a.lab_hosts {
+        Some(n) => vec![None, Some(n)],
+        None => vec![None],
+    };
+    let mut plan = Vec::new();
+    for &net in &nets {
+        plan.push((formation_bus::Mode::Lockstep, native_hz, first_k, net));
+    }
     for &hz in &a.rates_hz {
         for &k in &a.agents_per_process {
-            plan.push((formation_bus::Mode::Realtime, hz, k));
+            for &net in &nets {
+                plan.push((formation_bus::Mode::Realtime, hz, k, net));
+            }
         }
     }
     let mut rows = Vec::new();
-    for (mode, hz, k) in plan {
-        let name = format!("{mode}-{hz}hz-k{k}");
+    for (mode, hz, k, lab) in plan {
+        let name = match lab {
+            None => format!("{mode}-{hz}hz-k{k}"),
+            Some(n) => format!("{mode}-{hz}hz-k{k}-lab{n}"),
+        };
         let out = a.out.join(&name);
         std::fs::create_dir_all(&out)?;
         let scenario = out.join("bench-scenario.toml");
@@ -125,6 +141,10 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             secure: false,
             certs: None,
             insecure: false,
+            lab_hosts: lab,
+            lab_mtu: 1500,
+            lab: None,
+            lab_routers: a.lab_routers,
         };
         // A run that fails (a diverged law at a rate it was not tuned for) is a row too.
         if let Err(e) = crate::up::run(up).await {
@@ -134,13 +154,13 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
             .unwrap_or(serde_json::Value::Null);
-        rows.push(Row { mode, rate_hz: hz, per_process: k, metrics, floor });
+        rows.push(Row { mode, lab, rate_hz: hz, per_process: k, metrics, floor });
     }
     let rtt50 = rtt.value_at_quantile(0.5) as f64;
     println!(
-        "\n| run | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | chain floor (2 threads): misses, back p99 (µs) | misses ÷ chain floor | outcome | formation error at T |"
+        "\n| run | network | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | chain floor (2 threads): misses, back p99 (µs) | misses ÷ chain floor | outcome | formation error at T |"
     );
-    println!("|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---|---:|");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---|---:|");
     for r in &rows {
         let m = &r.metrics;
         // A run that diverged or stopped early ran the ticks up to its end.
@@ -175,8 +195,9 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             formation_bus::Mode::Lockstep => ("-".into(), "-".into()),
         };
         println!(
-            "| {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {chain} | {chain_ratio} | {} | {:.3e} |",
+            "| {} | {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {chain} | {chain_ratio} | {} | {:.3e} |",
             r.mode,
+            r.lab.map_or_else(|| "loopback".to_string(), |n| format!("{} lab hosts", n + 1)),
             r.rate_hz,
             r.per_process,
             ticks / wall,
@@ -188,6 +209,39 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             },
             m["formation_error_final"].as_f64().unwrap_or(f64::NAN)
         );
+    }
+    // Each lab run against the loopback run made just before it, at the same rate and K.
+    for pair in rows.windows(2) {
+        let (l, n) = (&pair[0], &pair[1]);
+        if l.lab.is_some() || n.lab.is_none() {
+            continue;
+        }
+        let per_tick = |r: &Row| {
+            r.metrics["wall_time_s"].as_f64().unwrap_or(f64::NAN) / r.metrics["ticks"].as_f64().unwrap_or(f64::NAN)
+        };
+        match n.mode {
+            formation_bus::Mode::Lockstep => println!(
+                "lockstep over {} lab hosts: {:.2} × the loopback cost per tick (measured one after the other)",
+                n.lab.unwrap_or(0) + 1,
+                per_tick(n) / per_tick(l)
+            ),
+            formation_bus::Mode::Realtime => {
+                let miss = |r: &Row| r.metrics["fleet"]["deadline_misses"].as_f64().unwrap_or(f64::NAN);
+                let p99 =
+                    |r: &Row| r.metrics["fleet"]["sensor_to_torque_latency_us"]["p99"].as_f64().unwrap_or(f64::NAN);
+                println!(
+                    "real time at {} Hz, K = {}, over {} lab hosts: {} ticks missing a torque against {} on loopback, \
+                     sensor-to-torque p99 {:.0} µs against {:.0} µs",
+                    n.rate_hz,
+                    n.per_process,
+                    n.lab.unwrap_or(0) + 1,
+                    miss(n),
+                    miss(l),
+                    p99(n),
+                    p99(l)
+                );
+            }
+        }
     }
     println!(
         "\nmisses ÷ floor: the share of the fleet's ticks missing a torque over the share of deadlines the paced loop \

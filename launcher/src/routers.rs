@@ -23,6 +23,9 @@ pub struct Routers {
     /// Every router's endpoint, in order (`router-1` first). Empty when `fleet up --connect`
     /// uses an existing router.
     pub endpoints: Vec<String>,
+    /// How they link: every router to every other (`--routers 2`), or a star, every router to
+    /// the first (a router per lab host, each linked to h0's).
+    pub star: bool,
 }
 
 impl Routers {
@@ -65,7 +68,7 @@ impl Routers {
             if all.is_empty() {
                 bail!("--connect `{c}`: no endpoint");
             }
-            return Ok((Self { endpoints: Vec::new() }, all));
+            return Ok((Self { endpoints: Vec::new(), star: false }, all));
         }
         let mut endpoints = Vec::new();
         for i in 0..a.routers {
@@ -75,7 +78,13 @@ impl Routers {
                 (_, _, false) => format!("tcp/127.0.0.1:{}", crate::up::free_port()?),
             });
         }
-        Ok((Self { endpoints: endpoints.clone() }, endpoints))
+        Ok((Self { endpoints: endpoints.clone(), star: false }, endpoints))
+    }
+
+    /// A router on each of a lab's hosts (`fleet up --lab-routers per-host`): `router-1` on h0,
+    /// `router-K+1` on hK, each host's linked to h0's.
+    pub fn per_host(lab: &crate::lab::Lab, secure: bool) -> Self {
+        Self { endpoints: (0..=lab.hosts).map(|k| crate::up::lab_endpoint(lab, k, secure)).collect(), star: true }
     }
 
     /// The child name of router `i` (0-based).
@@ -93,7 +102,11 @@ impl Routers {
     ) -> Result<()> {
         for (i, ep) in self.endpoints.iter().enumerate() {
             let mut router = RouterArgs::on(ep);
-            router.connect = self.endpoints.iter().filter(|e| *e != ep).cloned().collect();
+            router.connect = match (self.star, i) {
+                (true, 0) => Vec::new(),
+                (true, _) => vec![self.endpoints[0].clone()],
+                (false, _) => self.endpoints.iter().filter(|e| *e != ep).cloned().collect(),
+            };
             if let Some((certs, acl)) = secure {
                 router.certs = Some(certs.clone());
                 router.access_control = Some(acl.clone());

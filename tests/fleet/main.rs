@@ -6,6 +6,7 @@
 
 mod chaos;
 mod faults;
+mod lab;
 mod lockstep;
 mod machine;
 mod malformed;

@@ -182,6 +182,8 @@ pub struct Fleet {
     status: Option<ExitStatus>,
     /// The certificate directory of a `--secure` fleet.
     pub certs: Option<PathBuf>,
+    /// The lab of a `--lab-hosts` fleet (removed when dropped, also after a kill).
+    pub lab: Option<String>,
 }
 
 impl Fleet {
@@ -203,6 +205,11 @@ impl Fleet {
         };
         let certs = secure.then(|| out.join("certs"));
         let prefix = format!("t{}x{}", std::process::id(), name.replace(['-', '_'], ""));
+        // Over lab hosts the router listens on h0's address, which `fleet up` picks: no
+        // --listen; the run id names the lab (`r` and its first nine characters).
+        let lab_run = extra.contains(&"--lab-hosts");
+        let run_id = format!("{}{}", std::process::id(), name.replace(['-', '_'], ""));
+        let lab = lab_run.then(|| format!("r{}", &run_id.to_ascii_lowercase()[..run_id.len().min(9)]));
         let stdout = out.join("fleet-up.stdout");
         let stderr = out.join("fleet-up.stderr");
         let mut cmd = Command::new(bins.join("fleet"));
@@ -210,14 +217,22 @@ impl Fleet {
         if let Some(s) = scenario {
             cmd.arg(root().join(s));
         }
-        cmd.args(["--out", out.to_str().unwrap(), "--listen", &endpoint, "--prefix", &prefix, "--quiet"])
-            .args(extra)
+        cmd.args(["--out", out.to_str().unwrap(), "--prefix", &prefix, "--quiet"]);
+        match lab_run {
+            true => cmd.args(["--run-id", &run_id]),
+            false => cmd.args(["--listen", &endpoint]),
+        };
+        cmd.args(extra)
             .stdin(Stdio::null())
             .stdout(std::fs::File::create(&stdout).unwrap())
             .stderr(std::fs::File::create(&stderr).unwrap());
         std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
         let child = cmd.spawn().expect("starting fleet up");
-        Self { child: Some(child), endpoint, prefix, out, stdout, stderr, status: None, certs }
+        let mut f = Self { child: Some(child), endpoint, prefix, out, stdout, stderr, status: None, certs, lab };
+        if lab_run {
+            f.endpoint = f.endpoints().remove(0);
+        }
+        f
     }
 
     /// Runs `fleet up <scenario> --chaos <plan> --horizon 8 --record-every 0.002` (every tick of
@@ -440,6 +455,9 @@ impl Drop for Fleet {
         for (pid, _) in left {
             let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
         }
+        if let Some(lab) = &self.lab {
+            remove_lab(lab);
+        }
         if std::thread::panicking() {
             eprintln!("---- fleet up stdout ----\n{}", std::fs::read_to_string(&self.stdout).unwrap_or_default());
             eprintln!("---- fleet up stderr ----\n{}", self.stderr());
@@ -454,6 +472,17 @@ impl Drop for Fleet {
                 }
             }
         }
+    }
+}
+
+/// Removes lab `name` (`fleet lab down`, idempotent) and says so when something was left.
+pub fn remove_lab(name: &str) {
+    match Command::new(bin_dir().join("fleet")).args(["lab", "down", name]).output() {
+        Ok(o) if !String::from_utf8_lossy(&o.stdout).contains("nothing left") => {
+            eprintln!("lab {name} was left behind: {}", String::from_utf8_lossy(&o.stdout).trim())
+        }
+        Ok(_) => {}
+        Err(e) => eprintln!("fleet lab down {name}: {e}"),
     }
 }
 

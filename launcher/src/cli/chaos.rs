@@ -28,7 +28,9 @@ pub enum ChaosAction {
     /// a heat-map of the final formation error and the largest delay / loss that converge.
     Sweep(ChaosSweepArgs),
     /// Kill one process of a running `fleet up` (SIGKILL): under `--restart on-failure` an
-    /// agent comes back (from its checkpoint); any other process stops the fleet, naming it.
+    /// agent comes back (from its checkpoint); a router of `--routers 2` or `--lab-routers
+    /// per-host` is restarted (`router/K+1` is lab host hK's); any other process stops the
+    /// fleet, naming it.
     Kill(NemesisArgs),
     /// Pause one process of a running `fleet up` (SIGSTOP), for `--for` seconds or until
     /// `fleet chaos resume`. In lockstep a pause only slows the run.

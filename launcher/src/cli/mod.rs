@@ -6,9 +6,11 @@ use formation_core::scenario::ScenarioFile;
 use std::path::PathBuf;
 
 mod chaos;
+mod lab;
 mod recording;
 mod view;
 pub use chaos::*;
+pub use lab::*;
 pub use recording::*;
 pub use view::*;
 
@@ -83,6 +85,9 @@ pub enum Command {
     /// threads record when they did not run, and a paced 1 kHz loop with no network counts its
     /// deadline misses, the floor of any real-time fleet run here (BENCHMARKS.md).
     Hiccup(HiccupArgs),
+    /// Lab hosts on this machine: network namespaces with their own addresses on one bridge,
+    /// for running a fleet across real network stacks (`fleet up --lab-hosts N`).
+    Lab(LabArgs),
 }
 
 /// Connection flags of the inspection tools. `fleet up` prints the line that sets the
@@ -278,6 +283,28 @@ pub struct UpArgs {
     /// by hand to join this run (`--run-id` or FLEET_RUN_ID).
     #[arg(long, value_name = "ID", value_parser = formation_bus::run_id)]
     pub run_id: Option<String>,
+    /// Run the fleet over N lab hosts made for this run and removed at its end (`fleet lab`;
+    /// needs root and iproute2): the router, simulator, tender-service and chaos proxy on h0,
+    /// the agents in blocks over h1..hN, so every agent message crosses a veth link and two
+    /// network stacks. The router listens on h0's address (198.18.x.1:7447; QUIC with
+    /// --secure, its certificate naming that address); the export line points there, through
+    /// this machine's port to the lab.
+    #[arg(long, value_name = "N", conflicts_with_all = ["connect", "listen", "lab"], value_parser = clap::value_parser!(u16).range(1..=250))]
+    pub lab_hosts: Option<u16>,
+    /// MTU of the links of --lab-hosts (bytes).
+    #[arg(long, default_value_t = 1500, value_parser = clap::value_parser!(u32).range(576..=65535))]
+    pub lab_mtu: u32,
+    /// Run over an existing lab (`fleet lab up`), placed as with --lab-hosts; the lab stays.
+    #[arg(long, value_name = "NAME", conflicts_with_all = ["connect", "listen"])]
+    pub lab: Option<String>,
+    /// The routers of a lab fleet: `central`, one `fleet router` on h0 that every process is a
+    /// client of; `per-host`, a `fleet router` on every host (`router-K+1` on hK), linked to
+    /// h0's, and each process a client of its own host's, as robot computers each run one. A
+    /// host's router that dies is restarted (`--restart-role router=never` stops the fleet
+    /// instead); meanwhile its robots get `faults.on_controller_loss` and its agents rejoin
+    /// when it is back.
+    #[arg(long, value_enum, default_value_t = LabRouters::Central)]
+    pub lab_routers: LabRouters,
     /// Changes to the scenario for this run.
     #[command(flatten)]
     pub overrides: RunOverrides,
@@ -382,6 +409,15 @@ pub struct UpArgs {
     /// formation error, wall time) and nothing else on stdout; implies --quiet.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `fleet up --lab-routers`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LabRouters {
+    /// One router on h0.
+    Central,
+    /// A router on every lab host, linked to h0's.
+    PerHost,
 }
 
 /// `fleet router`.
@@ -625,6 +661,13 @@ pub struct NetBenchArgs {
     /// Horizon of the real-time runs (s); default --horizon.
     #[arg(long, value_parser = formation_bus::positive)]
     pub realtime_horizon: Option<f64>,
+    /// Every fleet run over N lab hosts (`fleet up --lab-hosts N`: namespaces with their own
+    /// network stacks; needs root); the ping-pong stays on loopback.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=250))]
+    pub lab_hosts: Option<u16>,
+    /// The lab runs' routers (as `fleet up --lab-routers`).
+    #[arg(long, value_enum, default_value_t = LabRouters::Central, requires = "lab_hosts")]
+    pub lab_routers: LabRouters,
 }
 
 /// `fleet hiccup`.

@@ -18,6 +18,8 @@ use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+mod lab;
+pub(crate) use lab::endpoint as lab_endpoint;
 mod supervise;
 use supervise::supervise;
 
@@ -64,6 +66,13 @@ pub fn free_port() -> Result<u16> {
 pub(crate) fn tcp_addr(endpoint: &str) -> Option<SocketAddr> {
     let addr = endpoint.strip_prefix("tcp/").or_else(|| endpoint.strip_prefix("tls/"))?;
     addr.split('#').next()?.parse().ok()
+}
+
+/// The host of an endpoint (`quic/198.18.0.1:7447` gives `198.18.0.1`), unless it is on loopback.
+fn endpoint_host(endpoint: &str) -> Option<String> {
+    let addr = endpoint.split_once('/')?.1.split('#').next()?;
+    let host = addr.rsplit_once(':')?.0.trim_start_matches('[').trim_end_matches(']');
+    (!formation_bus::is_loopback_endpoint(endpoint)).then(|| host.to_string())
 }
 
 pub(crate) fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
@@ -139,7 +148,7 @@ pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
 }
 
 /// `fleet up` (also used by tests and `fleet net-bench`).
-pub async fn run(a: UpArgs) -> Result<UpOutcome> {
+pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     let path = a.scenario.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
     let file = scenario_file(a.scenario.as_deref())?;
     let file = a.overrides.apply(file)?;
@@ -168,7 +177,19 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     keys::check_prefix(&a.prefix).map_err(|e| anyhow!("--prefix: {e}"))?;
     check_security_flags(&a)?;
-    let (routers, endpoints) = crate::routers::Routers::choose(&a)?;
+    // The lab (made now: the scenario and the flags are valid), its router on h0's address;
+    // named after the run.
+    a.run_id.get_or_insert_with(formation_bus::new_run_id);
+    let lab = lab::prepare(&a)?;
+    if let Some(l) = &lab {
+        a.listen = Some(lab::endpoint(&l.lab, 0, a.secure));
+    }
+    let (mut routers, endpoints) = crate::routers::Routers::choose(&a)?;
+    let per_host = lab.as_ref().filter(|_| a.lab_routers == crate::cli::LabRouters::PerHost);
+    if let Some(l) = per_host {
+        // Every process is a client of its own host's router; the launcher's of h0's.
+        routers = crate::routers::Routers::per_host(&l.lab, a.secure);
+    }
     // Router processes of the fleet's own (none when the proxy or the simulator is the router).
     let own_routers = if a.proxy_hosts_router || a.sim_hosts_router { 0 } else { routers.endpoints.len() };
     crate::nemesis::check_plan(&s.process_faults, per, own_routers)
@@ -208,11 +229,33 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     bar.set_message("starting");
     let started = Instant::now();
     let mut sup = Supervisor::new(&a.out.join("logs"), bar.clone(), a.quiet || a.json)?;
+    if let Some(l) = &lab {
+        for name in ["simulator", "tender", "chaos"] {
+            sup.place(name, &l.lab, 0);
+        }
+        for i in 0..routers.endpoints.len() {
+            sup.place(&routers.name(i), &l.lab, if routers.star { i } else { 0 });
+        }
+        let processes = s.len().div_ceil(per);
+        for (j, first) in (1..=s.len()).step_by(per).enumerate() {
+            sup.place(&agent_process(first, per, s.len()), &l.lab, lab::agent_host(j, processes, l.lab.hosts));
+        }
+        tracing::info!(
+            lab = %l.lab.name, subnet = %l.lab.cidr(), hosts = l.lab.hosts + 1,
+            "lab hosts: router, simulator, tender-service, chaos proxy on h0; agents on h1..h{}", l.lab.hosts
+        );
+    }
     // Every child is started from its own typed flags (`ToArgs`), never from strings.
     let run_id = a.run_id.clone().unwrap_or_else(formation_bus::new_run_id);
     let run_file = a.out.join("run_id");
     std::fs::write(&run_file, format!("{run_id}\n")).with_context(|| format!("writing {}", run_file.display()))?;
-    let secure = if a.secure { Some(secure_setup(&a, s.len())?) } else { None };
+    // The addresses the router is reached at: every lab host's (a router per host names them
+    // all), or a --listen that is not on loopback.
+    let cert_hosts: Vec<String> = match &lab {
+        Some(l) => (0..=l.lab.hosts).map(|k| l.lab.addr(k).to_string()).collect(),
+        None => a.listen.iter().filter_map(|l| endpoint_host(l)).collect(),
+    };
+    let secure = if a.secure { Some(secure_setup(&a, s.len(), cert_hosts)?) } else { None };
     let bus = BusArgs {
         run_id: Some(run_id.clone()),
         certs: secure.as_ref().map(|(dir, _)| dir.clone()),
@@ -265,7 +308,8 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
             wait_port(addr, Duration::from_secs(15), &mut sup)?;
         }
     } else {
-        routers.start(&mut sup, &fleet, secure.as_ref(), a.insecure)?;
+        // A lab's router listens on h0's address, which only the lab and this machine reach.
+        routers.start(&mut sup, &fleet, secure.as_ref(), a.insecure || (lab.is_some() && !a.secure))?;
     }
     // One run per prefix: on a shared router, a second fleet on the same prefix would start on
     // the first one's liveliness tokens and mix with its traffic. Held to the end of the run.
@@ -338,12 +382,13 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     };
     for first in (1..=s.len()).step_by(per) {
         let ids: Vec<usize> = host_robots(first, per, s.len());
-        let agent = agent::node::Args::host(
-            as_id(formation_bus::acl::agent_identity(first)),
-            resolved.clone(),
-            ids.clone(),
-            a.mode,
-        );
+        let mut agent_bus = as_id(formation_bus::acl::agent_identity(first));
+        if let Some(l) = per_host {
+            // The router of the agent's own lab host.
+            let k = lab::agent_host((first - 1) / per, s.len().div_ceil(per), l.lab.hosts);
+            agent_bus.connect = vec![routers.endpoints[k].clone()];
+        }
+        let agent = agent::node::Args::host(agent_bus, resolved.clone(), ids.clone(), a.mode);
         let agent = agent::node::Args { recover: a.recover, rate: a.rate, batch: !hosts.is_empty(), ..agent };
         sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), agent_zrt)?;
     }
@@ -367,6 +412,8 @@ pub async fn run(a: UpArgs) -> Result<UpOutcome> {
     }
     let pids = sup.pids();
     drop(sup);
+    // Every child is gone: the lab made for this run can go (the guard, also on errors).
+    drop(lab);
     restarts.amend(&a.out);
     if let Some(v) = view {
         v.stop().await;
@@ -453,7 +500,7 @@ fn check_security_flags(a: &UpArgs) -> Result<()> {
 }
 
 /// The certificates (given, or made into OUT/certs) and the access control file of a secure run.
-fn secure_setup(a: &UpArgs, robots: usize) -> Result<(PathBuf, PathBuf)> {
+fn secure_setup(a: &UpArgs, robots: usize, hosts: Vec<String>) -> Result<(PathBuf, PathBuf)> {
     let certs = match &a.certs {
         Some(d) => {
             for id in formation_bus::acl::identities(robots) {
@@ -471,7 +518,7 @@ fn secure_setup(a: &UpArgs, robots: usize) -> Result<(PathBuf, PathBuf)> {
         }
         None => {
             let d = a.out.join("certs");
-            let spec = crate::certs::CertSpec { out: d.clone(), robots, hosts: Vec::new(), force: true, days: 30 };
+            let spec = crate::certs::CertSpec { out: d.clone(), robots, hosts, force: true, days: 30 };
             crate::certs::make(&spec).context("making certificates for --secure")?;
             d
         }

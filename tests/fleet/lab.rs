@@ -1,0 +1,263 @@
+//! The fleet over lab hosts (`fleet lab`, `fleet up --lab-hosts N`): network namespaces of
+//! their own, with addresses from 198.18.0.0/15, joined by veth links to a bridge. Every agent
+//! message crosses a veth link and two network stacks, and the lockstep run is still the
+//! in-process run bit for bit; nothing of a lab is left after it, also after a kill.
+
+use fleet_tests::{Fleet, bin_dir, processes_with, wait_until};
+use std::process::Command;
+use std::time::Duration;
+
+/// `ip ARGS`, its standard output (panics naming the command when it fails).
+fn ip(args: &[&str]) -> String {
+    let o = Command::new("ip").args(args).output().expect("running ip");
+    assert!(o.status.success(), "ip {}: {}", args.join(" "), String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// The lab namespace process `pid` runs in (`ip netns identify`), or "" for this machine's.
+fn namespace_of(pid: i32) -> String {
+    ip(&["netns", "identify", &pid.to_string()]).trim().to_string()
+}
+
+/// What is left of lab `name` on this machine: its namespaces and its port here.
+fn leftovers(name: &str) -> Vec<String> {
+    let mut left: Vec<String> = ip(&["netns", "list"])
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|n| n.starts_with(&format!("fleet-{name}-")))
+        .map(str::to_string)
+        .collect();
+    if ip(&["-o", "link", "show"]).contains(&format!(" fl-{name}@")) {
+        left.push(format!("fl-{name}"));
+    }
+    if std::path::Path::new(&format!("/run/fleet-lab/{name}.json")).exists() {
+        left.push(format!("/run/fleet-lab/{name}.json"));
+    }
+    left
+}
+
+fn fleet(args: &[&str]) -> std::process::Output {
+    Command::new(bin_dir().join("fleet")).args(args).output().expect("running fleet")
+}
+
+/// Removes a lab made by a test when the test ends, also on failure.
+struct LabDown(String);
+
+impl Drop for LabDown {
+    fn drop(&mut self) {
+        fleet_tests::remove_lab(&self.0);
+    }
+}
+
+/// Runs `fleet up --lab-hosts 3` and checks where every process runs, that a tool on this
+/// machine reads the fleet through the operator's port, that the run equals the in-process
+/// run, and that the lab is gone at the end.
+fn lockstep_over_lab_hosts(name: &str, extra: &[&str]) -> String {
+    let _ = fleet_tests::ensure_binaries();
+    let scenario = "scenarios/test/switching.toml";
+    let mut args = vec!["--lab-hosts", "3", "--horizon", "2", "--no-figures"];
+    args.extend_from_slice(extra);
+    let per_host = extra.contains(&"per-host");
+    let mut f = Fleet::start(name, scenario, &args);
+    let lab = f.lab.clone().expect("a lab fleet names its lab");
+    let _down = LabDown(lab.clone());
+    assert!(f.endpoint.contains("198.1") && f.endpoint.ends_with(":7447"), "the router on h0: {}", f.endpoint);
+    wait_until(Duration::from_secs(90), "the fleet to run", || f.sim_time().filter(|&t| t > 0.1));
+    // Where every child runs: services on h0, the agents in blocks over h1..h3.
+    let children = processes_with(&format!("--prefix {}", f.prefix));
+    let mut agents = Vec::new();
+    for (pid, cmd) in &children {
+        let exe =
+            cmd.split(' ').find(|w| !["ip", "netns", "exec"].contains(w) && !w.starts_with("fleet-")).unwrap_or("");
+        let ns = namespace_of(*pid);
+        if exe.ends_with("/agent") {
+            let id: usize = cmd.split("--id ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+            let connect = cmd.split("--connect ").nth(1).and_then(|r| r.split(' ').next()).unwrap().to_string();
+            let k: usize = ns.rsplit("-h").next().unwrap().parse().unwrap();
+            // Every agent is a client of h0's router, or with a router per host of its own host's.
+            let router_host = if per_host { k } else { 0 };
+            let (base, _) = f.endpoint.rsplit_once(".1:").unwrap();
+            assert_eq!(connect, format!("{base}.{}:7447", router_host + 1), "{cmd}");
+            agents.push((id, ns));
+        } else if exe.ends_with("/simulator") || exe.ends_with("/chaos") || exe.ends_with("/tender-service") {
+            assert_eq!(ns, format!("fleet-{lab}-h0"), "{cmd}");
+        }
+    }
+    let router = processes_with(&format!("router --listen {}", f.endpoint));
+    assert_eq!(router.len(), 1, "{router:?}");
+    assert_eq!(namespace_of(router[0].0), format!("fleet-{lab}-h0"));
+    let routers: Vec<String> = processes_with(" router --listen ")
+        .into_iter()
+        .filter(|(_, c)| c.contains(&format!("--connect {} ", f.endpoint)))
+        .map(|(pid, _)| namespace_of(pid))
+        .collect();
+    let expected: Vec<String> = match per_host {
+        true => (1..=3).map(|k| format!("fleet-{lab}-h{k}")).collect(),
+        false => Vec::new(),
+    };
+    let mut sorted = routers.clone();
+    sorted.sort();
+    assert_eq!(sorted, expected, "the hosts' routers, linked to h0's");
+    agents.sort();
+    let hosts: Vec<String> = agents.iter().map(|(_, ns)| ns.rsplit('-').next().unwrap().to_string()).collect();
+    assert_eq!(hosts, ["h1", "h1", "h1", "h2", "h2", "h2", "h3", "h3"], "agents 1-8 over h1..h3: {agents:?}");
+    // A tool on this machine reaches every robot through the operator's port.
+    let states = f.get("agent/*/state");
+    assert_eq!(states.len(), 8, "{states:?}");
+    assert!(f.wait(Duration::from_secs(240)).success(), "{}", f.stderr());
+    assert!(processes_with(&format!("--prefix {}", f.prefix)).is_empty(), "children left after fleet up ended");
+    assert!(f.equals_in_process(name, scenario, "2"), "the fleet over lab hosts changed the run");
+    assert_eq!(f.metrics()["fleet"]["deadline_misses"], 0);
+    assert_eq!(leftovers(&lab), Vec::<String>::new(), "fleet up removes its lab");
+    f.endpoint.clone()
+}
+
+#[test]
+fn a_lockstep_fleet_over_three_lab_hosts_equals_the_in_process_run() {
+    lockstep_over_lab_hosts("lab", &[]);
+}
+
+/// Secure over lab hosts: QUIC to h0's address, the router's certificate naming it.
+#[test]
+fn a_secure_lockstep_fleet_over_three_lab_hosts_equals_the_in_process_run() {
+    let endpoint = lockstep_over_lab_hosts("labsec", &["--secure"]);
+    // rustls checks the router's certificate against the address dialled: the run itself
+    // shows the certificate names h0's address.
+    assert!(endpoint.starts_with("quic/198.1"), "{endpoint}");
+}
+
+/// A router on every lab host (`--lab-routers per-host`), each linked to h0's, every agent a
+/// client of its own host's: the same run, bit for bit.
+#[test]
+fn a_fleet_with_a_router_per_lab_host_equals_the_in_process_run() {
+    lockstep_over_lab_hosts("labph", &["--lab-routers", "per-host"]);
+}
+
+/// The same, secure: every router proves the router identity to the others over QUIC.
+#[test]
+fn a_secure_fleet_with_a_router_per_lab_host_equals_the_in_process_run() {
+    lockstep_over_lab_hosts("labphsec", &["--lab-routers", "per-host", "--secure"]);
+}
+
+/// The loss of one host's router is survived like a dead agent host: its robots brake, the
+/// launcher restarts the router, its agents rejoin, the run ends `ok`; the other hosts' robots
+/// never lose their controller.
+#[test]
+fn the_loss_of_a_hosts_router_brakes_its_robots_and_its_agents_rejoin() {
+    let _ = fleet_tests::ensure_binaries();
+    let scenario = "scenarios/test/switching.toml";
+    let args = ["--lab-hosts", "3", "--lab-routers", "per-host", "--horizon", "6", "--no-figures"];
+    let mut f = Fleet::start("labrouterloss", scenario, &args);
+    let lab = f.lab.clone().unwrap();
+    let _down = LabDown(lab.clone());
+    wait_until(Duration::from_secs(90), "the fleet to run", || f.sim_time().filter(|&t| t > 0.5));
+    // router/3 is h2's (router-K+1 runs on hK), the router of robots 4-6.
+    let o = f.cli(&["chaos", "kill", "router/3"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(f.wait(Duration::from_secs(240)).success(), "{}", f.stderr());
+    let m = f.metrics();
+    assert_eq!(m["outcome"], "ok", "{m}");
+    let loss = &m["fleet"]["controller_loss"];
+    assert_eq!(
+        loss["losses"],
+        serde_json::json!([0, 0, 0, 1, 1, 1, 0, 0]),
+        "h2's robots lost their controller once: {loss}"
+    );
+    assert_eq!(loss["returns"], loss["losses"], "and got it back: {loss}");
+    for i in 3..6 {
+        assert!(loss["lost_ticks"][i].as_u64().unwrap() > 0, "{loss}");
+    }
+    assert_eq!(m["fleet"]["restarts"]["per_process"]["router-3"], 1, "{}", m["fleet"]["restarts"]);
+    let log = std::fs::read_to_string(f.out.join("logs/agent-5.log")).unwrap();
+    assert!(log.contains("rejoining"), "agent 5 says it rejoined: {log}");
+    assert_eq!(leftovers(&lab), Vec::<String>::new());
+}
+
+/// `fleet lab up` makes the hosts it says (addresses, MTU, no route out), `fleet lab down`
+/// removes all of it and says so again without failing.
+#[test]
+fn lab_up_makes_isolated_hosts_and_lab_down_removes_everything_twice() {
+    let _ = fleet_tests::ensure_binaries();
+    let name = format!("u{}", std::process::id() % 1_000_000);
+    let _down = LabDown(name.clone());
+    let o = fleet(&["lab", "up", "--hosts", "2", "--name", &name, "--mtu", "1400", "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lab: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let hosts = lab["hosts"].as_array().unwrap();
+    assert_eq!(hosts.len(), 3, "h0..h2: {lab}");
+    let subnet = lab["subnet"].as_str().unwrap();
+    assert!(subnet.starts_with("198.18.") || subnet.starts_with("198.19."), "{subnet}");
+    for h in hosts {
+        let ns = h["namespace"].as_str().unwrap();
+        let addr = ip(&["-n", ns, "-4", "-o", "addr", "show", "dev", "eth0"]);
+        assert!(addr.contains(&format!("inet {}/24", h["address"].as_str().unwrap())), "{addr}");
+        assert!(ip(&["-n", ns, "link", "show", "eth0"]).contains("mtu 1400"), "{ns}");
+        assert!(ip(&["-n", ns, "link", "show", "lo"]).contains("UP"), "{ns}: loopback up");
+        let routes = ip(&["-n", ns, "-4", "route"]);
+        assert!(!routes.contains("default"), "{ns} has no way out: {routes}");
+    }
+    // A second lab gets its own subnet.
+    let other = format!("v{}", std::process::id() % 1_000_000);
+    let _down2 = LabDown(other.clone());
+    let o2 = fleet(&["lab", "up", "--hosts", "1", "--name", &other, "--json"]);
+    assert!(o2.status.success(), "{}", String::from_utf8_lossy(&o2.stderr));
+    let lab2: serde_json::Value = serde_json::from_slice(&o2.stdout).unwrap();
+    assert_ne!(lab2["subnet"], lab["subnet"]);
+    // A name in use is refused.
+    let again = fleet(&["lab", "up", "--hosts", "1", "--name", &name]);
+    assert_eq!(again.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("exists"), "{}", String::from_utf8_lossy(&again.stderr));
+    let list = String::from_utf8_lossy(&fleet(&["lab", "list"]).stdout).into_owned();
+    assert!(list.contains(&format!("lab {name}:")) && list.contains(&format!("lab {other}:")), "{list}");
+    for n in [&name, &other] {
+        let d = fleet(&["lab", "down", n]);
+        assert!(d.status.success(), "{}", String::from_utf8_lossy(&d.stderr));
+        assert!(String::from_utf8_lossy(&d.stdout).contains("removed"), "{}", String::from_utf8_lossy(&d.stdout));
+        assert_eq!(leftovers(n), Vec::<String>::new());
+        let d = fleet(&["lab", "down", n]);
+        assert!(d.status.success());
+        assert!(String::from_utf8_lossy(&d.stdout).contains("nothing left"), "{}", String::from_utf8_lossy(&d.stdout));
+    }
+}
+
+/// A `fleet up --lab-hosts` killed with SIGKILL cannot remove its lab; `fleet lab down
+/// --stale` finds it by its dead owner and removes it, and leaves a live one alone.
+#[test]
+fn the_lab_of_a_killed_fleet_is_found_and_removed_by_lab_down_stale() {
+    let _ = fleet_tests::ensure_binaries();
+    let live = format!("w{}", std::process::id() % 1_000_000);
+    let _down = LabDown(live.clone());
+    assert!(fleet(&["lab", "up", "--hosts", "1", "--name", &live]).status.success());
+    let mut f = Fleet::start("labkill", "scenarios/test/switching.toml", &["--lab-hosts", "2", "--no-figures"]);
+    let lab = f.lab.clone().unwrap();
+    wait_until(Duration::from_secs(90), "the fleet to run", || f.sim_time().filter(|&t| t > 0.05));
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(f.pid()), nix::sys::signal::Signal::SIGKILL);
+    let _ = f.wait(Duration::from_secs(10));
+    // Its children see their lifeline close and end.
+    wait_until(Duration::from_secs(30), "the children of the killed launcher to end", || {
+        processes_with(&format!("--prefix {}", f.prefix)).is_empty().then_some(())
+    });
+    assert!(!leftovers(&lab).is_empty(), "a SIGKILL leaves the lab behind");
+    let list = String::from_utf8_lossy(&fleet(&["lab", "list"]).stdout).into_owned();
+    assert!(list.contains(&format!("lab {lab}:")), "{list}");
+    let d = fleet(&["lab", "down", "--stale"]);
+    assert!(d.status.success(), "{}", String::from_utf8_lossy(&d.stderr));
+    assert_eq!(leftovers(&lab), Vec::<String>::new(), "{}", String::from_utf8_lossy(&d.stdout));
+    assert!(!leftovers(&live).is_empty(), "a lab with no dead owner stays");
+}
+
+/// Without root, a lab is refused with the reason and nothing is made.
+#[test]
+fn a_lab_needs_root_and_says_so() {
+    let _ = fleet_tests::ensure_binaries();
+    let o = Command::new("setpriv")
+        .args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(bin_dir().join("fleet"))
+        .args(["lab", "up", "--hosts", "1", "--name", "nobody1"])
+        .output()
+        .expect("setpriv (util-linux)");
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("only root can make"), "{err}");
+    assert_eq!(leftovers("nobody1"), Vec::<String>::new());
+}
