@@ -145,6 +145,8 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             lab_mtu: 1500,
             lab: None,
             lab_routers: a.lab_routers,
+            agents: None,
+            join: None,
         };
         // A run that fails (a diverged law at a rate it was not tuned for) is a row too.
         if let Err(e) = crate::up::run(up).await {

@@ -261,3 +261,160 @@ fn a_lab_needs_root_and_says_so() {
     assert!(err.contains("only root can make"), "{err}");
     assert_eq!(leftovers("nobody1"), Vec::<String>::new());
 }
+
+/// A `fleet up` process of the join recipe, in a lab host, killed (with its children, which
+/// follow their launcher's lifeline) when dropped.
+struct Launcher {
+    child: fleet_tests::Reaped,
+    log: std::path::PathBuf,
+}
+
+impl Launcher {
+    fn start(ns: &str, wrap: &[&str], args: &[&str], log: std::path::PathBuf) -> Self {
+        let mut cmd = Command::new("ip");
+        cmd.args(["netns", "exec", ns]).args(wrap).arg(bin_dir().join("fleet")).arg("up").args(args);
+        let out = std::fs::File::create(&log).unwrap();
+        let child =
+            cmd.stdin(std::process::Stdio::null()).stdout(out.try_clone().unwrap()).stderr(out).spawn().unwrap();
+        Self { child: fleet_tests::Reaped(child), log }
+    }
+
+    fn wait(&mut self, timeout: Duration) -> std::process::ExitStatus {
+        let st = wait_until(timeout, "a launcher to end", || self.child.0.try_wait().unwrap());
+        if !st.success() {
+            eprintln!("---- {} ----\n{}", self.log.display(), std::fs::read_to_string(&self.log).unwrap_or_default());
+        }
+        st
+    }
+}
+
+/// The README's recipe for machines that join a run, one launcher per lab host: h0 runs the
+/// router, simulator, tender-service and proxy (`--agents none`), h1..h3 each `fleet up
+/// --join` with their robots. h2's launcher runs in a time namespace whose monotonic clock is
+/// 1000 s ahead of everybody else's: no decision compares two hosts' clocks, so the run is
+/// still the in-process run bit for bit. Every launcher exits 0 when the run ends.
+#[test]
+fn machines_that_join_a_run_each_with_a_launcher_of_its_own_equal_the_in_process_run() {
+    let _ = fleet_tests::ensure_binaries();
+    let name = format!("j{}", std::process::id() % 1_000_000);
+    let _down = LabDown(name.clone());
+    let o = fleet(&["lab", "up", "--hosts", "3", "--name", &name, "--json"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lab: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let addr = |k: usize| lab["hosts"][k]["address"].as_str().unwrap().to_string();
+    let router = format!("tcp/{}:7447", addr(0));
+    let dir = fleet_tests::out_dir("join");
+    let run_id = format!("join{}", std::process::id());
+    let prefix = format!("t{}xjoin", std::process::id());
+    let scenario = fleet_tests::root().join("scenarios/test/switching.toml");
+    let main_out = dir.join("h0");
+    let main_args = [
+        scenario.to_str().unwrap(),
+        "--horizon",
+        "2",
+        "--no-figures",
+        "--quiet",
+        "--listen",
+        &router,
+        "--insecure",
+        "--agents",
+        "none",
+        "--run-id",
+        &run_id,
+        "--prefix",
+        &prefix,
+        "--out",
+        main_out.to_str().unwrap(),
+    ];
+    let mut main = Launcher::start(&format!("fleet-{name}-h0"), &[], &main_args, dir.join("h0.log"));
+    // The other machines run the run's own resolved scenario (OUT/scenario.toml), copied there.
+    let resolved = wait_until(Duration::from_secs(30), "h0's OUT/scenario.toml", || {
+        std::fs::read_to_string(main_out.join("scenario.toml")).ok().filter(|t| t.contains("[simulation]"))
+    });
+    let copy = dir.join("scenario.toml");
+    std::fs::write(&copy, resolved).unwrap();
+    let mut joiners = Vec::new();
+    for (k, ids) in [(1, "1-3"), (2, "4-6"), (3, "7-8")] {
+        let out = dir.join(format!("h{k}"));
+        let args = [
+            copy.to_str().unwrap(),
+            "--join",
+            &router,
+            "--run-id",
+            &run_id,
+            "--agents",
+            ids,
+            "--prefix",
+            &prefix,
+            "--quiet",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let wrap: &[&str] = if k == 2 { &["unshare", "--time", "--monotonic", "1000"] } else { &[] };
+        let launcher = Launcher::start(&format!("fleet-{name}-h{k}"), wrap, &args, dir.join(format!("h{k}.log")));
+        joiners.push((out, launcher));
+    }
+    // h2's agents run on a monotonic clock 1000 s ahead.
+    let pid = wait_until(Duration::from_secs(60), "agent 5 to start", || {
+        processes_with(&format!("--prefix {prefix}"))
+            .into_iter()
+            .find(|(_, c)| c.contains("/agent ") && c.contains("--id 5 "))
+            .map(|(p, _)| p)
+    });
+    let offsets = std::fs::read_to_string(format!("/proc/{pid}/timens_offsets")).unwrap();
+    assert!(offsets.lines().any(|l| l.starts_with("monotonic") && l.contains("1000")), "{offsets}");
+    assert!(main.wait(Duration::from_secs(240)).success(), "h0's launcher");
+    for (out, mut j) in joiners {
+        assert!(j.wait(Duration::from_secs(90)).success(), "a joining launcher");
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("join.json")).unwrap()).unwrap();
+        assert_eq!(summary["exit_code"], 0, "{summary}");
+        assert!(summary["outcome"].as_str().unwrap().contains("reached its horizon"), "{summary}");
+    }
+    assert!(processes_with(&format!("--prefix {prefix}")).is_empty(), "children left after the launchers ended");
+    let (_, inproc) = fleet_tests::fleet_sim_metrics(
+        "join-inprocess",
+        &["scenarios/test/switching.toml", "--horizon", "2", "--neighbour-data", "previous-tick"],
+    );
+    let d = fleet_tests::trajectory_difference(&main_out.join("trajectory.csv"), &inproc.join("trajectory.csv"));
+    assert_eq!(d, 0.0, "the joined fleet differs from the in-process run by {d:e}");
+}
+
+/// A machine that joins a run that is not there says so and exits 1 within its start-up
+/// timeout, leaving no process behind.
+#[test]
+fn joining_a_run_that_is_not_there_fails_naming_what_to_check() {
+    let _ = fleet_tests::ensure_binaries();
+    let port = fleet_tests::free_port();
+    let router = format!("tcp/127.0.0.1:{port}");
+    let _r = fleet_tests::Reaped::spawn(Command::new(bin_dir().join("fleet")).args(["router", "--listen", &router]));
+    let out = fleet_tests::out_dir("join-nothing");
+    let prefix = format!("t{}xjoinnothing", std::process::id());
+    let scenario = fleet_tests::root().join("scenarios/test/switching.toml");
+    let t0 = std::time::Instant::now();
+    let o = fleet(&[
+        "up",
+        scenario.to_str().unwrap(),
+        "--join",
+        &router,
+        "--run-id",
+        "nothere",
+        "--agents",
+        "1-2",
+        "--prefix",
+        &prefix,
+        "--startup-timeout-s",
+        "3",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("no simulator of prefix") && err.contains(&router), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(30), "bounded by --startup-timeout-s: {:?}", t0.elapsed());
+    assert!(processes_with(&format!("--prefix {prefix}")).is_empty());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("join.json")).unwrap()).unwrap();
+    assert_eq!(summary["exit_code"], 1, "{summary}");
+}

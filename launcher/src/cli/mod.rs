@@ -297,6 +297,20 @@ pub struct UpArgs {
     /// Run over an existing lab (`fleet lab up`), placed as with --lab-hosts; the lab stays.
     #[arg(long, value_name = "NAME", conflicts_with_all = ["connect", "listen"])]
     pub lab: Option<String>,
+    /// Start only these robots' agents on this machine (`1-4`, `1,3,5-8`, or `none`); the
+    /// others are started by `fleet up --join` on other machines, and the run waits for them
+    /// (--startup-timeout-s). With --agents-per-process K, whole hosts of K (1-K, K+1-2K, ...).
+    #[arg(long, value_name = "IDS|none", value_parser = parse_agent_set)]
+    pub agents: Option<formation_core::Ids>,
+    /// Join a run whose router and simulator are elsewhere: start and supervise only the
+    /// --agents of this machine (restart policies, progress line, exit codes as a whole
+    /// fleet), clients of the router at ENDPOINT, in run --run-id, with the run's scenario file
+    /// (its OUT/scenario.toml) and --prefix. Waits for the run's simulator at most
+    /// --startup-timeout-s; ends (exit 0) when the run has reached its horizon and the
+    /// simulator is gone, exit 1 when it went away before. README "Machines that join a run".
+    #[arg(long, value_name = "ENDPOINT", requires_all = ["run_id", "agents"],
+          conflicts_with_all = ["connect", "listen", "lab_hosts", "lab", "record", "view", "routers", "proxy_hosts_router", "sim_hosts_router"])]
+    pub join: Option<String>,
     /// The routers of a lab fleet: `central`, one `fleet router` on h0 that every process is a
     /// client of; `per-host`, a `fleet router` on every host (`router-K+1` on hK), linked to
     /// h0's, and each process a client of its own host's, as robot computers each run one. A
@@ -409,6 +423,14 @@ pub struct UpArgs {
     /// formation error, wall time) and nothing else on stdout; implies --quiet.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--agents`: robots, or `none`.
+fn parse_agent_set(s: &str) -> Result<formation_core::Ids, String> {
+    match s.trim() {
+        "none" => Ok(formation_core::Ids(Vec::new())),
+        other => other.parse(),
+    }
 }
 
 /// `fleet up --lab-routers`.

@@ -18,6 +18,7 @@ use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+mod join;
 mod lab;
 pub(crate) use lab::endpoint as lab_endpoint;
 mod supervise;
@@ -155,6 +156,12 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
     s.require_sampled("fleet up").with_context(|| format!("invalid scenario {}", path.display()))?;
     let per = a.agents_per_process as usize;
+    // The agents this machine runs (all, unless --agents), and whether it joins a run.
+    let local = local_robots(a.agents.as_ref(), s.len(), per)?;
+    let joining = a.join.is_some();
+    if let Some(j) = &a.join {
+        a.connect = Some(j.clone());
+    }
     let hosts = s.len().div_ceil(per);
     if hosts > MAX_FLEET_ROBOTS {
         bail!(
@@ -255,7 +262,15 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         Some(l) => (0..=l.lab.hosts).map(|k| l.lab.addr(k).to_string()).collect(),
         None => a.listen.iter().filter_map(|l| endpoint_host(l)).collect(),
     };
-    let secure = if a.secure { Some(secure_setup(&a, s.len(), cert_hosts)?) } else { None };
+    // A joining machine holds only its own agents' certificates and the observer's (its
+    // launcher reads the run, never commands it).
+    let identities: Vec<String> = match joining {
+        true => std::iter::once("observer".to_string())
+            .chain(local.iter().map(|&i| formation_bus::acl::agent_identity(i)))
+            .collect(),
+        false => formation_bus::acl::identities(s.len()),
+    };
+    let secure = if a.secure { Some(secure_setup(&a, s.len(), cert_hosts, &identities)?) } else { None };
     let bus = BusArgs {
         run_id: Some(run_id.clone()),
         certs: secure.as_ref().map(|(dir, _)| dir.clone()),
@@ -307,13 +322,13 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         if let Some(addr) = tcp_addr(&endpoint) {
             wait_port(addr, Duration::from_secs(15), &mut sup)?;
         }
-    } else {
+    } else if !joining {
         // A lab's router listens on h0's address, which only the lab and this machine reach.
         routers.start(&mut sup, &fleet, secure.as_ref(), a.insecure || (lab.is_some() && !a.secure))?;
     }
     // One run per prefix: on a shared router, a second fleet on the same prefix would start on
     // the first one's liveliness tokens and mix with its traffic. Held to the end of the run.
-    let _claim = match a.connect.is_some() {
+    let _claim = match a.connect.is_some() && !joining {
         true => Some(claim_prefix(&as_id("operator".into()), &a.prefix, &run_id, &endpoint).await?),
         false => None,
     };
@@ -336,7 +351,8 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         }
         None => None,
     };
-    tracing::info!(%endpoint, %run_id, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "starting the fleet");
+    let what = if joining { "joining the run" } else { "starting the fleet" };
+    tracing::info!(%endpoint, %run_id, scenario = %s.name, robots = s.len(), mode = a.mode.as_str(), "{what}");
     // Ready to paste into another shell: every tool (fleet get/sub/keys, agent, ...) reads it.
     let mut export = format!(
         "export {}={endpoint} {}={} {}={run_id}",
@@ -359,13 +375,15 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     } else {
         bar.suspend(|| println!("{export}"));
     }
-    if !a.proxy_hosts_router {
+    if !a.proxy_hosts_router && !joining {
         let proxy = chaos::relay::Args::new(as_id("chaos".into()), resolved.clone(), a.mode);
         let proxy = chaos::relay::Args { hosts: hosts.clone(), ..proxy };
         sup.spawn("chaos", &programs["chaos"], &proxy.to_args())?;
     }
-    let tender = tender_service::node::Args::new(as_id("tender".into()), resolved.clone());
-    sup.spawn_env("tender", &programs["tender-service"], &tender.to_args(), zrt)?;
+    if !joining {
+        let tender = tender_service::node::Args::new(as_id("tender".into()), resolved.clone());
+        sup.spawn_env("tender", &programs["tender-service"], &tender.to_args(), zrt)?;
+    }
     // Big agent hosts keep Zenoh's pools (formation_bus::runtime::COMPACT_MAX_ROBOTS_PER_PROCESS).
     let agent_zrt = match per > formation_bus::runtime::COMPACT_MAX_ROBOTS_PER_PROCESS {
         true => {
@@ -380,7 +398,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         }
         false => zrt,
     };
-    for first in (1..=s.len()).step_by(per) {
+    for first in (1..=s.len()).step_by(per).filter(|f| local.contains(f)) {
         let ids: Vec<usize> = host_robots(first, per, s.len());
         let mut agent_bus = as_id(formation_bus::acl::agent_identity(first));
         if let Some(l) = per_host {
@@ -392,10 +410,13 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         let agent = agent::node::Args { recover: a.recover, rate: a.rate, batch: !hosts.is_empty(), ..agent };
         sup.spawn_env(&agent_process(first, per, s.len()), &programs["agent"], &agent.to_args(), agent_zrt)?;
     }
-    if !a.sim_hosts_router {
+    if !a.sim_hosts_router && !joining {
         sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), zrt)?;
     }
 
+    if joining {
+        return join::finish(&a, &s, &local, &as_id("observer".into()), sup, &mut restarts, &bar, started).await;
+    }
     let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar).await;
     if let Err(e) = &result
         && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
@@ -500,10 +521,10 @@ fn check_security_flags(a: &UpArgs) -> Result<()> {
 }
 
 /// The certificates (given, or made into OUT/certs) and the access control file of a secure run.
-fn secure_setup(a: &UpArgs, robots: usize, hosts: Vec<String>) -> Result<(PathBuf, PathBuf)> {
+fn secure_setup(a: &UpArgs, robots: usize, hosts: Vec<String>, ids: &[String]) -> Result<(PathBuf, PathBuf)> {
     let certs = match &a.certs {
         Some(d) => {
-            for id in formation_bus::acl::identities(robots) {
+            for id in ids {
                 let f = d.join(format!("{id}.pem"));
                 if !f.is_file() {
                     bail!(
@@ -594,6 +615,28 @@ pub(crate) fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Superviso
     }
 }
 
+/// The robots whose agents this machine starts: `--agents` (checked against the fleet and
+/// its hosts of `per`), else all of them.
+fn local_robots(agents: Option<&formation_core::Ids>, robots: usize, per: usize) -> Result<Vec<usize>> {
+    let Some(set) = agents else { return Ok((1..=robots).collect()) };
+    if let Some(i) = set.0.iter().find(|&&i| i > robots) {
+        bail!("--agents {set}: robot {i} is not in the fleet (robots 1..={robots})");
+    }
+    for first in (1..=robots).step_by(per) {
+        let host = host_robots(first, per, robots);
+        let here = host.iter().filter(|i| set.0.contains(i)).count();
+        if here != 0 && here != host.len() {
+            bail!(
+                "--agents {set}: with --agents-per-process {per} robots {} share one process; give all of them or none",
+                formation_core::Ids(host)
+            );
+        }
+    }
+    let mut v = set.0.clone();
+    v.sort_unstable();
+    Ok(v)
+}
+
 /// The robots of the agent host whose first robot is `first` (hosts of `per`).
 fn host_robots(first: usize, per: usize, robots: usize) -> Vec<usize> {
     (first..=(first + per - 1).min(robots)).collect()
@@ -645,7 +688,19 @@ fn amend_aborted(out: &Path, reason: &str) {
 
 #[cfg(test)]
 mod tests {
-    use super::agent_process;
+    use super::{agent_process, local_robots};
+    use formation_core::Ids;
+
+    #[test]
+    fn the_agents_of_a_machine_are_whole_hosts_of_the_fleet() {
+        assert_eq!(local_robots(None, 3, 1).unwrap(), [1, 2, 3]);
+        assert_eq!(local_robots(Some(&Ids(vec![7, 5, 6])), 8, 1).unwrap(), [5, 6, 7]);
+        assert!(local_robots(Some(&Ids(Vec::new())), 8, 1).unwrap().is_empty(), "--agents none");
+        assert!(local_robots(Some(&Ids(vec![9])), 8, 1).unwrap_err().to_string().contains("not in the fleet"));
+        assert_eq!(local_robots(Some(&Ids(vec![4, 5, 6])), 8, 3).unwrap(), [4, 5, 6]);
+        let e = local_robots(Some(&Ids(vec![3, 4])), 8, 3).unwrap_err().to_string();
+        assert!(e.contains("robots 1-3 share one process"), "{e}");
+    }
 
     #[test]
     fn each_robot_is_in_the_process_of_its_host() {
