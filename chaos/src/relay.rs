@@ -613,7 +613,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             let reply = {
                 let mut g = lock(&c);
                 let seed = g.engine().plan().seed;
-                g.engine_mut().set_plan(ChaosPlan { seed, faults: Vec::new() });
+                g.engine_mut().set_plan(ChaosPlan { seed, faults: Vec::new(), kernel: Vec::new() });
                 g.plan_version += 1;
                 tracing::info!(t = g.t, "fault plan cleared: the relay is transparent");
                 serde_json::json!({ "ok": true, "plan_version": g.plan_version, "t": g.t })

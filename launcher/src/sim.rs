@@ -74,6 +74,13 @@ pub fn run(a: SimArgs) -> Result<()> {
     }
     file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
+    if s.chaos.has_kernel_faults() {
+        bail!(
+            "{}: its plan has kernel faults (layer = \"kernel\"), which act on lab hosts' network stacks; \
+             `fleet sim` runs in one process with no network: run it with `fleet up --lab-hosts N`",
+            a.scenario.display()
+        );
+    }
     tracing::info!(
         scenario = %s.name, robots = s.len(), horizon_s = s.sim.horizon, ticks = s.sim.ticks,
         controller = s.sim.controller.as_str(), "running in process"

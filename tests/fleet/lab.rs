@@ -418,3 +418,92 @@ fn joining_a_run_that_is_not_there_fails_naming_what_to_check() {
         serde_json::from_str(&std::fs::read_to_string(out.join("join.json")).unwrap()).unwrap();
     assert_eq!(summary["exit_code"], 1, "{summary}");
 }
+
+/// Kernel faults (`layer = "kernel"`) follow the plan's timeline on the lab's links: each is
+/// applied when the run reaches its start and cleared at its end, with what the kernel dropped
+/// counted in metrics.json; a delay, which needs the kernel's netem, is skipped with the reason
+/// where the kernel has none.
+#[test]
+fn kernel_faults_follow_the_plan_on_the_lab_links_and_are_counted() {
+    let _ = fleet_tests::ensure_binaries();
+    let plan = fleet_tests::root().join("scenarios/lab/kernel-faults.toml");
+    let args = [
+        "--lab-hosts",
+        "3",
+        "--mode",
+        "realtime",
+        "--rate",
+        "0.5",
+        "--horizon",
+        "4",
+        "--no-figures",
+        "--chaos",
+        plan.to_str().unwrap(),
+    ];
+    let mut f = Fleet::start("labkernel", "scenarios/chaos/base.toml", &args);
+    let lab = f.lab.clone().unwrap();
+    let _down = LabDown(lab.clone());
+    // While h2 is cut off (sim 2.0-2.5 s), its namespace holds the drop rules.
+    wait_until(Duration::from_secs(90), "the partition of h2", || f.sim_time().filter(|&t| t > 2.1 && t < 2.4));
+    let tables = ip(&["netns", "exec", &format!("fleet-{lab}-h2"), "nft", "list", "tables"]);
+    assert!(tables.contains("fleetchaos1"), "the partition's rules on h2: {tables}");
+    assert!(f.wait(Duration::from_secs(240)).success(), "{}", f.stderr());
+    let m = f.metrics();
+    let k = &m["fleet"]["kernel_faults"];
+    let applied = k["applied"].as_array().unwrap();
+    assert_eq!(applied.len(), 5, "{k}");
+    let plan: Vec<(f64, f64)> = vec![(1.0, 2.0), (2.0, 2.5), (1.0, 3.0), (3.0, 3.3), (3.2, 3.6)];
+    for a in applied {
+        let i = a["fault"].as_u64().unwrap() as usize;
+        let (from, until) = plan[i];
+        if a["kind"] == "delay" && k["netem"] == false {
+            assert!(a["skipped"].as_str().unwrap().contains("no netem"), "{a}");
+            assert!(a["applied_at_s"].is_null(), "{a}");
+            continue;
+        }
+        let (at, cleared) = (a["applied_at_s"].as_f64().unwrap(), a["cleared_at_s"].as_f64().unwrap());
+        assert!(at >= from && at < from + 0.5, "fault {i} applied at {at}, planned from {from}: {a}");
+        assert!(
+            cleared >= until && cleared < until + 0.5,
+            "fault {i} cleared at {cleared}, planned until {until}: {a}"
+        );
+    }
+    for kind in ["loss", "partition"] {
+        let a = applied.iter().find(|a| a["kind"] == kind).unwrap();
+        assert!(a["dropped_packets"].as_u64().unwrap() > 0, "the kernel dropped packets for the {kind}: {a}");
+    }
+    assert_eq!(leftovers(&lab), Vec::<String>::new());
+}
+
+/// A run stopped in the middle of a kernel fault clears it: on a lab made with `fleet lab up`
+/// (which outlives the run) no rule is left in the host's namespace.
+#[test]
+fn a_kernel_fault_is_cleared_when_the_run_is_stopped_in_its_middle() {
+    let _ = fleet_tests::ensure_binaries();
+    let name = format!("k{}", std::process::id() % 1_000_000);
+    let _down = LabDown(name.clone());
+    assert!(fleet(&["lab", "up", "--hosts", "2", "--name", &name]).status.success());
+    let dir = fleet_tests::out_dir("labkernelstop-plan");
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        "[[fault]]\nlayer = \"kernel\"\nkind = \"loss\"\nhosts = [1]\nrate = 0.01\nfrom_s = 0.2\n\n\
+         [[fault]]\nlayer = \"kernel\"\nkind = \"bandwidth\"\nhosts = [2]\nkbit = 50000.0\nfrom_s = 0.2\n",
+    )
+    .unwrap();
+    let args = ["--lab", name.as_str(), "--mode", "realtime", "--rate", "0.5", "--chaos", plan.to_str().unwrap()];
+    let mut f = Fleet::start("labkernelstop", "scenarios/chaos/base.toml", &args);
+    wait_until(Duration::from_secs(90), "the faults to be applied", || f.sim_time().filter(|&t| t > 0.8));
+    let h1 = format!("fleet-{name}-h1");
+    assert!(ip(&["netns", "exec", &h1, "nft", "list", "tables"]).contains("fleetchaos0"));
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(f.pid()), nix::sys::signal::Signal::SIGTERM);
+    let st = f.wait(Duration::from_secs(60));
+    assert_eq!(st.code(), Some(143), "stopped by SIGTERM: {}", f.stderr());
+    assert_eq!(ip(&["netns", "exec", &h1, "nft", "list", "tables"]).trim(), "", "no rule left on h1");
+    let qdisc = ip(&["netns", "exec", &format!("fleet-{name}-h2"), "tc", "qdisc", "show", "dev", "eth0"]);
+    assert!(!qdisc.contains("tbf"), "no token bucket left on h2: {qdisc}");
+    assert!(!leftovers(&name).is_empty(), "the lab itself stays (fleet lab up made it)");
+    let m = f.metrics();
+    let loss = &m["fleet"]["kernel_faults"]["applied"][0];
+    assert!(loss["applied_at_s"].is_f64() && loss["cleared_at_s"].is_null(), "applied, cleared at the stop: {loss}");
+}

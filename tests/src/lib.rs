@@ -207,9 +207,11 @@ impl Fleet {
         let prefix = format!("t{}x{}", std::process::id(), name.replace(['-', '_'], ""));
         // Over lab hosts the router listens on h0's address, which `fleet up` picks: no
         // --listen; the run id names the lab (`r` and its first nine characters).
-        let lab_run = extra.contains(&"--lab-hosts");
+        let lab_run = extra.contains(&"--lab-hosts") || extra.contains(&"--lab");
         let run_id = format!("{}{}", std::process::id(), name.replace(['-', '_'], ""));
-        let lab = lab_run.then(|| format!("r{}", &run_id.to_ascii_lowercase()[..run_id.len().min(9)]));
+        // The lab `fleet up --lab-hosts` makes for the run (a `--lab` one is the test's own).
+        let lab =
+            extra.contains(&"--lab-hosts").then(|| format!("r{}", &run_id.to_ascii_lowercase()[..run_id.len().min(9)]));
         let stdout = out.join("fleet-up.stdout");
         let stderr = out.join("fleet-up.stderr");
         let mut cmd = Command::new(bins.join("fleet"));

@@ -191,6 +191,7 @@ mod tests {
 
     fn engine(seed: u64, effect: Effect) -> Engine {
         Engine::new(ChaosPlan {
+            kernel: Vec::new(),
             seed,
             faults: vec![Fault {
                 channel: Channel::Agents,
@@ -275,6 +276,7 @@ mod tests {
     #[test]
     fn windows_scopes_duplicates_reorders_and_partitions() {
         let mut e = Engine::new(ChaosPlan {
+            kernel: Vec::new(),
             seed: 0,
             faults: vec![
                 Fault {

@@ -101,6 +101,16 @@ pub struct FaultFile {
     /// simulator (lockstep) and the in-process twin.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub channel: Option<String>,
+    /// `proxy` (default: the chaos proxy's faults on whole messages) or `kernel` (a lab host's
+    /// network stack on every packet of its link, [`super::kernel`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub layer: Option<String>,
+    /// Kernel faults: the lab hosts whose links they hit (none: every agent host).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub hosts: Vec<usize>,
+    /// Kernel bandwidth cap (kbit/s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kbit: Option<f64>,
 }
 
 /// The links a fault acts on.
@@ -239,12 +249,21 @@ pub struct ChaosPlan {
     pub seed: u64,
     /// Faults in file order (the order their draws are made in).
     pub faults: Vec<Fault>,
+    /// Faults at the lab hosts' network stacks (`layer = "kernel"`), carried out by `fleet up
+    /// --lab-hosts`; the proxy and the in-process run have none of them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub kernel: Vec<super::kernel::KernelFault>,
 }
 
 impl ChaosPlan {
     /// No faults.
     pub fn is_transparent(&self) -> bool {
         self.faults.is_empty()
+    }
+
+    /// True when the plan has faults at the lab hosts' network stacks (`layer = "kernel"`).
+    pub fn has_kernel_faults(&self) -> bool {
+        !self.kernel.is_empty()
     }
 
     /// True when some fault acts on the sensor or actuator links.
@@ -276,6 +295,13 @@ impl ChaosPlan {
             ));
         }
         let plan = Self::from_file(&file, n, "")?;
+        if plan.has_kernel_faults() {
+            return Err(invalid(
+                "fault",
+                "kernel faults (layer = \"kernel\") belong in the scenario's [chaos] (or fleet up --chaos): the \
+                 launcher carries them out on the lab's links from the start; the proxy cannot",
+            ));
+        }
         if let Some(k) = plan.faults.iter().position(|f| f.channel != Channel::Agents) {
             return Err(invalid(
                 format!("fault[{k}].channel"),
@@ -289,9 +315,18 @@ impl ChaosPlan {
     /// Validates a `[chaos]` section; `prefix` is prepended to field names in errors
     /// (`"chaos."` inside a scenario file).
     pub fn from_file(file: &ChaosFile, n: usize, prefix: &str) -> Result<Self, ConfigError> {
-        let faults =
-            file.fault.iter().enumerate().map(|(k, f)| validate_fault(f, n, &format!("{prefix}fault[{k}]"))).collect();
-        Ok(Self { seed: file.seed, faults: faults_ok(faults)? })
+        let (mut faults, mut kernel) = (Vec::new(), Vec::new());
+        for (k, f) in file.fault.iter().enumerate() {
+            let at = format!("{prefix}fault[{k}]");
+            match f.layer.as_deref() {
+                None | Some("proxy") => faults.push(validate_fault(f, n, &at)),
+                Some("kernel") => kernel.push(super::kernel::validate(f, &at)?),
+                Some(o) => {
+                    return Err(invalid(format!("{at}.layer"), format!("\"{o}\": expected \"proxy\" or \"kernel\"")));
+                }
+            }
+        }
+        Ok(Self { seed: file.seed, faults: faults_ok(faults)?, kernel })
     }
 }
 
@@ -391,6 +426,12 @@ fn validate_fault(f: &FaultFile, n: usize, at: &str) -> Result<Fault, ConfigErro
             ));
         }
     };
+    if !f.hosts.is_empty() || f.kbit.is_some() {
+        return Err(invalid(
+            field(if f.kbit.is_some() { "kbit" } else { "hosts" }),
+            "belongs to a kernel fault (layer = \"kernel\"); the proxy's faults are scoped with `agents` or `links`",
+        ));
+    }
     let set: [(&str, bool); 9] = [
         ("fixed_ms", f.fixed_ms.is_some()),
         ("jitter_ms", f.jitter_ms.is_some()),

@@ -316,7 +316,7 @@ mod tests {
     }
 
     fn relay(faults: Vec<Fault>) -> LockstepRelay {
-        LockstepRelay::new(3, 1e-3, 200, timeline(), Engine::new(ChaosPlan { seed: 3, faults }))
+        LockstepRelay::new(3, 1e-3, 200, timeline(), Engine::new(ChaosPlan { seed: 3, faults, kernel: Vec::new() }))
     }
 
     fn noisy() -> Vec<Fault> {

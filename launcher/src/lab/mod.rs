@@ -21,6 +21,7 @@
 //! nftables rules and qdiscs, and the operator's port (the peer of a veth that dies).
 
 pub mod cmd;
+pub mod faults;
 
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};

@@ -191,6 +191,21 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     if let Some(l) = &lab {
         a.listen = Some(lab::endpoint(&l.lab, 0, a.secure));
     }
+    if s.chaos.has_kernel_faults() && lab.is_none() {
+        bail!(
+            "invalid scenario {}: its plan has kernel faults (layer = \"kernel\"), which act on lab hosts' links: \
+             run it with --lab-hosts N (or --lab NAME)",
+            path.display()
+        );
+    }
+    // Checked before anything starts; carried out by the progress of the run.
+    let mut kernel = match &lab {
+        Some(l) if s.chaos.has_kernel_faults() => Some(
+            crate::lab::faults::KernelChaos::new(&l.lab, &s.chaos.kernel)
+                .with_context(|| format!("invalid scenario {}", path.display()))?,
+        ),
+        _ => None,
+    };
     let (mut routers, endpoints) = crate::routers::Routers::choose(&a)?;
     let per_host = lab.as_ref().filter(|_| a.lab_routers == crate::cli::LabRouters::PerHost);
     if let Some(l) = per_host {
@@ -417,7 +432,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     if joining {
         return join::finish(&a, &s, &local, &as_id("observer".into()), sup, &mut restarts, &bar, started).await;
     }
-    let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar).await;
+    let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar, kernel.as_mut()).await;
     if let Err(e) = &result
         && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
     {
@@ -433,6 +448,9 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     }
     let pids = sup.pids();
     drop(sup);
+    if let Some(k) = kernel.as_mut() {
+        amend_metrics(&a.out, "kernel_faults", k.finish());
+    }
     // Every child is gone: the lab made for this run can go (the guard, also on errors).
     drop(lab);
     restarts.amend(&a.out);
@@ -658,6 +676,23 @@ pub fn agent_process(i: usize, per: usize, robots: usize) -> String {
     let first = (i - 1) / per * per + 1;
     let last = (first + per - 1).min(robots);
     if first == last { format!("agent-{first}") } else { format!("agent-{first}-{last}") }
+}
+
+/// Adds `fleet.<key>` to the run's metrics.json (when the simulator wrote one).
+fn amend_metrics(out: &Path, key: &str, value: serde_json::Value) {
+    let path = out.join("metrics.json");
+    let Some(mut m) =
+        std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    else {
+        return;
+    };
+    if !m["fleet"].is_object() {
+        m["fleet"] = serde_json::json!({});
+    }
+    m["fleet"][key] = value;
+    if let Ok(text) = serde_json::to_string_pretty(&m) {
+        let _ = std::fs::write(&path, text);
+    }
 }
 
 /// After a run stopped early: the simulator wrote `"outcome": "aborted"` with only its own view

@@ -27,6 +27,7 @@ pub(super) async fn supervise(
     sup: &mut Supervisor,
     restarts: &mut crate::restart::Restarts,
     bar: &ProgressBar,
+    mut kernel: Option<&mut crate::lab::faults::KernelChaos>,
 ) -> Result<()> {
     let mut stop = StopSignals::new()?;
     let bus = Bus::open(bus_args, SessionMode::Client).await?;
@@ -183,6 +184,11 @@ pub(super) async fn supervise(
                 };
                 bar.set_message(format!("t = {sim_t:.2} / {horizon} s{r}"));
                 done |= m.done;
+                // Kernel faults follow the plan's timeline by the simulator's progress (every
+                // 100 ms of wall time).
+                if let Some(k) = kernel.as_deref_mut() {
+                    k.at(sim_t);
+                }
             },
             ev = lrx.recv() => if let Some((key, false)) = ev {
                 // A process whose token goes away is dying (or done); its exit is reported by
