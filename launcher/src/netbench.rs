@@ -145,6 +145,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             lab_mtu: 1500,
             lab: None,
             lab_routers: a.lab_routers,
+            lab_transport: crate::cli::LabTransport::Tcp,
             agents: None,
             join: None,
         };

@@ -83,8 +83,8 @@ impl Routers {
 
     /// A router on each of a lab's hosts (`fleet up --lab-routers per-host`): `router-1` on h0,
     /// `router-K+1` on hK, each host's linked to h0's.
-    pub fn per_host(lab: &crate::lab::Lab, secure: bool) -> Self {
-        Self { endpoints: (0..=lab.hosts).map(|k| crate::up::lab_endpoint(lab, k, secure)).collect(), star: true }
+    pub fn per_host(lab: &crate::lab::Lab, secure: bool, udp: bool) -> Self {
+        Self { endpoints: (0..=lab.hosts).map(|k| crate::up::lab_endpoint(lab, k, secure, udp)).collect(), star: true }
     }
 
     /// The child name of router `i` (0-based).

@@ -319,6 +319,11 @@ pub struct UpArgs {
     /// when it is back.
     #[arg(long, value_enum, default_value_t = LabRouters::Central)]
     pub lab_routers: LabRouters,
+    /// The Zenoh links of a lab fleet: `tcp` (reliable: a lost packet is re-sent, the
+    /// messages behind it wait) or `udp` (a lost packet loses its message; Zenoh's UDP link
+    /// carries messages of up to one datagram). With --secure always QUIC.
+    #[arg(long, value_enum, default_value_t = LabTransport::Tcp)]
+    pub lab_transport: LabTransport,
     /// Changes to the scenario for this run.
     #[command(flatten)]
     pub overrides: RunOverrides,
@@ -431,6 +436,15 @@ fn parse_agent_set(s: &str) -> Result<formation_core::Ids, String> {
         "none" => Ok(formation_core::Ids(Vec::new())),
         other => other.parse(),
     }
+}
+
+/// `fleet up --lab-transport`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum LabTransport {
+    /// TCP links.
+    Tcp,
+    /// UDP links.
+    Udp,
 }
 
 /// `fleet up --lab-routers`.

@@ -4,7 +4,7 @@
 //! two network stacks; the launcher's own sessions (progress, nemesis, recorder, live view)
 //! reach h0 through the operator's port.
 
-use crate::cli::{LabRouters, UpArgs};
+use crate::cli::{LabRouters, LabTransport, UpArgs};
 use crate::lab::{Lab, LabGuard, LabSpec};
 use anyhow::{Result, bail};
 
@@ -37,6 +37,9 @@ pub fn prepare(a: &UpArgs) -> Result<Option<LabRun>> {
             "--lab-routers per-host with --{}-hosts-router: the hosts' routers link to h0's `fleet router`; drop one",
             if a.sim_hosts_router { "sim" } else { "proxy" }
         );
+    }
+    if a.secure && a.lab_transport == LabTransport::Udp {
+        bail!("--lab-transport udp with --secure: a secure fleet's links are QUIC (TLS 1.3 over UDP); drop one");
     }
     let run = match (&a.lab, a.lab_hosts) {
         (Some(name), _) => {
@@ -71,9 +74,13 @@ fn lab_name(run_id: Option<&str>) -> String {
     }
 }
 
-/// The endpoint of a router on host `k`.
-pub fn endpoint(lab: &Lab, k: usize, secure: bool) -> String {
-    let proto = if secure { "quic" } else { "tcp" };
+/// The endpoint of a router on host `k` (QUIC when secure, else TCP or UDP).
+pub fn endpoint(lab: &Lab, k: usize, secure: bool, udp: bool) -> String {
+    let proto = match (secure, udp) {
+        (true, _) => "quic",
+        (false, true) => "udp",
+        (false, false) => "tcp",
+    };
     format!("{proto}/{}:{LAB_PORT}", lab.addr(k))
 }
 

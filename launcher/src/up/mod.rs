@@ -188,8 +188,9 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     // named after the run.
     a.run_id.get_or_insert_with(formation_bus::new_run_id);
     let lab = lab::prepare(&a)?;
+    let udp = a.lab_transport == crate::cli::LabTransport::Udp;
     if let Some(l) = &lab {
-        a.listen = Some(lab::endpoint(&l.lab, 0, a.secure));
+        a.listen = Some(lab::endpoint(&l.lab, 0, a.secure, udp));
     }
     if s.chaos.has_kernel_faults() && lab.is_none() {
         bail!(
@@ -210,7 +211,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     let per_host = lab.as_ref().filter(|_| a.lab_routers == crate::cli::LabRouters::PerHost);
     if let Some(l) = per_host {
         // Every process is a client of its own host's router; the launcher's of h0's.
-        routers = crate::routers::Routers::per_host(&l.lab, a.secure);
+        routers = crate::routers::Routers::per_host(&l.lab, a.secure, udp);
     }
     // Router processes of the fleet's own (none when the proxy or the simulator is the router).
     let own_routers = if a.proxy_hosts_router || a.sim_hosts_router { 0 } else { routers.endpoints.len() };
