@@ -126,6 +126,14 @@ fn a_secure_lockstep_fleet_over_three_lab_hosts_equals_the_in_process_run() {
     assert!(endpoint.starts_with("quic/198.1"), "{endpoint}");
 }
 
+/// Over Zenoh's UDP links (`--lab-transport udp`): a lost datagram would lose its message,
+/// none is lost on a quiet lab, and the run is the same bit for bit.
+#[test]
+fn a_lockstep_fleet_over_udp_links_equals_the_in_process_run() {
+    let endpoint = lockstep_over_lab_hosts("labudp", &["--lab-transport", "udp"]);
+    assert!(endpoint.starts_with("udp/198.1"), "{endpoint}");
+}
+
 /// A router on every lab host (`--lab-routers per-host`), each linked to h0's, every agent a
 /// client of its own host's: the same run, bit for bit.
 #[test]
