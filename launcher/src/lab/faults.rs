@@ -26,9 +26,15 @@ struct Applied {
     dropped_packets: u64,
     /// Why it was not applied, if it was not.
     skipped: Option<String>,
+    /// TCP segments the host's stack re-sent while the fault was on (its `RetransSegs`; the
+    /// peers' re-sends towards it are counted on their hosts).
+    tcp_retransmits: u64,
     /// Cleared (at its end, or at the end of the run).
     #[serde(skip)]
     cleared: bool,
+    /// The host's `RetransSegs` when the fault was applied.
+    #[serde(skip)]
+    retrans_at_apply: Option<u64>,
 }
 
 /// The kernel faults of a run on its lab.
@@ -134,7 +140,9 @@ impl KernelChaos {
                     cleared_at_s: None,
                     dropped_packets: 0,
                     skipped,
+                    tcp_retransmits: 0,
                     cleared: false,
+                    retrans_at_apply: None,
                 });
             }
         }
@@ -161,6 +169,7 @@ impl KernelChaos {
                             "kernel fault applied"
                         );
                         self.applied[i].applied_at_s = Some(t);
+                        self.applied[i].retrans_at_apply = tcp_retransmits(&self.lab.ns(self.applied[i].host));
                     }
                     Err(e) => {
                         tracing::error!(fault = a.fault, host = a.host, "kernel fault not applied: {e:#}");
@@ -238,6 +247,9 @@ impl KernelChaos {
         tracing::warn!(fault = a.fault, host = a.host, kind = a.kind, dropped_packets = dropped, sim_time_s = ?t, "kernel fault cleared");
         self.applied[i].cleared_at_s = t;
         self.applied[i].dropped_packets = dropped;
+        if let (Some(before), Some(now)) = (a.retrans_at_apply, tcp_retransmits(&ns)) {
+            self.applied[i].tcp_retransmits = now.saturating_sub(before);
+        }
         self.applied[i].cleared = true;
     }
 
@@ -285,6 +297,18 @@ fn nft_packets(json: &str) -> u64 {
     sum
 }
 
+/// The TCP segments namespace `ns` has re-sent (`RetransSegs` of its /proc/net/snmp).
+fn tcp_retransmits(ns: &str) -> Option<u64> {
+    snmp_retrans(&in_ns(ns, "cat", &["/proc/net/snmp"], None).ok()?)
+}
+
+fn snmp_retrans(snmp: &str) -> Option<u64> {
+    let mut tcp = snmp.lines().filter(|l| l.starts_with("Tcp:"));
+    let (names, values) = (tcp.next()?, tcp.next()?);
+    let at = names.split_whitespace().position(|n| n == "RetransSegs")?;
+    values.split_whitespace().nth(at)?.parse().ok()
+}
+
 /// Packets the root queue discipline of `dev` in `ns` dropped.
 fn tc_drops(ns: &str, dev: &str) -> u64 {
     let Ok(j) = in_ns(ns, "tc", &["-s", "-j", "qdisc", "show", "dev", dev], None) else { return 0 };
@@ -301,5 +325,13 @@ mod tests {
         let j = r#"{"nftables":[{"metainfo":{}},{"rule":{"expr":[{"match":{}},{"counter":{"packets":7,"bytes":700}},{"drop":null}]}},{"rule":{"expr":[{"counter":{"packets":5,"bytes":1}}]}}]}"#;
         assert_eq!(super::nft_packets(j), 12);
         assert_eq!(super::nft_packets("not json"), 0);
+    }
+
+    #[test]
+    fn re_sent_segments_are_read_from_the_tcp_lines() {
+        let snmp =
+            "Ip: Forwarding DefaultTTL\nIp: 2 64\nTcp: RtoAlgorithm RtoMin RetransSegs InErrs\nTcp: 1 200 42 0\n";
+        assert_eq!(super::snmp_retrans(snmp), Some(42));
+        assert_eq!(super::snmp_retrans("Ip: a\nIp: 1\n"), None);
     }
 }
