@@ -480,7 +480,7 @@ fn kernel_faults_follow_the_plan_on_the_lab_links_and_are_counted() {
         let a = applied.iter().find(|a| a["kind"] == kind).unwrap();
         assert!(a["dropped_packets"].as_u64().unwrap() > 0, "the kernel dropped packets for the {kind}: {a}");
     }
-    // Over TCP the dropped packets are re-sent by h1's stack.
+    // Over TCP the packets dropped on their way into h1 are re-sent by h0's stack.
     let loss = applied.iter().find(|a| a["kind"] == "loss").unwrap();
     assert!(loss["tcp_retransmits"].as_u64().unwrap() > 0, "TCP re-sent what the loss dropped: {loss}");
     assert_eq!(leftovers(&lab), Vec::<String>::new());

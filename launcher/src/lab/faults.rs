@@ -26,8 +26,10 @@ struct Applied {
     dropped_packets: u64,
     /// Why it was not applied, if it was not.
     skipped: Option<String>,
-    /// TCP segments the host's stack re-sent while the fault was on (its `RetransSegs`; the
-    /// peers' re-sends towards it are counted on their hosts).
+    /// TCP segments every host of the lab re-sent while the fault was on (the sum of their
+    /// `RetransSegs`: a segment dropped on the way into a host is re-sent by its peer, one
+    /// dropped on the way out is sent again by its own stack without counting as a re-send).
+    /// Faults on at the same time count the same re-sends.
     tcp_retransmits: u64,
     /// Cleared (at its end, or at the end of the run).
     #[serde(skip)]
@@ -169,7 +171,7 @@ impl KernelChaos {
                             "kernel fault applied"
                         );
                         self.applied[i].applied_at_s = Some(t);
-                        self.applied[i].retrans_at_apply = tcp_retransmits(&self.lab.ns(self.applied[i].host));
+                        self.applied[i].retrans_at_apply = self.lab_retransmits();
                     }
                     Err(e) => {
                         tracing::error!(fault = a.fault, host = a.host, "kernel fault not applied: {e:#}");
@@ -180,6 +182,11 @@ impl KernelChaos {
                 self.clear(i, Some(t));
             }
         }
+    }
+
+    /// The TCP segments every host of the lab has re-sent.
+    fn lab_retransmits(&self) -> Option<u64> {
+        (0..=self.lab.hosts).map(|k| tcp_retransmits(&self.lab.ns(k))).sum()
     }
 
     fn table(i: usize) -> String {
@@ -247,7 +254,7 @@ impl KernelChaos {
         tracing::warn!(fault = a.fault, host = a.host, kind = a.kind, dropped_packets = dropped, sim_time_s = ?t, "kernel fault cleared");
         self.applied[i].cleared_at_s = t;
         self.applied[i].dropped_packets = dropped;
-        if let (Some(before), Some(now)) = (a.retrans_at_apply, tcp_retransmits(&ns)) {
+        if let (Some(before), Some(now)) = (a.retrans_at_apply, self.lab_retransmits()) {
             self.applied[i].tcp_retransmits = now.saturating_sub(before);
         }
         self.applied[i].cleared = true;
