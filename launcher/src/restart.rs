@@ -271,20 +271,12 @@ impl Restarts {
 
     /// Writes `fleet.restarts` into the run's metrics.json (the simulator wrote the rest).
     pub fn amend(&self, out: &Path) {
-        let path = out.join("metrics.json");
-        let Some(mut m) =
-            std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        else {
+        let Some(m) = crate::up::amend_fleet_metrics(out, |fleet| {
+            fleet["restarts"] = self.to_json();
+            fleet["nemesis"] = serde_json::to_value(&self.nemesis).unwrap_or_default();
+        }) else {
             return;
         };
-        if !m["fleet"].is_object() {
-            m["fleet"] = serde_json::json!({});
-        }
-        m["fleet"]["restarts"] = self.to_json();
-        m["fleet"]["nemesis"] = serde_json::to_value(&self.nemesis).unwrap_or_default();
-        if let Ok(text) = serde_json::to_string_pretty(&m) {
-            let _ = std::fs::write(&path, text);
-        }
         // report.md's "Fleet" section came from the simulator, before the launcher knew.
         let report = out.join("report.md");
         if let Ok(mut md) = std::fs::read_to_string(&report) {

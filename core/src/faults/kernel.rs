@@ -79,14 +79,7 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
 /// Validates a `[[chaos.fault]]` with `layer = "kernel"` (`at` names it in errors).
 pub fn validate(f: &FaultFile, at: &str) -> Result<KernelFault, ConfigError> {
     let field = |name: &str| format!("{at}.{name}");
-    if !f.from_s.is_finite() || f.from_s < 0.0 {
-        return Err(invalid(field("from_s"), format!("{} must be a finite time >= 0", f.from_s)));
-    }
-    let until_s = match f.until_s {
-        None => f64::INFINITY,
-        Some(u) if u.is_finite() && u > f.from_s => u,
-        Some(u) => return Err(invalid(field("until_s"), format!("{u} must be finite and after from_s {}", f.from_s))),
-    };
+    let until_s = super::plan::window(f, at)?;
     if !f.links.is_empty() || !f.agents.is_empty() || f.channel.is_some() {
         return Err(invalid(
             field(if !f.links.is_empty() {

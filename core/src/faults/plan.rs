@@ -338,16 +338,21 @@ fn invalid(field: impl Into<String>, reason: impl Into<String>) -> ConfigError {
     ConfigError::Invalid { field: field.into(), reason: reason.into() }
 }
 
+/// The end of a fault's window (infinity when it has none), checked against its start.
+pub(crate) fn window(f: &FaultFile, at: &str) -> Result<f64, ConfigError> {
+    if !f.from_s.is_finite() || f.from_s < 0.0 {
+        return Err(invalid(format!("{at}.from_s"), format!("{} must be a finite time >= 0", f.from_s)));
+    }
+    match f.until_s {
+        None => Ok(f64::INFINITY),
+        Some(u) if u.is_finite() && u > f.from_s => Ok(u),
+        Some(u) => Err(invalid(format!("{at}.until_s"), format!("{u} must be finite and after from_s {}", f.from_s))),
+    }
+}
+
 fn validate_fault(f: &FaultFile, n: usize, at: &str) -> Result<Fault, ConfigError> {
     let field = |name: &str| format!("{at}.{name}");
-    if !f.from_s.is_finite() || f.from_s < 0.0 {
-        return Err(invalid(field("from_s"), format!("{} must be a finite time >= 0", f.from_s)));
-    }
-    let until_s = match f.until_s {
-        None => f64::INFINITY,
-        Some(u) if u.is_finite() && u > f.from_s => u,
-        Some(u) => return Err(invalid(field("until_s"), format!("{u} must be finite and after from_s {}", f.from_s))),
-    };
+    let until_s = window(f, at)?;
     let robot = |name: &str, id: usize| {
         if (1..=n).contains(&id) { Ok(id) } else { Err(invalid(field(name), format!("robot {id} is not in 1..={n}"))) }
     };

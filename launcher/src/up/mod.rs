@@ -681,19 +681,22 @@ pub fn agent_process(i: usize, per: usize, robots: usize) -> String {
 
 /// Adds `fleet.<key>` to the run's metrics.json (when the simulator wrote one).
 fn amend_metrics(out: &Path, key: &str, value: serde_json::Value) {
+    amend_fleet_metrics(out, |fleet| fleet[key] = value);
+}
+
+/// Changes the `fleet` object of the run's metrics.json with `f` and writes it back; returns
+/// the whole document written (None when the simulator wrote no metrics.json).
+pub(crate) fn amend_fleet_metrics(out: &Path, f: impl FnOnce(&mut serde_json::Value)) -> Option<serde_json::Value> {
     let path = out.join("metrics.json");
-    let Some(mut m) =
-        std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
-        return;
-    };
+    let mut m = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())?;
     if !m["fleet"].is_object() {
         m["fleet"] = serde_json::json!({});
     }
-    m["fleet"][key] = value;
+    f(&mut m["fleet"]);
     if let Ok(text) = serde_json::to_string_pretty(&m) {
         let _ = std::fs::write(&path, text);
     }
+    Some(m)
 }
 
 /// After a run stopped early: the simulator wrote `"outcome": "aborted"` with only its own view
