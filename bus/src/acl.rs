@@ -16,12 +16,20 @@ use serde_json::{Value, json};
 const ROLES: [&str; 6] = ["router", "simulator", "chaos", "tender", "operator", "observer"];
 
 /// The identities of a fleet (certificate common names): the router, the simulator, the chaos
-/// proxy, the tender-service, one per agent, the operator (the launcher, `fleet tender award`,
-/// `fleet chaos apply`) and the read-only observer.
-pub fn identities(robots: usize) -> Vec<String> {
+/// proxy, the tender-service, one per agent process (`agent-<i>`, or `agent-host-<first>-<last>`
+/// for agent hosts of `per` robots), the operator (the launcher, `fleet tender award`, `fleet
+/// chaos apply`) and the read-only observer.
+pub fn identities(robots: usize, per: usize) -> Vec<String> {
     let mut v: Vec<String> = ROLES.map(String::from).into();
-    v.extend((1..=robots).map(agent_identity));
+    v.extend(agent_processes(robots, per).iter().map(|ids| process_identity(ids)));
     v
+}
+
+/// The robots of each agent process of a fleet of `robots` with `per` robots a process: `1-per`,
+/// `per+1-2per`, ... (as `fleet up --agents-per-process` starts them).
+pub fn agent_processes(robots: usize, per: usize) -> Vec<Vec<usize>> {
+    let per = per.max(1);
+    (1..=robots).step_by(per).map(|first| (first..=(first + per - 1).min(robots)).collect()).collect()
 }
 
 /// The identity of agent `i`.
@@ -29,8 +37,20 @@ pub fn agent_identity(i: usize) -> String {
     format!("agent-{i}")
 }
 
+/// The identity of the agent process of `robots`: `agent-<i>` for one robot, else the agent
+/// host's `agent-host-<set>` (`agent-host-1-8`), with the set as its keys name it.
+pub fn process_identity(robots: &[usize]) -> String {
+    match robots {
+        [i] => agent_identity(*i),
+        _ => format!("agent-host-{}", formation_core::Ids(robots.to_vec()).key_chunk()),
+    }
+}
+
 /// True for a well-formed identity name (what `--identity` accepts).
 pub fn is_identity(name: &str) -> bool {
+    if let Some(set) = name.strip_prefix("agent-host-") {
+        return formation_core::ids::parse_ids(set).is_ok_and(|ids| ids.key_chunk() == set);
+    }
     ROLES.contains(&name) || name.strip_prefix("agent-").and_then(|n| n.parse::<usize>().ok()).is_some_and(|n| n >= 1)
 }
 
@@ -55,8 +75,9 @@ impl Rules {
     }
 }
 
-/// The `access_control` section of the router's Zenoh configuration.
-pub fn access_control(p: &str, robots: usize) -> Value {
+/// The `access_control` section of the router's Zenoh configuration, for a fleet of `robots`
+/// with `per` robots in each agent process (1: a process per robot).
+pub fn access_control(p: &str, robots: usize, per: usize) -> Value {
     let mut r = Rules { out: Vec::new() };
     let all = format!("{p}/**");
     let alive = keys::all_alive(p);
@@ -90,17 +111,25 @@ pub fn access_control(p: &str, robots: usize) -> Value {
         policies.push(json!({ "id": name, "subjects": [name], "rules": rules }));
     };
 
-    for i in 1..=robots {
-        let name = agent_identity(i);
-        let subs = vec![keys::sensor(p, i), keys::inbox(p, i), keys::tender_schedule(p)];
+    // Each agent process: its robots' own keys and nobody else's (an agent host's batches on
+    // its own host keys; the simulator and the proxy also refuse a batch entry for a robot
+    // that is not the key's).
+    for set in agent_processes(robots, per) {
+        let name = process_identity(&set);
+        let each = |f: fn(&str, usize) -> String| set.iter().map(|&i| f(p, i)).collect::<Vec<String>>();
+        let host = (set.len() > 1).then(|| formation_core::Ids(set.clone()));
+        let mut puts: Vec<String> =
+            set.iter().flat_map(|&i| [keys::torque(p, i), keys::shared(p, i), keys::checkpoint(p, i)]).collect();
+        let mut subs: Vec<String> = set.iter().flat_map(|&i| [keys::sensor(p, i), keys::inbox(p, i)]).collect();
+        subs.push(keys::tender_schedule(p));
+        if let Some(h) = &host {
+            puts.extend([keys::host_torque(p, h), keys::host_shared(p, h)]);
+            subs.extend([keys::host_sensor(p, h), keys::host_inbox(p, h)]);
+        }
+        let mut reads = vec![keys::tender_state(p), keys::sim_state(p)];
+        reads.extend(each(keys::checkpoint));
         let own = vec![
-            r.add(
-                format!("{name} puts"),
-                "allow",
-                "ingress",
-                &["put"],
-                vec![keys::torque(p, i), keys::shared(p, i), keys::checkpoint(p, i)],
-            ),
+            r.add(format!("{name} puts"), "allow", "ingress", &["put"], puts),
             r.add(format!("{name} subscribes"), "allow", "ingress", &["declare_subscriber"], subs.clone()),
             r.add(format!("{name} receives"), "allow", "egress", &["put"], subs),
             r.add(
@@ -108,50 +137,44 @@ pub fn access_control(p: &str, robots: usize) -> Value {
                 "allow",
                 "ingress",
                 &["declare_queryable", "reply"],
-                vec![keys::agent_state(p, i)],
+                each(keys::agent_state),
             ),
             r.add(
                 format!("{name} reads the schedule, the run's progress and its checkpoint"),
                 "allow",
                 "ingress",
                 &["query"],
-                vec![keys::tender_state(p), keys::sim_state(p), keys::checkpoint(p, i)],
+                reads,
             ),
             r.add(
                 format!("{name} is alive"),
                 "allow",
                 "ingress",
                 &["liveliness_token"],
-                vec![keys::alive(p, keys::role::AGENT, i)],
+                set.iter().map(|&i| keys::alive(p, keys::role::AGENT, i)).collect(),
             ),
         ];
         grant(&name, own, &mut subjects);
     }
 
-    let torques = keys::all_torques(p);
+    let sim_takes = vec![
+        keys::all_torques(p),
+        keys::all_host_torques(p),
+        keys::all_checkpoints(p),
+        keys::all_shared(p),
+        keys::all_host_shared(p),
+    ];
     let own = vec![
         r.add(
             "simulator puts".into(),
             "allow",
             "ingress",
             &["put"],
-            vec![format!("{p}/agent/*/sensor"), keys::sim_progress(p)],
+            vec![format!("{p}/agent/*/sensor"), format!("{p}/host/*/sensor"), keys::sim_progress(p)],
         ),
-        r.add(
-            "simulator subscribes".into(),
-            "allow",
-            "ingress",
-            &["declare_subscriber"],
-            vec![torques.clone(), keys::all_checkpoints(p), keys::all_shared(p)],
-        ),
+        r.add("simulator subscribes".into(), "allow", "ingress", &["declare_subscriber"], sim_takes.clone()),
         // The shared data: the agents' messages of the tick before a planned crash must be out.
-        r.add(
-            "simulator receives".into(),
-            "allow",
-            "egress",
-            &["put"],
-            vec![torques, keys::all_checkpoints(p), keys::all_shared(p)],
-        ),
+        r.add("simulator receives".into(), "allow", "egress", &["put"], sim_takes),
         r.add(
             "simulator serves".into(),
             "allow",
@@ -177,11 +200,17 @@ pub fn access_control(p: &str, robots: usize) -> Value {
     ];
     grant("simulator", own, &mut subjects);
 
-    let shared = keys::all_shared(p);
+    let shared = vec![keys::all_shared(p), keys::all_host_shared(p)];
     let own = vec![
-        r.add("chaos subscribes".into(), "allow", "ingress", &["declare_subscriber"], vec![shared.clone()]),
-        r.add("chaos receives".into(), "allow", "egress", &["put"], vec![shared]),
-        r.add("chaos puts".into(), "allow", "ingress", &["put"], vec![format!("{p}/agent/*/inbox")]),
+        r.add("chaos subscribes".into(), "allow", "ingress", &["declare_subscriber"], shared.clone()),
+        r.add("chaos receives".into(), "allow", "egress", &["put"], shared),
+        r.add(
+            "chaos puts".into(),
+            "allow",
+            "ingress",
+            &["put"],
+            vec![format!("{p}/agent/*/inbox"), format!("{p}/host/*/inbox")],
+        ),
         r.add(
             "chaos serves".into(),
             "allow",
@@ -287,7 +316,7 @@ pub fn access_control(p: &str, robots: usize) -> Value {
 /// explicitly denied, written with the prefix `P` and agent `i`, from the same rules the router
 /// enforces, so the documentation cannot disagree with them (a test compares the two).
 pub fn table() -> String {
-    let acl = access_control("P", 1);
+    let acl = access_control("P", 1, 1);
     let rules = acl["rules"].as_array().map(Vec::as_slice).unwrap_or_default();
     let by_id = |id: &str| rules.iter().find(|r| r["id"] == id);
     let everyone: Vec<&str> = COMMON.to_vec();
@@ -361,17 +390,17 @@ mod tests {
 
     #[test]
     fn each_agent_puts_only_its_own_torque_and_shared_data() {
-        let acl = access_control("p1", 8);
+        let acl = access_control("p1", 8, 1);
         assert_eq!(acl["default_permission"], "deny");
         assert_eq!(puts(&policy(&acl, "agent-5")), ["p1/agent/5/torque", "p1/agent/5/shared", "p1/agent/5/checkpoint"]);
-        assert_eq!(puts(&policy(&acl, "simulator")), ["p1/agent/*/sensor", "p1/sim/progress"]);
+        assert_eq!(puts(&policy(&acl, "simulator")), ["p1/agent/*/sensor", "p1/host/*/sensor", "p1/sim/progress"]);
         assert!(puts(&policy(&acl, "observer")).is_empty(), "the observer puts nothing");
         assert!(puts(&policy(&acl, "operator")).is_empty());
     }
 
     #[test]
     fn only_the_operator_may_command_and_ids_are_unique() {
-        let acl = access_control("fleet", 3);
+        let acl = access_control("fleet", 3, 1);
         let denies: Vec<&Value> = policy(&acl, "observer").into_iter().filter(|r| r["permission"] == "deny").collect();
         assert_eq!(denies.len(), 1);
         assert_eq!(
@@ -428,7 +457,7 @@ mod tests {
     /// `table()`, and these cases pin each row to what Zenoh will decide).
     #[test]
     fn each_row_of_the_table_allows_what_it_says_and_no_more() {
-        let acl = access_control("P", 8);
+        let acl = access_control("P", 8, 1);
         let cases: &[(&str, &str, &str, &str, bool)] = &[
             // everyone
             ("agent-5", "ingress", "liveliness_query", "P/alive/**", true),
@@ -518,6 +547,55 @@ mod tests {
     fn identity_names() {
         assert!(is_identity("agent-12") && is_identity("observer"));
         assert!(!is_identity("agent-0") && !is_identity("agent-x") && !is_identity("root"));
-        assert_eq!(identities(2).len(), 8);
+        assert!(is_identity("agent-host-1-8") && is_identity("agent-host-17"));
+        assert!(!is_identity("agent-host-8-1") && !is_identity("agent-host-1-2-3") && !is_identity("agent-host-"));
+        assert_eq!(identities(2, 1).len(), 8);
+        assert_eq!(
+            identities(17, 8)[6..],
+            ["agent-host-1-8", "agent-host-9-16", "agent-17"].map(String::from),
+            "hosts of 8, the last one of a single robot is that agent's"
+        );
+    }
+
+    /// Issue 32, item 2: an agent host's certificate (`agent-host-1-8`) allows exactly its
+    /// robots' keys and its own host batches: a thief of one host's certificate cannot put
+    /// another host's robots' torques or shared data, on their keys or in a batch.
+    #[test]
+    fn an_agent_host_may_act_for_its_own_robots_only() {
+        let acl = access_control("P", 16, 8);
+        let names: Vec<&str> = acl["subjects"].as_array().unwrap().iter().map(|s| s["id"].as_str().unwrap()).collect();
+        assert!(names.contains(&"agent-host-1-8") && names.contains(&"agent-host-9-16"), "{names:?}");
+        assert!(!names.contains(&"agent-1"), "no per-robot identities in a fleet of hosts: {names:?}");
+        let h = "agent-host-1-8";
+        let cases: &[(&str, &str, &str, bool)] = &[
+            ("ingress", "put", "P/host/1-8/torque", true),
+            ("ingress", "put", "P/host/1-8/shared", true),
+            ("ingress", "put", "P/agent/3/torque", true),
+            ("ingress", "put", "P/agent/8/checkpoint", true),
+            ("ingress", "put", "P/host/9-16/torque", false),
+            ("ingress", "put", "P/host/9-16/shared", false),
+            ("ingress", "put", "P/agent/9/torque", false),
+            ("ingress", "put", "P/agent/12/shared", false),
+            ("ingress", "put", "P/host/1-8/sensor", false),
+            ("ingress", "put", "P/host/1-8/inbox", false),
+            ("egress", "put", "P/host/1-8/sensor", true),
+            ("egress", "put", "P/host/1-8/inbox", true),
+            ("egress", "put", "P/host/9-16/sensor", false),
+            ("egress", "put", "P/agent/9/sensor", false),
+            ("ingress", "liveliness_token", "P/alive/agent/5", true),
+            ("ingress", "liveliness_token", "P/alive/agent/9", false),
+            ("ingress", "declare_queryable", "P/agent/2/state", true),
+            ("ingress", "declare_queryable", "P/agent/10/state", false),
+            ("ingress", "query", "P/agent/9/checkpoint", false),
+        ];
+        for &(flow, message, key, want) in cases {
+            assert_eq!(allowed(&acl, h, flow, message, key), want, "{h} {flow} {message} {key}");
+        }
+        // The simulator and the proxy handle every host's batches.
+        assert!(allowed(&acl, "simulator", "ingress", "put", "P/host/9-16/sensor"));
+        assert!(allowed(&acl, "simulator", "egress", "put", "P/host/9-16/torque"));
+        assert!(allowed(&acl, "chaos", "egress", "put", "P/host/9-16/shared"));
+        assert!(allowed(&acl, "chaos", "ingress", "put", "P/host/9-16/inbox"));
+        assert!(!allowed(&acl, "chaos", "ingress", "put", "P/host/9-16/torque"));
     }
 }

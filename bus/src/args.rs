@@ -75,10 +75,17 @@ pub struct BusArgs {
     /// access control decides by that identity. Keys a --zenoh-config file sets win.
     #[arg(long, value_name = "DIR", env = ENV_CERTS, requires = "identity")]
     pub certs: Option<PathBuf>,
-    /// Who this process is, with --certs: router, simulator, chaos, tender, operator, observer or
-    /// `agent-<i>` (the common name of its certificate).
+    /// Who this process is, with --certs: router, simulator, chaos, tender, operator, observer,
+    /// `agent-<i>` or an agent host's `agent-host-<first>-<last>` (the common name of its
+    /// certificate).
     #[arg(long, value_name = "NAME", env = ENV_IDENTITY, requires = "certs", value_parser = identity)]
     pub identity: Option<String>,
+    /// A process that hosts the router (`--session-mode router`: the simulator or the chaos
+    /// proxy in place of `fleet router`): Zenoh's access control to enforce on every session
+    /// that connects, the JSON5 `fleet acl` prints and `fleet up --secure` writes to
+    /// OUT/access_control.json5 (README "Security").
+    #[arg(long = "access-control", value_name = "FILE")]
+    pub access_control: Option<PathBuf>,
 }
 
 /// True when a Zenoh endpoint (`tcp/HOST:PORT`, `tls/[::1]:PORT#...`) listens or connects on
@@ -98,7 +105,10 @@ pub fn identity(s: &str) -> Result<String, String> {
     if crate::acl::is_identity(s) {
         Ok(s.to_string())
     } else {
-        Err(format!("{s:?}: an identity is router, simulator, chaos, tender, operator, observer or agent-<i>"))
+        Err(format!(
+            "{s:?}: an identity is router, simulator, chaos, tender, operator, observer, agent-<i> or \
+             agent-host-<first>-<last>"
+        ))
     }
 }
 
@@ -130,6 +140,7 @@ impl Default for BusArgs {
             run_id: None,
             certs: None,
             identity: None,
+            access_control: None,
         }
     }
 }
@@ -159,6 +170,7 @@ impl BusArgs {
         push_opt(&mut a, "run-id", self.run_id.as_deref());
         push_opt(&mut a, "certs", self.certs.as_ref().map(|d| d.display()));
         push_opt(&mut a, "identity", self.identity.as_deref());
+        push_opt(&mut a, "access-control", self.access_control.as_ref().map(|d| d.display()));
         a
     }
 }

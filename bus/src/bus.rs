@@ -228,6 +228,9 @@ impl StrayCounts {
     }
 }
 
+/// What a session opened as the router logs once it listens (`fleet up` waits for it).
+pub const ROUTER_LISTENING: &str = "router session open: listening";
+
 /// An open session with the fleet's prefix.
 pub struct Bus {
     session: zenoh::Session,
@@ -295,6 +298,19 @@ impl Bus {
         if let (Some(dir), Some(id)) = (&args.certs, &args.identity) {
             tls(&mut config, dir, id, args.zenoh_config.is_some())?;
         }
+        if let Some(f) = &args.access_control {
+            if mode != SessionMode::Router {
+                return Err(BusError::Config(format!(
+                    "--access-control {}: only a process that hosts the router enforces access control \
+                     (--session-mode router)",
+                    f.display()
+                )));
+            }
+            let text = std::fs::read_to_string(f)
+                .map_err(|e| BusError::Config(format!("--access-control {}: {e}", f.display())))?;
+            set(&mut config, "access_control", text)
+                .map_err(|e| BusError::Config(format!("--access-control {}: {e}", f.display())))?;
+        }
         for (key, value) in extra {
             set(&mut config, key, value.clone())?;
         }
@@ -306,6 +322,16 @@ impl Bus {
         })?;
         if let Some(id) = &args.run_id {
             crate::args::run_id(id).map_err(|e| BusError::Config(format!("--run-id: {e}")))?;
+        }
+        if mode == SessionMode::Router {
+            // `fleet up` waits for this line before starting the router's clients over QUIC
+            // (UDP: no port to probe without a handshake).
+            tracing::info!(
+                listen = ?args.listen,
+                tls = args.certs.is_some(),
+                access_control = ?args.access_control,
+                "{ROUTER_LISTENING}"
+            );
         }
         Ok(Self {
             session,

@@ -25,8 +25,11 @@ pub use args::{
     non_negative, positive, push_flag, push_opt, push_switch, read_scenario, run_id,
 };
 pub use bus::{
-    Bus, BusError, Incoming, Publisher, QueryRequest, Replies, Reply, StrayCounts, TOKEN_LOSS_GRACE, Token, WatchedSub,
+    Bus, BusError, Incoming, Publisher, QueryRequest, ROUTER_LISTENING, Replies, Reply, StrayCounts, TOKEN_LOSS_GRACE,
+    Token, WatchedSub,
 };
 pub use process::{Tasks, Throttle, serve, serve_command, serve_json};
-pub use shutdown::{EXIT_DIVERGED, WATCH_PARENT_ENV, cancel_on_signals, init_tracing, signal_exit_code, stop_signal};
+pub use shutdown::{
+    EXIT_DIVERGED, EXIT_REFLEX, WATCH_PARENT_ENV, cancel_on_signals, init_tracing, signal_exit_code, stop_signal,
+};
 pub use tokio_util::sync::CancellationToken;

@@ -17,6 +17,11 @@ pub const WATCH_PARENT_ENV: &str = "FLEET_WATCH_PARENT";
 /// Exit code of a run whose plant or controller left the finite numbers (or a stated bound).
 pub const EXIT_DIVERGED: u8 = 3;
 
+/// Exit code of a real-time run the plant's reflex ended: every robot stood braked for
+/// `faults.reflex_stop_s` because its commands came too late (the state is finite, the robots
+/// stopped safely; outputs kept).
+pub const EXIT_REFLEX: u8 = 4;
+
 static STOP_SIGNAL: AtomicI32 = AtomicI32::new(0);
 
 /// The signal that stopped this process (0: none, or the launcher went away).

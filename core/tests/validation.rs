@@ -406,19 +406,41 @@ fn the_actuator_watchdog_is_refused_shorter_than_a_period_or_with_a_pushing_brak
     let s = plant("actuator_watchdog_s = 0.02\nbrake_damping = [5.0, 7.0]").unwrap();
     assert_eq!((s.watchdog.after_s, s.watchdog.damping.as_slice()), (0.02, &[5.0, 7.0][..]));
     let d = with("[tracking]", "[tracking]").unwrap();
-    assert_eq!(d.watchdog.after_s, 0.05, "default: 50 ms");
+    assert_eq!(d.watchdog.after_s, 0.005, "default: 5 ms (README \"Real-time safety\")");
     assert_eq!(d.watchdog.damping.as_slice(), &[50.0, 50.0]);
+    assert_eq!((d.watchdog.missed_ticks, d.watchdog.stop_after_s), (0, 5.0), "no missed-ticks limit by default");
 }
 
 #[test]
-fn the_agents_stale_measurement_timeout_defaults_to_twice_the_watchdog_and_is_refused_below_two_periods() {
+fn the_reflex_limits_are_in_faults_and_refused_out_of_range_naming_the_field() {
+    let faults = |body: &str| with("[tracking]", &format!("[faults]\n{body}\n\n[tracking]"));
+    let s = faults("max_command_age_s = 0.003\nmax_missed_ticks = 7\nreflex_stop_s = 2.5").unwrap();
+    assert_eq!((s.watchdog.after_s, s.watchdog.missed_ticks, s.watchdog.stop_after_s), (0.003, 7, 2.5));
+    assert_eq!(faults("max_missed_ticks = 0").unwrap().watchdog.missed_ticks, 0, "0: no such limit");
+    expect_field(faults("max_command_age_s = 0.0005"), "faults.max_command_age_s", "shorter than the control period");
+    expect_field(faults("max_command_age_s = -1.0"), "faults.max_command_age_s", "positive");
+    expect_field(faults("max_missed_ticks = 10000000"), "faults.max_missed_ticks", "limit");
+    expect_field(faults("reflex_stop_s = 0.0"), "faults.reflex_stop_s", "positive");
+    expect_field(faults("reflex_stop_s = 1e9"), "faults.reflex_stop_s", "plausible limit");
+    // The older name of the age limit is still read, but not beside the new one.
+    let both =
+        with("[tracking]", "[plant]\nactuator_watchdog_s = 0.02\n\n[faults]\nmax_command_age_s = 0.02\n\n[tracking]");
+    expect_field(both, "plant.actuator_watchdog_s", "older name");
+    // At 100 Hz the 5 ms default is one control period: a torque for the previous tick is
+    // never too old.
+    let slow = with("control_period_s = 0.001", "control_period_s = 0.01").unwrap();
+    assert_eq!(slow.watchdog.after_s, 0.01);
+}
+
+#[test]
+fn the_agents_stale_measurement_timeout_defaults_to_a_tenth_of_a_second_and_is_refused_below_two_periods() {
     let faults = |body: &str| with("[tracking]", &format!("[faults]\n{body}\n\n[tracking]"));
     expect_field(faults("stale_measurement_s = 0.0015"), "faults.stale_measurement_s", "two control periods");
     expect_field(faults("stale_measurement_s = 0.0"), "faults.stale_measurement_s", "positive");
     expect_field(faults("stale_measurement_s = inf"), "faults.stale_measurement_s", "finite");
     expect_field(faults("stale_measurement_s = 1e9"), "faults.stale_measurement_s", "plausible limit");
     assert_eq!(faults("stale_measurement_s = 0.002").unwrap().stale_measurement_s, 0.002);
-    assert_eq!(with("[tracking]", "[tracking]").unwrap().stale_measurement_s, 0.1, "default: 2 x 50 ms");
+    assert_eq!(with("[tracking]", "[tracking]").unwrap().stale_measurement_s, 0.1, "default: 0.1 s");
     let p = with("[tracking]", "[plant]\nactuator_watchdog_s = 0.2\n\n[tracking]").unwrap();
-    assert_eq!(p.stale_measurement_s, 0.4, "follows the watchdog");
+    assert_eq!(p.stale_measurement_s, 0.1, "no longer follows the plant's age limit");
 }

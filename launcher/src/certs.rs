@@ -19,8 +19,10 @@ use std::path::{Path, PathBuf};
 pub struct CertSpec {
     /// The directory.
     pub out: PathBuf,
-    /// Agents 1..=robots get an identity each.
+    /// Agents 1..=robots get an identity per agent process.
     pub robots: usize,
+    /// Robots per agent process (1: an identity per robot, else one per agent host).
+    pub per: usize,
     /// Names the router's certificate is valid for (besides localhost, 127.0.0.1 and ::1):
     /// the host names or addresses the other machines connect to.
     pub hosts: Vec<String>,
@@ -64,7 +66,7 @@ pub fn make(spec: &CertSpec) -> Result<Vec<String>> {
         bail!("--robots must be at least 1");
     }
     std::fs::create_dir_all(&spec.out).with_context(|| format!("creating {}", spec.out.display()))?;
-    let identities = formation_bus::acl::identities(spec.robots);
+    let identities = formation_bus::acl::identities(spec.robots, spec.per);
     // Refuse before writing anything, so a half-made directory never happens.
     if !spec.force {
         let mut names = vec!["ca".to_string()];
@@ -90,10 +92,12 @@ pub fn make(spec: &CertSpec) -> Result<Vec<String>> {
     write_file(&spec.out.join("ca.key"), &ca_key.serialize_pem(), true, spec.force)?;
     let issuer = Issuer::new(ca, ca_key);
     for name in &identities {
-        // Every certificate names its identity as common name; the router's also names the
-        // hosts clients connect to (checked by TLS), and every one may act as client and server.
+        // Every certificate names its identity as common name; those of the processes that may
+        // host the router (`fleet router`, and the simulator or the chaos proxy in its place)
+        // also name the hosts clients connect to (checked by TLS), and every one may act as
+        // client and server.
         let mut sans = vec!["localhost".to_string(), "127.0.0.1".to_string(), "::1".to_string()];
-        if name == "router" {
+        if ["router", "simulator", "chaos"].contains(&name.as_str()) {
             sans.extend(spec.hosts.iter().cloned());
         }
         let mut p = CertificateParams::new(sans).with_context(|| format!("the names of {name}'s certificate"))?;

@@ -30,7 +30,8 @@ use formation_core::scenario::Scenario;
 use std::path::Path;
 
 /// An error that ends `fleet` with a specific exit code (README "Exit codes"): 3 when the run
-/// diverged, 128 + signal when a signal stopped it. Every other error exits 1, usage errors 2.
+/// diverged, 4 when the plant's reflex stopped a real-time fleet, 128 + signal when a signal
+/// stopped it. Every other error exits 1, usage errors 2.
 #[derive(Debug, thiserror::Error)]
 #[error("{message}")]
 pub struct ExitWith {
@@ -44,6 +45,17 @@ impl ExitWith {
     /// The run diverged.
     pub fn diverged(message: String) -> anyhow::Error {
         anyhow::Error::new(Self { code: formation_bus::EXIT_DIVERGED, message })
+    }
+
+    /// The plant's reflex stopped the fleet (real time).
+    pub fn reflex(message: String) -> anyhow::Error {
+        anyhow::Error::new(Self { code: formation_bus::EXIT_REFLEX, message })
+    }
+
+    /// The run ended with an outcome of its own (diverged, reflex), outputs complete.
+    pub fn is_outcome(err: &anyhow::Error) -> bool {
+        err.downcast_ref::<Self>()
+            .is_some_and(|x| x.code == formation_bus::EXIT_DIVERGED || x.code == formation_bus::EXIT_REFLEX)
     }
 }
 

@@ -16,7 +16,7 @@
 //! tick to arrive. So a tick is reported as a multiple of one round trip.
 
 use crate::children::Supervisor;
-use crate::cli::{NetBenchArgs, UpArgs};
+use crate::cli::{NetBenchArgs, Security, Topology, UpArgs};
 use anyhow::{Context, Result};
 use formation_bus::{Bus, BusArgs, SessionMode};
 use hdrhistogram::Histogram;
@@ -30,6 +30,8 @@ struct Row {
     lab: Option<u16>,
     rate_hz: f64,
     per_process: u32,
+    topology: Topology,
+    secure: bool,
     metrics: serde_json::Value,
     floor: Option<crate::hiccup::HiccupReport>,
 }
@@ -66,23 +68,41 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
         Some(n) => vec![None, Some(n)],
         None => vec![None],
     };
+    let topologies = match (a.topologies.is_empty(), a.sim_hosts_router, a.proxy_hosts_router) {
+        (false, _, _) => a.topologies.clone(),
+        (true, true, _) => vec![Topology::SimRouter],
+        (true, _, true) => vec![Topology::ProxyRouter],
+        (true, false, false) => vec![Topology::Router],
+    };
     let mut plan = Vec::new();
     for &net in &nets {
-        plan.push((formation_bus::Mode::Lockstep, native_hz, first_k, net));
+        plan.push((formation_bus::Mode::Lockstep, native_hz, first_k, net, topologies[0], false, 1));
     }
-    for &hz in &a.rates_hz {
-        for &k in &a.agents_per_process {
-            for &net in &nets {
-                plan.push((formation_bus::Mode::Realtime, hz, k, net));
+    for pass in 1..=a.passes {
+        for &hz in &a.rates_hz {
+            for &k in &a.agents_per_process {
+                for &t in &topologies {
+                    for &sec in &a.security {
+                        for &net in &nets {
+                            plan.push((formation_bus::Mode::Realtime, hz, k, net, t, sec == Security::Secure, pass));
+                        }
+                    }
+                }
             }
         }
     }
     let mut rows = Vec::new();
-    for (mode, hz, k, lab) in plan {
-        let name = match lab {
-            None => format!("{mode}-{hz}hz-k{k}"),
-            Some(n) => format!("{mode}-{hz}hz-k{k}-lab{n}"),
-        };
+    for (mode, hz, k, lab, topology, secure, pass) in plan {
+        let mut name = format!("{mode}-{hz}hz-k{k}-{}", topology.as_str());
+        if secure {
+            name.push_str("-secure");
+        }
+        if let Some(n) = lab {
+            name.push_str(&format!("-lab{n}"));
+        }
+        if a.passes > 1 {
+            name.push_str(&format!("-p{pass}"));
+        }
         let out = a.out.join(&name);
         std::fs::create_dir_all(&out)?;
         let scenario = out.join("bench-scenario.toml");
@@ -118,8 +138,8 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             prefix: format!("bench{}", name.replace(['-', '.'], "")),
             run_id: None,
             overrides: crate::cli::RunOverrides { horizon: Some(horizon), ..Default::default() },
-            proxy_hosts_router: a.proxy_hosts_router,
-            sim_hosts_router: a.sim_hosts_router,
+            proxy_hosts_router: topology == Topology::ProxyRouter,
+            sim_hosts_router: topology == Topology::SimRouter,
             zenoh_runtime: a.zenoh_runtime.clone(),
             no_figures: true,
             record: None,
@@ -133,12 +153,12 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             restart_limit: 5,
             recover: formation_core::faults::Recovery::Checkpoint,
             restart_window_s: 60.0,
-            agents_per_process: k,
+            agents_per_process: Some(k),
             per_robot_wire: a.per_robot_wire,
             bin_dir: None,
             quiet: true,
             json: false,
-            secure: false,
+            secure,
             certs: None,
             insecure: false,
             lab_hosts: lab,
@@ -157,13 +177,13 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             .ok()
             .and_then(|t| serde_json::from_str(&t).ok())
             .unwrap_or(serde_json::Value::Null);
-        rows.push(Row { mode, lab, rate_hz: hz, per_process: k, metrics, floor });
+        rows.push(Row { mode, lab, rate_hz: hz, per_process: k, topology, secure, metrics, floor });
     }
     let rtt50 = rtt.value_at_quantile(0.5) as f64;
     println!(
-        "\n| run | network | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | chain floor (2 threads): misses, back p99 (µs) | misses ÷ chain floor | outcome | formation error at T |"
+        "\n| run | network | router | TLS | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | chain floor (2 threads): misses, back p99 (µs) | misses ÷ chain floor | outcome | formation error at T |"
     );
-    println!("|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---|---:|");
+    println!("|---|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---|---:|");
     for r in &rows {
         let m = &r.metrics;
         // A run that diverged or stopped early ran the ticks up to its end.
@@ -198,9 +218,11 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             formation_bus::Mode::Lockstep => ("-".into(), "-".into()),
         };
         println!(
-            "| {} | {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {chain} | {chain_ratio} | {} | {:.3e} |",
+            "| {} | {} | {} | {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {chain} | {chain_ratio} | {} | {:.3e} |",
             r.mode,
             r.lab.map_or_else(|| "loopback".to_string(), |n| format!("{} lab hosts", n + 1)),
+            r.topology.as_str(),
+            if r.secure { "QUIC+ACL" } else { "plain" },
             r.rate_hz,
             r.per_process,
             ticks / wall,

@@ -54,8 +54,14 @@ pub fn refuse_open_listen(endpoints: &[String], who: &str, secure: &str) -> Resu
 
 /// `fleet certs`.
 pub fn certs(a: crate::cli::CertsArgs) -> Result<()> {
-    let spec =
-        crate::certs::CertSpec { out: a.out.clone(), robots: a.robots, hosts: a.hosts, force: a.force, days: a.days };
+    let spec = crate::certs::CertSpec {
+        out: a.out.clone(),
+        robots: a.robots,
+        per: a.agents_per_process as usize,
+        hosts: a.hosts,
+        force: a.force,
+        days: a.days,
+    };
     let ids = crate::certs::make(&spec)?;
     println!(
         "wrote a CA and {} identities to {} ({}): give each machine ca.pem and only its own <identity>.pem/.key; \
@@ -75,7 +81,14 @@ pub fn acl(a: crate::cli::AclArgs) -> Result<()> {
         return Ok(());
     }
     let robots = crate::up::scenario_robots(a.scenario.as_deref())?;
-    println!("{}", serde_json::to_string_pretty(&formation_bus::acl::access_control(&a.prefix, robots))?);
+    println!(
+        "{}",
+        serde_json::to_string_pretty(&formation_bus::acl::access_control(
+            &a.prefix,
+            robots,
+            a.agents_per_process as usize
+        ))?
+    );
     Ok(())
 }
 

@@ -212,6 +212,12 @@ impl Recorder {
         self.end.get_or_insert(End::Diverged(d));
     }
 
+    /// Real time: the whole fleet has been in the plant's reflex (braked: its controllers fell
+    /// behind) for the scenario's `faults.reflex_stop_s`; the run ends here, its state finite.
+    pub fn reflex(&mut self, reason: String) {
+        self.end.get_or_insert(End::Reflex(reason));
+    }
+
     /// The run ended before its horizon for `reason` (a signal, a dead process).
     pub fn aborted(&mut self, reason: String) {
         self.end.get_or_insert(End::Aborted(reason));
@@ -259,6 +265,10 @@ fn nan_max(a: f64, b: f64) -> f64 {
 pub enum End {
     /// The plant left the finite numbers or the state bound.
     Diverged(Divergence),
+    /// Real time: the fleet stood braked by the plant's reflex (its torques too late or too
+    /// old) for `faults.reflex_stop_s`: stopped safely, as a real arm's controller interface
+    /// stops it, with what happened.
+    Reflex(String),
     /// Stopped early (signal, a dead process), with the reason.
     Aborted(String),
 }
@@ -364,11 +374,12 @@ pub struct Recording {
 }
 
 impl Recording {
-    /// `"ok"`, `"diverged"` or `"aborted"`.
+    /// `"ok"`, `"diverged"`, `"reflex"` or `"aborted"`.
     pub fn outcome(&self) -> &'static str {
         match &self.end {
             None => "ok",
             Some(End::Diverged(_)) => "diverged",
+            Some(End::Reflex(_)) => "reflex",
             Some(End::Aborted(_)) => "aborted",
         }
     }
@@ -409,6 +420,10 @@ impl Recording {
             },
             aborted: match &self.end {
                 Some(End::Aborted(r)) => Some(r.clone()),
+                _ => None,
+            },
+            reflex: match &self.end {
+                Some(End::Reflex(r)) => Some(r.clone()),
                 _ => None,
             },
             ended_at_s: self.times.last().copied().unwrap_or(0.0),
@@ -500,6 +515,8 @@ pub struct Metrics {
     pub divergence: Option<Divergence>,
     /// Why, for an aborted run.
     pub aborted: Option<String>,
+    /// What happened, for a run the plant's reflex ended (real time).
+    pub reflex: Option<String>,
     /// Sim time of the last recorded state (T for a complete run) (s).
     pub ended_at_s: f64,
     /// Scenario name.

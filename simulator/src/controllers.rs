@@ -87,7 +87,8 @@ impl Controllers {
     }
 }
 
-/// Logs the robots the actuator watchdog starts or stops braking at tick k (throttled).
+/// Logs the robots the plant's reflex (actuator watchdog) starts or stops braking at tick k
+/// (throttled).
 pub(crate) fn watch_brakes(plant: &PlantTick, was: &mut [bool], k: u64, log: &Throttle, after_s: f64) {
     for (i, w) in was.iter_mut().enumerate() {
         let now = plant.braked(i);
@@ -98,7 +99,8 @@ pub(crate) fn watch_brakes(plant: &PlantTick, was: &mut [bool], k: u64, log: &Th
                     tick = k,
                     robot,
                     after_s,
-                    "no torque for a recent measurement: the watchdog brakes robot"
+                    "its torques come too late (none for a recent measurement, or none for its own tick for \
+                     faults.max_missed_ticks): the reflex brakes robot"
                 );
             } else {
                 tracing::info!(tick = k, robot, "a fresh torque arrived: brake released");

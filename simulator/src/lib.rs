@@ -336,6 +336,10 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
             "engaged": w.engaged,
             "braked_ticks": w.braked_ticks,
             "stale_torques": w.stale_torques,
+            "max_missed_ticks": w.missed_ticks_limit,
+            "engaged_on_missed": w.engaged_on_missed,
+            "reflex_stop_s": s.watchdog.stop_after_s,
+            "stop_after_ticks": w.stop_after_ticks,
         })),
         "run_id": bus.run_id(),
         "stray": bus.stray().per_key(),
@@ -403,6 +407,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     Ok(match out.rec.end {
         None => RunEnd::Complete,
         Some(End::Diverged(_)) => RunEnd::Diverged,
+        Some(End::Reflex(_)) => RunEnd::Reflex,
         Some(End::Aborted(_)) => RunEnd::Aborted,
     })
 }
@@ -414,6 +419,8 @@ pub enum RunEnd {
     Complete,
     /// The plant left the finite numbers or the state bound; outputs say when and where.
     Diverged,
+    /// Real time: every robot stood braked by the plant's reflex for `faults.reflex_stop_s`.
+    Reflex,
     /// Stopped early by a signal; outputs hold the run up to then.
     Aborted,
 }
@@ -502,7 +509,9 @@ fn run_loop(
     // Real time: a loop this far behind the wall clock (a SIGSTOP, a starved process) resumes
     // at the wall clock instead of running the missed ticks in a burst (the watchdog time is
     // validated to be at least one control period).
-    let stall_after = Duration::from_secs_f64(s.watchdog.after_s / timing.rate);
+    let stall_after = Duration::from_secs_f64(
+        s.watchdog.after_s.max(formation_core::scenario::ActuatorWatchdog::STALL_AFTER_S) / timing.rate,
+    );
     let (mut stalls, mut stalled) = (0u64, Duration::ZERO);
     let mut settled = Duration::ZERO;
     let mut braked = vec![false; n];
@@ -648,6 +657,18 @@ fn run_loop(
         plant.actuate(k);
         if realtime {
             watch_brakes(&plant, &mut braked, k, &brake_log, s.watchdog.after_s);
+            if plant.fleet_stopped(k) {
+                let why = format!(
+                    "every robot stood braked by the plant's reflex for {} s (faults.reflex_stop_s): the torques came \
+                     too late (older than {} s, or {} ticks in a row without one for its own tick); {misses} of {k} \
+                     ticks had missed a torque",
+                    s.watchdog.stop_after_s, s.watchdog.after_s, s.watchdog.missed_ticks
+                );
+                tracing::error!(tick = k, t_s = t, "the reflex stopped the fleet: run ended (outcome reflex)");
+                rec.reflex(why);
+                rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
+                break;
+            }
         }
         rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
         if timing.mode == Mode::Realtime && !settling {

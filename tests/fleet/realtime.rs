@@ -24,8 +24,12 @@ fn realtime_fleet_at_the_wall_clock_keeps_its_pace_and_accounts_for_every_tick()
     let fl = &m["fleet"];
     assert_eq!(fl["mode"], "realtime");
     assert_eq!(fl["rate"], 1.0);
+    // Real time with no topology flag (issue 32, item 1): one agent host of the 8 robots,
+    // batched, the simulator as the router.
+    assert_eq!(fl["batches"]["hosts"], 1, "{}", fl["batches"]);
+    assert!(f.stderr().contains("the simulator as the router"), "{}", f.stderr());
     // Pace: 1200 ticks of 10 ms = 12 s; the plant keeps the wall clock within 3 % while it
-    // runs. A stall of the plant loop longer than the watchdog (50 ms: the machine starved
+    // runs. A stall of the plant loop longer than 50 ms of plant time (the machine starved
     // it) is not caught up in a burst; its wall time is counted apart.
     // The plant never runs ahead of the wall clock (exact: it waits for each tick's end), and a
     // machine that starves it makes it fall behind, which `fleet net-bench` measures against
@@ -140,7 +144,13 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
     use nix::unistd::Pid;
     let scenario = "scenarios/test/h1-100hz.toml";
     let mut f =
-        Fleet::start("rt-pauses", scenario, &["--mode", "realtime", "--rate", "1", "--horizon", "30", "--no-figures"]);
+        // A process per robot (agent 3 is paused alone), through `fleet router` (the proxy's
+        // pause must not stop the router): the topology of issue 16.
+        Fleet::start(
+            "rt-pauses",
+            scenario,
+            &["--mode", "realtime", "--rate", "1", "--horizon", "30", "--no-figures", "--agents-per-process", "1"],
+        );
     let pause = |f: &Fleet, program: &str, id: Option<usize>, after_t: f64, secs: f64| {
         wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
         let pid = Pid::from_raw(f.child_pid(program, id));
@@ -177,11 +187,12 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
     let stalled = stalls["wall_s"].as_f64().unwrap();
     assert!(stalled > 5.6, "the simulator's 1 s and 5 s stops: {stalled} s of stalls");
     // Agent 3's 5 s stop: robot 3 braked for the ticks of 10 ms its agent was stopped (as
-    // measured here), less the 5-tick watchdog, and until its first fresh torque after waking
-    // (measured 498 for 495 expected, 2026-12-22); its backlog for old measurements refused.
-    assert_eq!(wd["after_ticks"], 5);
+    // measured here), less the reflex's age limit (5 ms, one tick at 100 Hz), and until its
+    // first fresh torque after waking (measured 498 for 495 expected with the former 5-tick
+    // limit, 2026-12-22); its backlog for old measurements refused.
+    assert_eq!(wd["after_ticks"], 1);
     let braked3 = wd["braked_ticks"][2].as_u64().unwrap() as f64;
-    let expected = agent3_stopped_s * 100.0 - 5.0;
+    let expected = agent3_stopped_s * 100.0 - 1.0;
     assert!(
         braked3 >= 0.9 * expected && braked3 <= 1.3 * expected,
         "robot 3 braked {braked3} ticks for its agent's {agent3_stopped_s:.3} s stop ({expected:.0} expected)"
@@ -227,7 +238,7 @@ fn realtime_fleet_restarts_a_killed_agent_from_its_checkpoint() {
     let mut f = Fleet::start(
         "rt-kill",
         scenario,
-        &["--mode", "realtime", "--rate", "1", "--restart", "on-failure", "--no-figures"],
+        &["--mode", "realtime", "--rate", "1", "--restart", "on-failure", "--no-figures", "--agents-per-process", "1"],
     );
     wait_until(Duration::from_secs(60), "sim time to pass 5 s", || f.sim_time().filter(|&t| t > 5.0));
     kill(Pid::from_raw(f.child_pid("agent", Some(3))), Signal::SIGKILL).unwrap();
@@ -328,8 +339,19 @@ fn realtime_fleet_carries_out_its_planned_process_faults() {
          [[process]]\naction = \"pause\"\nprocess = \"simulator\"\nat_s = 4.0\nfor_s = 1.0\n",
     )
     .unwrap();
-    let args =
-        ["--mode", "realtime", "--rate", "1", "--horizon", "8", "--no-figures", "--chaos", plan.to_str().unwrap()];
+    let args = [
+        "--mode",
+        "realtime",
+        "--rate",
+        "1",
+        "--horizon",
+        "8",
+        "--no-figures",
+        "--agents-per-process",
+        "1",
+        "--chaos",
+        plan.to_str().unwrap(),
+    ];
     let mut f = Fleet::start("rt-planned", "scenarios/test/h1-100hz.toml", &args);
     let st = f.wait(Duration::from_secs(120));
     assert!(st.success(), "fleet up failed: {}", f.stderr());
@@ -350,4 +372,59 @@ fn realtime_fleet_carries_out_its_planned_process_faults() {
     assert_eq!(fl["restarts"]["total"], 0, "a planned crash is not a failure");
     assert!(m["agents"][2]["recovered_from"].is_u64(), "resumed from a checkpoint");
     assert!(fl["stalls"]["count"].as_u64().unwrap() >= 1, "{}", fl["stalls"]);
+}
+
+/// Real time on an overloaded machine (issue 32, item 4): the paper's H1 / G1 scenario at 1 kHz
+/// and rate 2 (0.5 ms of wall time a tick) beside four busy loops on the 2 cores. Before the
+/// reflex this run diverged (t = 11.07 s, robot 2, q̇ = -1.0e9 rad/s, exit 3, with 17.6 % of the
+/// ticks missing a torque: the plant held torques up to 50 ms old). Now a robot whose torques
+/// come too late is braked, and a fleet that stands braked ends `reflex` (exit 4): the run ends
+/// `ok` or `reflex`, never `diverged`, while the undisturbed law (in process) converges there.
+/// A `reflex` run keeps its outputs: the figures, trajectory.csv up to its end, and why.
+#[test]
+fn an_overloaded_realtime_fleet_ends_ok_or_in_reflex_never_diverged() {
+    use fleet_tests::Reaped;
+    let scenario = "scenarios/paper/h1-g1-ft.toml";
+    let (reference, _) = fleet_sim_metrics("rt-overload-inprocess", &[scenario, "--horizon", "20"]);
+    assert_eq!(reference["outcome"], "ok", "the undisturbed law at 20 s");
+    let busy: Vec<Reaped> =
+        (0..4).map(|_| Reaped::spawn(std::process::Command::new("sh").args(["-c", "while :; do :; done"]))).collect();
+    let mut f = Fleet::start("rt-overload", scenario, &["--mode", "realtime", "--rate", "2", "--horizon", "20"]);
+    let st = f.wait(Duration::from_secs(240));
+    drop(busy);
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    let wd = &fl["watchdog"];
+    println!(
+        "overloaded, 1 kHz at rate 2 beside 4 busy loops: outcome {} at {} s (exit {:?}); {} of {} ticks missed a torque; \
+         reflex {wd}; error at the end {}",
+        m["outcome"],
+        m["ended_at_s"],
+        st.code(),
+        fl["deadline_misses"],
+        m["ticks"],
+        m["formation_error_final"]
+    );
+    assert_ne!(m["outcome"], "diverged", "{}: {}", m["divergence"], f.stderr());
+    match m["outcome"].as_str() {
+        Some("ok") => assert!(st.success(), "{}", f.stderr()),
+        Some("reflex") => {
+            assert_eq!(st.code(), Some(4), "a reflex stop exits 4: {}", f.stderr());
+            assert!(f.stderr().contains("REFLEX"), "{}", f.stderr());
+            assert!(m["reflex"].as_str().is_some_and(|r| r.contains("braked")), "{}", m["reflex"]);
+            let report = std::fs::read_to_string(f.out.join("report.md")).unwrap();
+            assert!(report.contains("Outcome: REFLEX"), "{report}");
+            assert!(f.out.join("formation_error.png").exists(), "a reflex run keeps its figures");
+            let braked: u64 = wd["braked_ticks"].as_array().unwrap().iter().map(|b| b.as_u64().unwrap()).sum();
+            assert!(braked > 0, "{wd}");
+        }
+        other => panic!("outcome {other:?}: {}", f.stderr()),
+    }
+    // Every state the plant recorded is finite (a braked arm, never a runaway); the last row
+    // has no torque (the state at the end), so only q and q̇ are read.
+    let (header, rows) = fleet_tests::read_csv(&f.out.join("trajectory.csv"));
+    let states: Vec<usize> =
+        (0..header.len()).filter(|&c| header[c].starts_with('q') || header[c].starts_with("dq")).collect();
+    assert_eq!(states.len(), 4 * 8, "{header:?}");
+    assert!(rows.iter().all(|r| states.iter().all(|&c| r[c].is_finite())), "a non-finite state in trajectory.csv");
 }

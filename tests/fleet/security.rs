@@ -67,6 +67,50 @@ fn every_attack_on_a_secure_fleet_is_refused_and_the_run_is_the_in_process_run()
     );
 }
 
+/// Issue 32, item 2: `--secure` with agent hosts (`agent-host-1-4`, `agent-host-5-8`) and the
+/// router in the simulator, which loads the same generated access control as `fleet router`.
+/// The unmodified Python client holds host 1-4's certificate: it gets a session and its own
+/// host's sensor batches, and nothing it puts for robot 6 (its torque on its key or in host
+/// 5-8's batch, its shared data, a sensor sample) reaches anyone; host 5-8's samples never
+/// reach it. The lockstep run is the in-process run, bit for bit.
+#[test]
+fn a_secure_fleet_of_agent_hosts_routed_by_the_simulator_lets_each_host_act_for_its_robots_only() {
+    let scenario = "scenarios/paper/h4-g2-b2.toml";
+    let horizon = "10";
+    let args = ["--secure", "--agents-per-process", "4", "--sim-hosts-router", "--horizon", horizon, "--no-figures"];
+    let mut f = Fleet::start("secure-hosts", scenario, &args);
+    wait_until(Duration::from_secs(60), "the secure fleet to run", || f.sim_time().filter(|&t| t > 0.2));
+    let certs = f.certs.clone().unwrap();
+    for id in ["agent-host-1-4", "agent-host-5-8"] {
+        assert!(certs.join(format!("{id}.pem")).is_file(), "{id}'s certificate");
+    }
+    assert!(!certs.join("agent-1.pem").exists(), "no per-robot identities for a fleet of hosts");
+    let o = fleet_tests::python()
+        .arg(root().join("tests/python/host_attacks.py"))
+        .args(["--connect", &f.endpoint, "--prefix", &f.prefix, "--run-id", &f.run_id()])
+        .arg("--certs")
+        .arg(&certs)
+        .args(["--identity", "agent-host-1-4", "--own", "1-4", "--victim", "5-8", "--robot", "6"])
+        .output()
+        .expect("python3 with eclipse-zenoh");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    println!("host 1-4's certificate against hosts 5-8: {r}");
+    assert!(r["own_sensor_batches"].as_u64().unwrap() > 0, "the stolen identity has a session: {r}");
+    assert_eq!(r["victim_sensor_batches"], 0, "host 5-8's samples reached host 1-4's identity: {r}");
+    assert!(r["sent"].as_u64().unwrap() >= 100, "{r}");
+    let st = f.wait(Duration::from_secs(240));
+    assert!(st.success(), "the secure fleet failed: {}", f.stderr());
+    let m = f.metrics();
+    assert_eq!(m["fleet"]["dropped_torques"], 0, "a forged torque reached the simulator");
+    assert_eq!(m["fleet"]["stray_total"], 0, "{}", m["fleet"]);
+    assert!(m["fleet"]["batches"]["commands_in_torque_batches"].as_u64().unwrap() > 0, "{}", m["fleet"]["batches"]);
+    assert!(
+        f.equals_in_process("secure-hosts", scenario, horizon),
+        "the secure fleet of hosts under attack is not the in-process run"
+    );
+}
+
 #[test]
 fn the_operator_may_award_and_the_observer_may_not() {
     // Lockstep with a long horizon: the test ends it once the award is checked.

@@ -76,7 +76,8 @@ fn standard_zenoh_tools_and_the_scriptable_cli_read_a_running_fleet() {
         // A tenth of the wall clock: the tools need a fleet that runs, not one that keeps a
         // 1 kHz pace (12 processes on 2 cores miss most 1 kHz deadlines on a busy day, and
         // this high-gain law diverges on torques held that long).
-        &["--mode", "realtime", "--rate", "0.1", "--horizon", "120", "--no-figures"],
+        // A process per robot through `fleet router` (the sessions and keys asserted below).
+        &["--mode", "realtime", "--rate", "0.1", "--horizon", "120", "--no-figures", "--agents-per-process", "1"],
     );
     wait_until(Duration::from_secs(60), "the fleet to run", || f.sim_time().filter(|&t| t > 0.2));
     let p = f.prefix.clone();

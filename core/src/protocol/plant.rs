@@ -61,6 +61,30 @@ struct Watchdog {
     ticks: Vec<u64>,
     /// Torques refused as stale.
     stale: u64,
+    /// Consecutive ticks without a fresh torque after which a robot is braked (0: never),
+    /// per robot the last tick whose own torque came within it, and the times the brake
+    /// engaged on this limit alone.
+    missed_limit: u64,
+    last_fresh: Vec<Option<u64>>,
+    by_missed: Vec<u64>,
+    /// The tick under way (the last [`PlantTick::actuate`]).
+    tick: u64,
+    /// Every robot braked since this tick (None: some robot is not); the run stops after
+    /// `stop_after` such ticks.
+    all_since: Option<u64>,
+    stop_after: u64,
+}
+
+impl Watchdog {
+    /// Robot i at tick k, holding the torque for tick `held`: (past the age limit, past the
+    /// missed-ticks limit).
+    fn limits(&self, i: usize, held: Option<u64>, k: u64) -> (bool, bool) {
+        // Before any torque a robot has answered nothing: as if it answered tick -1.
+        let age = held.map_or(k + 1, |h| k - h);
+        // Ticks before k that went without their own torque since the last that had it.
+        let missed = self.last_fresh[i].map_or(k, |f| k.saturating_sub(f + 1));
+        (age > self.after, self.missed_limit > 0 && missed >= self.missed_limit)
+    }
 }
 
 /// What the actuator watchdog did over a run, per robot (index i = robot i + 1).
@@ -74,6 +98,13 @@ pub struct WatchdogCounts {
     pub braked_ticks: Vec<u64>,
     /// Torques refused because their measurement was older than the watchdog.
     pub stale_torques: u64,
+    /// The missed-ticks limit (0: none).
+    pub missed_ticks_limit: u64,
+    /// Times each robot's brake engaged on the missed-ticks limit alone (its torques came,
+    /// but none for its own tick in time).
+    pub engaged_on_missed: Vec<u64>,
+    /// Ticks with the whole fleet braked after which the run stops.
+    pub stop_after_ticks: u64,
 }
 
 /// The plant, its links and the torques it holds.
@@ -131,14 +162,20 @@ impl PlantTick {
     /// one: a torque for the previous tick is never stale).
     pub fn arm_watchdog(&mut self, w: &ActuatorWatchdog) {
         let n = self.held_tau.len();
-        let after = ((w.after_s / self.clock.period) - 1e-9).ceil().max(1.0) as u64;
+        let ticks = |s: f64| ((s / self.clock.period) - 1e-9).ceil().max(1.0) as u64;
         self.watchdog = Some(Watchdog {
-            after,
+            after: ticks(w.after_s),
             damping: w.damping,
             braked: vec![false; n],
             engaged: vec![0; n],
             ticks: vec![0; n],
             stale: 0,
+            missed_limit: w.missed_ticks,
+            last_fresh: vec![None; n],
+            by_missed: vec![0; n],
+            tick: 0,
+            all_since: None,
+            stop_after: ticks(w.stop_after_s),
         });
     }
 
@@ -149,7 +186,16 @@ impl PlantTick {
             engaged: w.engaged.clone(),
             braked_ticks: w.ticks.clone(),
             stale_torques: w.stale,
+            missed_ticks_limit: w.missed_limit,
+            engaged_on_missed: w.by_missed.clone(),
+            stop_after_ticks: w.stop_after,
         })
+    }
+
+    /// Real time: whether every robot has been braked (by the reflex, a lost controller or
+    /// its agent's command) for the reflex's stop time by tick `k`: the run ends `reflex`.
+    pub fn fleet_stopped(&self, k: u64) -> bool {
+        self.watchdog.as_ref().is_some_and(|w| w.all_since.is_some_and(|a| k - a >= w.stop_after))
     }
 
     /// Whether robot `i` (0-based) is braked over the current tick.
@@ -219,6 +265,12 @@ impl PlantTick {
             return Offered::Late;
         }
         self.held_tick[i] = Some(cmd.tick);
+        if let Some(w) = &mut self.watchdog
+            && cmd.tick + 1 == before
+        {
+            // The torque for the tick under way: fresh.
+            w.last_fresh[i] = Some(cmd.tick);
+        }
         self.lost_brake[i] = false;
         self.asked_brake[i] = false;
         self.held_tau[i] = cmd.tau;
@@ -296,19 +348,24 @@ impl PlantTick {
             self.applied[i] = self.plant.brake_torque(i, &self.brake_damping);
         }
         if let Some(w) = &mut self.watchdog {
+            w.tick = k;
             for i in 0..self.applied.len() {
-                // Before any torque a robot has answered nothing: as if it answered tick -1.
-                let age = self.held_tick[i].map_or(k + 1, |h| k - h);
-                let stale = age > w.after;
+                let (by_age, by_missed) = w.limits(i, self.held_tick[i], k);
+                let stale = by_age || by_missed;
                 if stale {
                     if !w.braked[i] {
                         w.engaged[i] += 1;
+                        if !by_age {
+                            w.by_missed[i] += 1;
+                        }
                     }
                     w.ticks[i] += 1;
                     self.applied[i] = self.plant.brake_torque(i, &w.damping);
                 }
                 w.braked[i] = stale;
             }
+            let all = (0..self.applied.len()).all(|i| self.lost_brake[i] || self.asked_brake[i] || w.braked[i]);
+            w.all_since = if all { w.all_since.or(Some(k)) } else { None };
         }
         &self.applied
     }
@@ -365,7 +422,15 @@ impl PlantTick {
     pub fn reapply(&mut self, i: usize) {
         self.applied[i] = self.plant.applied(&self.held_tau[i]);
         if let Some(w) = &mut self.watchdog {
-            w.braked[i] = false;
+            // A torque that is not fresh releases a brake of the age limit, not one of the
+            // missed-ticks limit.
+            let (by_age, by_missed) = w.limits(i, self.held_tick[i], w.tick);
+            w.braked[i] = by_age || by_missed;
+            if !self.brakes(i)
+                && let Some(w) = &mut self.watchdog
+            {
+                w.all_since = None;
+            }
         }
     }
 }
@@ -483,7 +548,85 @@ mod tests {
     }
 
     fn watchdog(after_s: f64) -> ActuatorWatchdog {
-        ActuatorWatchdog { after_s, damping: Vector2::new(50.0, 40.0) }
+        ActuatorWatchdog { after_s, damping: Vector2::new(50.0, 40.0), missed_ticks: 0, stop_after_s: 1.0 }
+    }
+
+    #[test]
+    fn the_reflex_brakes_a_robot_whose_torques_never_answer_its_own_tick_and_only_a_fresh_one_releases_it() {
+        let s = scenario();
+        let mut p = PlantTick::new(&s);
+        // 1 kHz: an age limit of 5 ticks, and at most 3 ticks in a row without a fresh torque.
+        p.arm_watchdog(&ActuatorWatchdog { missed_ticks: 3, ..watchdog(0.005) });
+        // Robot 1 answers every tick within it (fresh); robot 2 always one tick late: its
+        // torques are never stale by age, but none is for its own tick.
+        for k in 0..8u64 {
+            p.sense(k);
+            if k > 0 {
+                assert_eq!(p.offer(&torque(2, k - 1, 1.0), k + 1), Offered::Held);
+            }
+            p.actuate(k);
+            let missed = k; // ticks 0..k-1 went without robot 2's own torque
+            assert_eq!(p.braked(1), missed >= 3, "tick {k}: robot 2 braked after 3 ticks without a fresh torque");
+            if k > 0 {
+                // A late torque within the tick releases an age brake, not this one.
+                p.reapply(1);
+                assert_eq!(p.braked(1), missed >= 3, "tick {k}: a late torque does not release the reflex");
+            }
+            assert_eq!(p.offer(&torque(1, k, 2.0), k + 1), Offered::Held);
+            p.reapply(0);
+            assert!(!p.braked(0), "robot 1 answers every tick in time");
+            p.advance();
+        }
+        let c = p.watchdog_counts().unwrap();
+        assert_eq!((c.engaged[1], c.engaged_on_missed[1], c.braked_ticks[1]), (1, 1, 5), "{c:?}");
+        assert_eq!(c.missed_ticks_limit, 3);
+        // Its torque for tick 8, within tick 8, releases it.
+        p.sense(8);
+        p.actuate(8);
+        assert!(p.braked(1));
+        assert_eq!(p.offer(&torque(2, 8, 1.0), 9), Offered::Held);
+        p.reapply(1);
+        assert!(!p.braked(1), "a fresh torque releases the reflex");
+        assert_eq!(p.applied()[1], Vector2::new(1.0, 0.0));
+    }
+
+    #[test]
+    fn the_fleet_stops_when_every_robot_has_been_braked_for_the_stop_time() {
+        let s = scenario();
+        let mut p = PlantTick::new(&s);
+        // 1 kHz: an age limit of 2 ticks, the stop after 5 ticks of a fully braked fleet.
+        p.arm_watchdog(&ActuatorWatchdog { stop_after_s: 0.005, ..watchdog(0.002) });
+        let all = |p: &PlantTick| (0..8).all(|i| p.braked(i));
+        let mut first_all = None;
+        for k in 0..12u64 {
+            p.sense(k);
+            if k == 0 {
+                // Every robot answers tick 0 in time, then nothing comes.
+                for r in 1..=8 {
+                    assert_eq!(p.offer(&torque(r, 0, 0.0), 1), Offered::Held);
+                }
+            }
+            p.actuate(k);
+            if all(&p) && first_all.is_none() {
+                first_all = Some(k);
+            }
+            let stopped = first_all.is_some_and(|f| k - f >= 5);
+            assert_eq!(p.fleet_stopped(k), stopped, "tick {k} (every robot braked from tick {first_all:?})");
+            p.advance();
+        }
+        // Braked from tick 3 (tick 0's torques are 3 > 2 ticks old), so stopped from tick 8.
+        assert_eq!(first_all, Some(3));
+        assert!(p.fleet_stopped(11));
+        // One robot's fresh torque is not a stopped fleet any more.
+        p.sense(12);
+        p.actuate(12);
+        assert_eq!(p.offer(&torque(4, 12, 0.0), 13), Offered::Held);
+        p.reapply(3);
+        assert!(!p.fleet_stopped(12));
+        p.advance();
+        p.sense(13);
+        p.actuate(13);
+        assert!(!p.fleet_stopped(13), "the count starts again from the fleet's next fully braked tick");
     }
 
     #[test]

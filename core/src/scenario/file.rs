@@ -59,11 +59,31 @@ pub struct FaultsFile {
     pub checkpoint_every: Option<u64>,
     /// Real time: an agent whose newest measurement is older than this (plant seconds)
     /// commands its robot's brake (`formation/brake/v1` on its torque key) until a new one
-    /// comes; absent = twice `plant.actuator_watchdog_s` (0.1 s by default): the plant's
-    /// watchdog is the first line, the agent's command the second (and the only one of a
-    /// plant without a watchdog). At least two control periods.
+    /// comes; absent = 0.1 s (or two control periods, if longer): the plant's reflex is the
+    /// first line, the agent's command the second (and the only one of a plant without a
+    /// reflex). At least two control periods.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stale_measurement_s: Option<f64>,
+    /// Real time, the reflex's first limit: the plant brakes a robot whose newest torque
+    /// answers a measurement older than this (plant seconds), as a drive stops when its
+    /// commands come late; absent = 0.005 s
+    /// ([`crate::scenario::ActuatorWatchdog::DEFAULT_AFTER_S`], README "The reflex"), at
+    /// least one control period. `plant.actuator_watchdog_s` is the older name of this limit
+    /// (one of the two, not both).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_command_age_s: Option<f64>,
+    /// Real time, the reflex's second limit: the plant brakes a robot after this many
+    /// consecutive ticks without a fresh torque (one answering the tick's own measurement,
+    /// arrived within its tick), until a fresh one comes; absent or 0 = no such limit
+    /// ([`crate::scenario::ActuatorWatchdog::DEFAULT_MISSED_TICKS`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_missed_ticks: Option<u64>,
+    /// Real time: when every robot has been in the reflex (braked) for this long (plant
+    /// seconds), the run ends with outcome `reflex` (exit code 4): the fleet stopped safely
+    /// because its controllers fell behind; absent = 5 s
+    /// ([`crate::scenario::ActuatorWatchdog::DEFAULT_STOP_AFTER_S`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reflex_stop_s: Option<f64>,
 }
 
 impl ScenarioFile {
@@ -185,9 +205,8 @@ pub struct PlantFile {
     /// Per-joint torque limit (N·m) applied by the plant; absent = unlimited (the paper).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub torque_limit: Option<[f64; 2]>,
-    /// Real-time fleet: the actuator watchdog brakes a robot whose newest torque answers a
-    /// measurement older than this (plant seconds); absent = 0.05 s
-    /// ([`crate::scenario::ActuatorWatchdog::DEFAULT_AFTER_S`]).
+    /// Real-time fleet: the older name of `faults.max_command_age_s` (the reflex brakes a
+    /// robot whose newest torque answers a measurement older than this, plant seconds).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub actuator_watchdog_s: Option<f64>,
     /// Viscous brake of a robot the watchdog stopped, per joint (N·m·s/rad: τ = -D q̇);

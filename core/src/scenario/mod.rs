@@ -173,7 +173,7 @@ pub struct Scenario {
     pub tracking: Option<Tracking>,
     /// Per-joint plant torque limit.
     pub torque_limit: Option<Vector2<f64>>,
-    /// The real-time plant's actuator watchdog (`[plant]`).
+    /// The real-time plant's reflex (`[faults]`, `plant.brake_damping`).
     pub watchdog: ActuatorWatchdog,
     /// What the plant applies to a robot whose controller is gone (`[faults]`).
     pub controller_loss: ControllerLoss,
@@ -219,26 +219,47 @@ impl ControllerLoss {
     }
 }
 
-/// The real-time plant's actuator watchdog: a robot whose newest torque answers a measurement
-/// older than `after_s` (a controller paused, dead or cut off; a torque delayed that long) is
-/// braked, τ = -D q̇ per joint inside the integration (a drive's dynamic brake), until a torque
-/// for a recent measurement arrives. Lockstep waits for every torque instead.
+/// The real-time plant's reflex (its actuator watchdog), as a real arm's controller interface
+/// stops the arm when its commands come late: a robot whose newest torque answers a
+/// measurement older than `after_s` (a controller paused, dead, cut off or starved; a torque
+/// delayed that long), or that went `missed_ticks` consecutive ticks without a fresh torque
+/// (one for the tick's own measurement, within its tick), is braked, τ = -D q̇ per joint inside
+/// the integration (a drive's dynamic brake), until a fresh torque arrives. When every robot
+/// has been braked for `stop_after_s` the run ends with outcome `reflex`. Lockstep waits for
+/// every torque instead and never arms it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ActuatorWatchdog {
     /// Age of the newest torque's measurement (s) beyond which the robot is braked.
     pub after_s: f64,
     /// Brake damping per joint (N·m·s/rad).
     pub damping: Vector2<f64>,
+    /// Consecutive ticks without a fresh torque after which the robot is braked (0: never).
+    pub missed_ticks: u64,
+    /// Plant time (s) with every robot braked after which the run ends `reflex`.
+    pub stop_after_s: f64,
 }
 
 impl ActuatorWatchdog {
-    /// Default `plant.actuator_watchdog_s`: 50 control periods at 1 kHz, above the real-time
-    /// fleet's sensor-to-torque p99 on a busy 2-core machine (2-25 ms, BENCHMARKS.md) and
-    /// short against the arms' motion (from rest gravity moves a joint a few mrad in 50 ms).
-    pub const DEFAULT_AFTER_S: f64 = 0.05;
+    /// Default `faults.max_command_age_s` (plant s): the largest constant torque delay that
+    /// every paper scenario survives after its start-up transient (`fleet sim` with an
+    /// actuator delay from 0.5 s: all ok at 5 ms, h4-g2-b2 and h4-g2-b1 diverge at 10 ms, all at
+    /// 20 ms; README "Real-time safety"). The former 50 ms let a starved fleet run away.
+    pub const DEFAULT_AFTER_S: f64 = 0.005;
+    /// Default `faults.max_missed_ticks`: 0, no such limit. Measured: a real-time fleet whose
+    /// torques were all a tick late (99 % of the ticks, beside busy loops) converged, and a
+    /// limit of 50 ticks ended it in reflex at 2 s; the age limit catches the
+    /// torques old enough to harm. Set it for a controller interface with a per-tick contract.
+    pub const DEFAULT_MISSED_TICKS: u64 = 0;
+    /// Default `faults.reflex_stop_s` (plant s): longer than an agent host's restart (a
+    /// back-off of 0.25 s and a start of under a second) while every robot it drives stands
+    /// braked, short against a run.
+    pub const DEFAULT_STOP_AFTER_S: f64 = 5.0;
     /// Default `plant.brake_damping` (N·m·s/rad per joint): the Table 1 arms' joint inertias
     /// are ~2-40 kg·m², so a braked joint's speed decays in 0.04-0.8 s.
     pub const DEFAULT_DAMPING: f64 = 50.0;
+    /// A real-time plant loop this far behind the wall clock (plant s, at least the command
+    /// age) resumes at the wall clock instead of running the missed ticks in a burst.
+    pub const STALL_AFTER_S: f64 = 0.05;
 }
 
 impl Scenario {

@@ -82,7 +82,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
         }
         None => None,
     };
-    let watchdog = validate_watchdog(&file.plant, sim.control_period)?;
+    let watchdog = validate_watchdog(&file.plant, file.faults.as_ref(), sim.control_period)?;
     let h = validate_formation(&file.formation, n)?;
     let gains = validate_gains(&file.gains, n, file.simulation.sig_derivative_delta)?;
 
@@ -208,7 +208,7 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
             }
             bounds::at_most("faults.stale_measurement_s", a, 3600.0)?
         }
-        None => 2.0 * watchdog.after_s,
+        None => STALE_MEASUREMENT_S.max(2.0 * sim.control_period),
     };
     if sim.controller == Controller::Continuous && !(chaos.is_transparent() && process_faults.is_empty()) {
         return Err(invalid(
@@ -239,26 +239,58 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
     })
 }
 
+/// Default of `faults.stale_measurement_s` (plant s): twice the reflex's former 50 ms, so an
+/// agent commands the brake only when the plant's own reflex could not (a plant without one).
+pub const STALE_MEASUREMENT_S: f64 = 0.1;
+
 /// Default of `faults.checkpoint_every`: 10 ticks (10 ms of plant time at 1 kHz; 8 robots add
 /// 0.8 messages per tick, BENCHMARKS.md "Checkpoint cost").
 pub const CHECKPOINT_EVERY: u64 = 10;
 
-/// `plant.actuator_watchdog_s` (at least one control period, at most an hour) and
-/// `plant.brake_damping` (non-negative, bounded like a gain).
-fn validate_watchdog(p: &super::file::PlantFile, period: f64) -> Result<super::ActuatorWatchdog, ConfigError> {
+/// The reflex: `faults.max_command_age_s` (or its older name `plant.actuator_watchdog_s`; at
+/// least one control period, at most an hour), `faults.max_missed_ticks` (at most a million),
+/// `faults.reflex_stop_s` (positive, at most an hour) and `plant.brake_damping`
+/// (non-negative, bounded like a gain).
+fn validate_watchdog(
+    p: &super::file::PlantFile,
+    f: Option<&super::file::FaultsFile>,
+    period: f64,
+) -> Result<super::ActuatorWatchdog, ConfigError> {
     use super::ActuatorWatchdog as W;
-    let after_s = match p.actuator_watchdog_s {
+    let age = f.and_then(|f| f.max_command_age_s);
+    let (field, age) = match (age, p.actuator_watchdog_s) {
+        (Some(_), Some(_)) => {
+            return Err(invalid(
+                "plant.actuator_watchdog_s",
+                "is the older name of faults.max_command_age_s: give one of the two",
+            ));
+        }
+        (Some(a), None) => ("faults.max_command_age_s", Some(a)),
+        (None, a) => ("plant.actuator_watchdog_s", a),
+    };
+    let after_s = match age {
         Some(a) => {
-            let a = positive("plant.actuator_watchdog_s", a)?;
+            let a = positive(field, a)?;
             if a < period {
                 return Err(invalid(
-                    "plant.actuator_watchdog_s",
+                    field,
                     format!("{a} s is shorter than the control period ({period} s): every torque would be late"),
                 ));
             }
-            bounds::at_most("plant.actuator_watchdog_s", a, 3600.0)?
+            bounds::at_most(field, a, 3600.0)?
         }
         None => W::DEFAULT_AFTER_S.max(period),
+    };
+    let missed_ticks = match f.and_then(|f| f.max_missed_ticks) {
+        Some(m) if m > 1_000_000 => {
+            return Err(invalid("faults.max_missed_ticks", format!("{m} is over the limit of 1000000 ticks")));
+        }
+        Some(m) => m,
+        None => W::DEFAULT_MISSED_TICKS,
+    };
+    let stop_after_s = match f.and_then(|f| f.reflex_stop_s) {
+        Some(t) => bounds::at_most("faults.reflex_stop_s", positive("faults.reflex_stop_s", t)?, 3600.0)?,
+        None => W::DEFAULT_STOP_AFTER_S,
     };
     let damping = match p.brake_damping {
         Some(d) => {
@@ -271,7 +303,7 @@ fn validate_watchdog(p: &super::file::PlantFile, period: f64) -> Result<super::A
         }
         None => Vector2::repeat(W::DEFAULT_DAMPING),
     };
-    Ok(W { after_s, damping })
+    Ok(W { after_s, damping, missed_ticks, stop_after_s })
 }
 
 fn edges_to_graph(field: &str, edges: &[EdgeFile], n: usize) -> Result<Digraph, ConfigError> {

@@ -408,9 +408,14 @@ pub struct UpArgs {
     /// on its own keys, state queryable and liveliness token; fewer processes and wake-ups
     /// (BENCHMARKS.md "Agent hosts"). A host's crash, pause or restart is all of its robots'.
     /// Hosts of more than 64 robots keep Zenoh's thread pools whatever --zenoh-runtime says
-    /// (one thread wedged a host of 256). Not with --secure.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
-    pub agents_per_process: u32,
+    /// (one thread wedged a host of 256). Under --secure each host proves one identity,
+    /// `agent-host-<first>-<last>`, whose access control allows exactly its robots' keys.
+    /// Default: 1, or in real time with no topology flag (--agents-per-process,
+    /// --sim-hosts-router, --proxy-hosts-router, --routers, --connect, --join, --lab-hosts,
+    /// --lab, --per-robot-wire) the fastest topology measured: hosts of 8 with the simulator
+    /// as the router (README "Timing model", BENCHMARKS.md "Real time by default").
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub agents_per_process: Option<u32>,
     /// With --agents-per-process K > 1, keep every hot-path message on its robot's own key
     /// instead of batching a host's (README "Agent hosts and batched ticks"): by default the
     /// simulator sends a host's sensor samples of a tick in one message, the host its torques
@@ -445,6 +450,61 @@ pub enum LabTransport {
     Tcp,
     /// UDP links.
     Udp,
+}
+
+impl UpArgs {
+    /// Robots per agent process (see [`Self::agents_per_process`]; 1 until resolved).
+    pub fn per(&self) -> usize {
+        self.agents_per_process.unwrap_or(1) as usize
+    }
+
+    /// Whether a flag of this command line chooses where the router lives or how the agents
+    /// are grouped (the real-time default applies only without one).
+    pub fn topology_given(&self) -> bool {
+        self.agents_per_process.is_some()
+            || self.sim_hosts_router
+            || self.proxy_hosts_router
+            || self.routers != 1
+            || self.connect.is_some()
+            || self.join.is_some()
+            || self.lab_hosts.is_some()
+            || self.lab.is_some()
+            || self.per_robot_wire
+    }
+}
+
+/// Robots per agent host of the real-time default topology (README "Timing model").
+pub const REALTIME_AGENTS_PER_PROCESS: u32 = 8;
+
+/// `fleet net-bench --topologies`: where the Zenoh router lives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Topology {
+    /// A separate `fleet router` process.
+    Router,
+    /// The simulator hosts the router (`fleet up --sim-hosts-router`).
+    SimRouter,
+    /// The chaos proxy hosts the router (`fleet up --proxy-hosts-router`).
+    ProxyRouter,
+}
+
+impl Topology {
+    /// The name in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Router => "router",
+            Self::SimRouter => "sim-router",
+            Self::ProxyRouter => "proxy-router",
+        }
+    }
+}
+
+/// `fleet net-bench --security`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Security {
+    /// Plain TCP on loopback.
+    Plain,
+    /// `fleet up --secure`: mutual TLS over QUIC and the access control.
+    Secure,
 }
 
 /// `fleet up --lab-routers`.
@@ -523,6 +583,11 @@ pub struct CertsArgs {
     /// Agents to make identities for (agent-1..agent-N).
     #[arg(long, default_value_t = 8)]
     pub robots: usize,
+    /// Robots per agent process, as `fleet up --agents-per-process K` starts them: K > 1 makes
+    /// one identity per agent host (`agent-host-1-K`, `agent-host-K+1-2K`, ...) instead of one
+    /// per robot.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=32768))]
+    pub agents_per_process: u64,
     /// Host names or addresses the router is reached at from other machines (repeatable or
     /// comma-separated), besides localhost, 127.0.0.1 and ::1.
     #[arg(long, value_delimiter = ',')]
@@ -547,6 +612,10 @@ pub struct AclArgs {
     /// the JSON the router loads.
     #[arg(long)]
     pub table: bool,
+    /// Robots per agent process (`fleet up --agents-per-process K`): K > 1 gives each agent
+    /// host one identity (`agent-host-1-K`, ...) allowed exactly its robots' keys.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=32768))]
+    pub agents_per_process: u64,
 }
 
 /// `fleet get`.
@@ -694,6 +763,22 @@ pub struct NetBenchArgs {
     /// samples and torques cross no other process. The ping-pong stays through `fleet router`.
     #[arg(long)]
     pub sim_hosts_router: bool,
+    /// Where the Zenoh router of the real-time runs lives (comma-separated; each rate and K
+    /// runs once per value, in this order, so neighbours in the table were measured one after
+    /// the other): `router` (a separate `fleet router`), `sim-router` (`--sim-hosts-router`),
+    /// `proxy-router` (`--proxy-hosts-router`). Default: what --sim-hosts-router or
+    /// --proxy-hosts-router says, else `router`.
+    #[arg(long, value_delimiter = ',', value_enum)]
+    pub topologies: Vec<Topology>,
+    /// Plain and/or secure runs (comma-separated: `plain`, `secure` = `fleet up --secure`,
+    /// mutual TLS over QUIC and the access control); each rate, K and topology runs once per
+    /// value, one after the other.
+    #[arg(long, value_delimiter = ',', value_enum, default_value = "plain")]
+    pub security: Vec<Security>,
+    /// Times the whole real-time plan is run (pass 1 of every row, then pass 2, ...): the
+    /// alternating pairs a ratio to a neighbour needs.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=20))]
+    pub passes: u32,
     /// Horizon of the real-time runs (s); default --horizon.
     #[arg(long, value_parser = formation_bus::positive)]
     pub realtime_horizon: Option<f64>,

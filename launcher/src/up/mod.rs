@@ -150,12 +150,23 @@ pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
 
 /// `fleet up` (also used by tests and `fleet net-bench`).
 pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
+    if a.mode == formation_bus::Mode::Realtime && !a.topology_given() {
+        // The fastest real-time topology measured (BENCHMARKS.md "Real time by default"): the
+        // samples and torques cross no other process, and a host's tick is one message.
+        a.agents_per_process = Some(crate::cli::REALTIME_AGENTS_PER_PROCESS);
+        a.sim_hosts_router = true;
+        tracing::info!(
+            agents_per_process = crate::cli::REALTIME_AGENTS_PER_PROCESS,
+            "real time with no topology flag: agent hosts of 8 robots, the simulator as the router \
+             (--agents-per-process 1 for a process per robot through `fleet router`)"
+        );
+    }
     let path = a.scenario.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
     let file = scenario_file(a.scenario.as_deref())?;
     let file = a.overrides.apply(file)?;
     let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
     s.require_sampled("fleet up").with_context(|| format!("invalid scenario {}", path.display()))?;
-    let per = a.agents_per_process as usize;
+    let per = a.per();
     // The agents this machine runs (all, unless --agents), and whether it joins a run.
     let local = local_robots(a.agents.as_ref(), s.len(), per)?;
     let joining = a.join.is_some();
@@ -171,12 +182,6 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
             path.display(),
             s.len(),
             hosts + 4
-        );
-    }
-    if per > 1 && a.secure {
-        bail!(
-            "--agents-per-process {per} with --secure is not supported: every agent proves its own robot's identity \
-             (agent-<i>), and a host of several robots would need one certificate for all of them; drop one of the two"
         );
     }
     if !(a.rate.is_finite() && a.rate > 0.0) {
@@ -282,11 +287,16 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     // launcher reads the run, never commands it).
     let identities: Vec<String> = match joining {
         true => std::iter::once("observer".to_string())
-            .chain(local.iter().map(|&i| formation_bus::acl::agent_identity(i)))
+            .chain(
+                formation_bus::acl::agent_processes(s.len(), per)
+                    .iter()
+                    .filter(|set| local.contains(&set[0]))
+                    .map(|set| formation_bus::acl::process_identity(set)),
+            )
             .collect(),
-        false => formation_bus::acl::identities(s.len()),
+        false => formation_bus::acl::identities(s.len(), per),
     };
-    let secure = if a.secure { Some(secure_setup(&a, s.len(), cert_hosts, &identities)?) } else { None };
+    let secure = if a.secure { Some(secure_setup(&a, s.len(), per, cert_hosts, &identities)?) } else { None };
     let bus = BusArgs {
         run_id: Some(run_id.clone()),
         certs: secure.as_ref().map(|(dir, _)| dir.clone()),
@@ -320,11 +330,16 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
             run_id: Some(run_id.clone()),
             ..Default::default()
         };
+        // Secure: the proxy proves the chaos identity and enforces the access control.
+        let listen = BusArgs {
+            certs: secure.as_ref().map(|(d, _)| d.clone()),
+            identity: secure.as_ref().map(|_| "chaos".into()),
+            access_control: secure.as_ref().map(|(_, acl)| acl.clone()),
+            ..listen
+        };
         let proxy = chaos::relay::Args::new(listen, resolved.clone(), a.mode);
         sup.spawn("chaos", &programs["chaos"], &chaos::relay::Args { hosts: hosts.clone(), ..proxy }.to_args())?;
-        if let Some(addr) = tcp_addr(&endpoint) {
-            wait_port(addr, Duration::from_secs(15), &mut sup)?;
-        }
+        wait_router(&mut sup, "chaos", &endpoint)?;
     } else if a.sim_hosts_router {
         // The simulator is the router: it starts first and waits for the fleet's tokens as
         // always. It keeps Zenoh's pools, as every process that routes (see --zenoh-runtime).
@@ -332,12 +347,12 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
             listen: vec![endpoint.clone()],
             session_mode: Some(formation_bus::SessionMode::Router),
             connect: Vec::new(),
+            // Secure: the router's access control, enforced by the simulator that hosts it.
+            access_control: secure.as_ref().map(|(_, acl)| acl.clone()),
             ..plant.bus
         };
         sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), None)?;
-        if let Some(addr) = tcp_addr(&endpoint) {
-            wait_port(addr, Duration::from_secs(15), &mut sup)?;
-        }
+        wait_router(&mut sup, "simulator", &endpoint)?;
     } else if !joining {
         // A lab's router listens on h0's address, which only the lab and this machine reach.
         routers.start(&mut sup, &fleet, secure.as_ref(), a.insecure || (lab.is_some() && !a.secure))?;
@@ -416,7 +431,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     };
     for first in (1..=s.len()).step_by(per).filter(|f| local.contains(f)) {
         let ids: Vec<usize> = host_robots(first, per, s.len());
-        let mut agent_bus = as_id(formation_bus::acl::agent_identity(first));
+        let mut agent_bus = as_id(formation_bus::acl::process_identity(&ids));
         if let Some(l) = per_host {
             // The router of the agent's own lab host.
             let k = lab::agent_host((first - 1) / per, s.len().div_ceil(per), l.lab.hosts);
@@ -435,7 +450,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     }
     let result = supervise(&a, &s, &as_id("operator".into()), &mut sup, &mut restarts, &bar, kernel.as_mut()).await;
     if let Err(e) = &result
-        && e.downcast_ref::<crate::ExitWith>().is_none_or(|x| x.code != formation_bus::EXIT_DIVERGED)
+        && !crate::ExitWith::is_outcome(e)
     {
         // Stopping early (a child died, a signal): give the simulator the grace period to
         // write what it has first, then say in its outputs why the run stopped.
@@ -511,18 +526,6 @@ async fn start_recording(
 /// Refuses flag combinations that would start an open or a broken fleet, before anything runs.
 fn check_security_flags(a: &UpArgs) -> Result<()> {
     if a.secure {
-        if a.sim_hosts_router {
-            bail!(
-                "--secure with --sim-hosts-router is not supported: the access control is enforced by `fleet router`; \
-                 drop --sim-hosts-router"
-            );
-        }
-        if a.proxy_hosts_router {
-            bail!(
-                "--secure with --proxy-hosts-router is not supported: the access control is enforced by `fleet router`; \
-                 drop --proxy-hosts-router"
-            );
-        }
         if a.connect.is_some() && a.certs.is_none() {
             bail!(
                 "--secure --connect needs --certs DIR: the existing router must trust the CA that signed the fleet's certificates"
@@ -540,17 +543,24 @@ fn check_security_flags(a: &UpArgs) -> Result<()> {
 }
 
 /// The certificates (given, or made into OUT/certs) and the access control file of a secure run.
-fn secure_setup(a: &UpArgs, robots: usize, hosts: Vec<String>, ids: &[String]) -> Result<(PathBuf, PathBuf)> {
+fn secure_setup(
+    a: &UpArgs,
+    robots: usize,
+    per: usize,
+    hosts: Vec<String>,
+    ids: &[String],
+) -> Result<(PathBuf, PathBuf)> {
     let certs = match &a.certs {
         Some(d) => {
             for id in ids {
                 let f = d.join(format!("{id}.pem"));
                 if !f.is_file() {
                     bail!(
-                        "--certs {}: no {} (make them with `fleet certs --out {} --robots {robots}`)",
+                        "--certs {}: no {} (make them with `fleet certs --out {} --robots {robots}{}`)",
                         d.display(),
                         f.display(),
-                        d.display()
+                        d.display(),
+                        if per > 1 { format!(" --agents-per-process {per}") } else { String::new() }
                     );
                 }
             }
@@ -558,13 +568,13 @@ fn secure_setup(a: &UpArgs, robots: usize, hosts: Vec<String>, ids: &[String]) -
         }
         None => {
             let d = a.out.join("certs");
-            let spec = crate::certs::CertSpec { out: d.clone(), robots, hosts, force: true, days: 30 };
+            let spec = crate::certs::CertSpec { out: d.clone(), robots, per, hosts, force: true, days: 30 };
             crate::certs::make(&spec).context("making certificates for --secure")?;
             d
         }
     };
     let acl = a.out.join("access_control.json5");
-    let text = serde_json::to_string_pretty(&formation_bus::acl::access_control(&a.prefix, robots))?;
+    let text = serde_json::to_string_pretty(&formation_bus::acl::access_control(&a.prefix, robots, per))?;
     std::fs::write(&acl, text).with_context(|| format!("writing {}", acl.display()))?;
     tracing::info!(certs = %certs.display(), access_control = %acl.display(), "secure fleet: mutual TLS and access control");
     Ok((certs, acl))
@@ -612,6 +622,15 @@ pub(crate) fn wait_line(sup: &mut Supervisor, name: &str, needle: &str, timeout:
         std::thread::sleep(Duration::from_millis(20));
     }
     Ok(())
+}
+
+/// Waits until child `name`, which hosts the router on `endpoint`, accepts connections: a TCP
+/// port to connect to, or (QUIC, UDP) its log line saying it listens.
+fn wait_router(sup: &mut Supervisor, name: &str, endpoint: &str) -> Result<()> {
+    match tcp_addr(endpoint) {
+        Some(addr) => wait_port(addr, Duration::from_secs(15), sup),
+        None => wait_line(sup, name, formation_bus::ROUTER_LISTENING, Duration::from_secs(15)),
+    }
 }
 
 pub(crate) fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Supervisor) -> Result<()> {
@@ -664,7 +683,7 @@ fn host_robots(first: usize, per: usize, robots: usize) -> Vec<usize> {
 /// The agent hosts whose messages are batched: every host of more than one robot, unless
 /// `--per-robot-wire`.
 fn batched_hosts(a: &UpArgs, robots: usize) -> Vec<formation_core::Ids> {
-    let per = a.agents_per_process as usize;
+    let per = a.per();
     match per > 1 && !a.per_robot_wire {
         true => (1..=robots).step_by(per).map(|f| formation_core::Ids(host_robots(f, per, robots))).collect(),
         false => Vec::new(),

@@ -115,7 +115,7 @@ pub(super) async fn supervise(
             n = nrx.recv() => if let Some((req, answer)) = n {
                 let mut fleet = crate::nemesis::Fleet {
                     robots: s.len(),
-                    per: a.agents_per_process as usize,
+                    per: a.per(),
                     sup: &mut *sup,
                     restarts: &mut *restarts,
                     resumes: &mut resumes,
@@ -139,6 +139,9 @@ pub(super) async fn supervise(
                 if let Some((name, st)) = sup.poll() {
                     if name == "simulator" && st.code() == Some(i32::from(formation_bus::EXIT_DIVERGED)) {
                         return Err(diverged(&a.out));
+                    }
+                    if name == "simulator" && st.code() == Some(i32::from(formation_bus::EXIT_REFLEX)) {
+                        return Err(reflex(&a.out));
                     }
                     if name == "simulator" && st.success() {
                         if !done {
@@ -239,6 +242,19 @@ impl StopSignals {
             _ = self.hup.recv() => Stopped { name: "SIGHUP", number: 1 },
         }
     }
+}
+
+/// The error of a run the plant's reflex ended, from the simulator's metrics.json.
+pub(super) fn reflex(out: &Path) -> anyhow::Error {
+    let m: Option<serde_json::Value> =
+        std::fs::read_to_string(out.join("metrics.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+    let what = m.as_ref().and_then(|m| m["reflex"].as_str().map(str::to_string));
+    let at = m.as_ref().and_then(|m| m["ended_at_s"].as_f64()).map_or("?".into(), |t| format!("{t}"));
+    crate::ExitWith::reflex(format!(
+        "the REFLEX stopped the fleet at t = {at} s: {}; outputs up to then in {}",
+        what.as_deref().unwrap_or("(no metrics.json)"),
+        out.display()
+    ))
 }
 
 /// The error of a diverged run, from the simulator's metrics.json.

@@ -74,6 +74,17 @@ pub fn run_report(s: &Scenario, rec: &Recording, metrics: &serde_json::Value, fi
                 Compact(d.t_s)
             );
         }
+        Some(End::Reflex(why)) => {
+            let t = rec.times.last().copied().unwrap_or(0.0);
+            let _ = writeln!(
+                out,
+                "> **Outcome: REFLEX** at t = {} s of {} s: {why}. The robots were stopped safely (braked, \
+                 their state finite); what follows covers [0, {} s] only and is not a result of the scenario.\n",
+                Compact(t),
+                Compact(s.sim.horizon),
+                Compact(t)
+            );
+        }
         Some(End::Aborted(why)) => {
             let t = rec.times.last().copied().unwrap_or(0.0);
             let _ = writeln!(
