@@ -411,8 +411,8 @@ pub struct UpArgs {
     /// (one thread wedged a host of 256). Under --secure each host proves one identity,
     /// `agent-host-<first>-<last>`, whose access control allows exactly its robots' keys.
     /// Default: 1, or in real time with no topology flag (--agents-per-process,
-    /// --sim-hosts-router, --proxy-hosts-router, --routers, --connect, --join, --lab-hosts,
-    /// --lab, --per-robot-wire) the fastest topology measured: hosts of 8 with the simulator
+    /// --sim-hosts-router, --proxy-hosts-router, --routers, --connect, --join, --agents,
+    /// --lab-hosts, --lab, --per-robot-wire) the fastest topology measured: hosts of 8 with the simulator
     /// as the router (README "Timing model", BENCHMARKS.md "Real time by default").
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub agents_per_process: Option<u32>,
@@ -467,6 +467,7 @@ impl UpArgs {
             || self.routers != 1
             || self.connect.is_some()
             || self.join.is_some()
+            || self.agents.is_some()
             || self.lab_hosts.is_some()
             || self.lab.is_some()
             || self.per_robot_wire
