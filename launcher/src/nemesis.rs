@@ -150,7 +150,8 @@ pub fn check_plan(plan: &[formation_core::faults::ProcessFault], per: usize, rou
         match (f.process, f.action) {
             (Process::Agent(i), ProcessAction::Crash { .. }) if per > 1 => anyhow::bail!(
                 "{at}: a crash of agent/{i} with --agents-per-process {per} would take down its host's other robots \
-                 too, which the plan and its in-process twin do not; run one robot per process"
+                 too, which the plan and its in-process twin do not; run one robot per process (--agents-per-process 1; real \
+                 time without a topology flag runs hosts of 8)"
             ),
             (Process::Router(n), action) => {
                 if routers == 0 {

@@ -75,10 +75,23 @@ fn every_attack_on_a_secure_fleet_is_refused_and_the_run_is_the_in_process_run()
 /// reach it. The lockstep run is the in-process run, bit for bit.
 #[test]
 fn a_secure_fleet_of_agent_hosts_routed_by_the_simulator_lets_each_host_act_for_its_robots_only() {
+    secure_hosts_under_attack("secure-hosts", "--sim-hosts-router");
+}
+
+/// The same with the router in the chaos proxy (`--proxy-hosts-router`): the proxy loads the
+/// generated access control too, so a host's stolen certificate gets no further there.
+#[test]
+fn a_secure_fleet_of_agent_hosts_routed_by_the_proxy_lets_each_host_act_for_its_robots_only() {
+    secure_hosts_under_attack("secure-hosts-proxy", "--proxy-hosts-router");
+}
+
+/// A secure lockstep fleet of two agent hosts routed by `router_flag`'s process, attacked with
+/// host 1-4's certificate (see the tests above).
+fn secure_hosts_under_attack(name: &str, router_flag: &str) {
     let scenario = "scenarios/paper/h4-g2-b2.toml";
     let horizon = "10";
-    let args = ["--secure", "--agents-per-process", "4", "--sim-hosts-router", "--horizon", horizon, "--no-figures"];
-    let mut f = Fleet::start("secure-hosts", scenario, &args);
+    let args = ["--secure", "--agents-per-process", "4", router_flag, "--horizon", horizon, "--no-figures"];
+    let mut f = Fleet::start(name, scenario, &args);
     wait_until(Duration::from_secs(60), "the secure fleet to run", || f.sim_time().filter(|&t| t > 0.2));
     let certs = f.certs.clone().unwrap();
     for id in ["agent-host-1-4", "agent-host-5-8"] {
@@ -106,8 +119,8 @@ fn a_secure_fleet_of_agent_hosts_routed_by_the_simulator_lets_each_host_act_for_
     assert_eq!(m["fleet"]["stray_total"], 0, "{}", m["fleet"]);
     assert!(m["fleet"]["batches"]["commands_in_torque_batches"].as_u64().unwrap() > 0, "{}", m["fleet"]["batches"]);
     assert!(
-        f.equals_in_process("secure-hosts", scenario, horizon),
-        "the secure fleet of hosts under attack is not the in-process run"
+        f.equals_in_process(name, scenario, horizon),
+        "the secure fleet of hosts under attack ({router_flag}) is not the in-process run"
     );
 }
 

@@ -150,7 +150,8 @@ pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
 
 /// `fleet up` (also used by tests and `fleet net-bench`).
 pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
-    if a.mode == formation_bus::Mode::Realtime && !a.topology_given() {
+    let defaulted = a.mode == formation_bus::Mode::Realtime && !a.topology_given();
+    if defaulted {
         // The fastest real-time topology measured (BENCHMARKS.md "Real time by default"): the
         // samples and torques cross no other process, and a host's tick is one message.
         a.agents_per_process = Some(crate::cli::REALTIME_AGENTS_PER_PROCESS);
@@ -220,6 +221,20 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     }
     // Router processes of the fleet's own (none when the proxy or the simulator is the router).
     let own_routers = if a.proxy_hosts_router || a.sim_hosts_router { 0 } else { routers.endpoints.len() };
+    // What ran, for metrics.json (`fleet.topology`): a reader of a run's outputs sees which
+    // processes carried its ticks, and whether a flag or the real-time default chose them.
+    let topology = serde_json::json!({
+        "agents_per_process": per,
+        "agent_processes": hosts,
+        "router": match (a.sim_hosts_router, a.proxy_hosts_router, a.connect.is_some()) {
+            (true, _, _) => "simulator".to_string(),
+            (_, true, _) => "chaos".to_string(),
+            (_, _, true) => "external (--connect)".to_string(),
+            _ => format!("fleet router x{}", routers.endpoints.len()),
+        },
+        "wire": if per > 1 && !a.per_robot_wire { "batched" } else { "per-robot" },
+        "chosen_by": if defaulted { "real-time default" } else { "command line" },
+    });
     crate::nemesis::check_plan(&s.process_faults, per, own_routers)
         .with_context(|| format!("invalid scenario {}", path.display()))?;
     let mut restarts =
@@ -470,6 +485,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     // Every child is gone: the lab made for this run can go (the guard, also on errors).
     drop(lab);
     restarts.amend(&a.out);
+    amend_metrics(&a.out, "topology", topology);
     if let Some(v) = view {
         v.stop().await;
     }
