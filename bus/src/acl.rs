@@ -1,6 +1,6 @@
 //! Zenoh access control for a fleet, generated from its prefix and robot count: the router
 //! enforces it on every face, the subject of a face is the common name of the certificate the
-//! remote process proved over mutual TLS (README "Security", line by line).
+//! remote process proved over mutual TLS (docs/security.md, line by line).
 //!
 //! Default deny. Each identity may put, subscribe, declare queryables and tokens only where its
 //! role needs to; an observer reads everything and commands nothing; an operator may also send
@@ -311,7 +311,7 @@ pub fn access_control(p: &str, robots: usize, per: usize) -> Value {
     })
 }
 
-/// The access control as the Markdown table of README "Security" (`fleet acl --table`): one row
+/// The access control as the Markdown table of docs/security.md (`fleet acl --table`): one row
 /// per identity with what it may send (ingress), what the router sends it (egress) and what is
 /// explicitly denied, written with the prefix `P` and agent `i`, from the same rules the router
 /// enforces, so the documentation cannot disagree with them (a test compares the two).
@@ -452,7 +452,7 @@ mod tests {
         hits("allow") && !hits("deny")
     }
 
-    /// One case per row of README's table (issue 31, bug 5: agent-5 got a reply from
+    /// One case per row of the docs table (issue 31, bug 5: agent-5 got a reply from
     /// `P/sim/state`, which the hand-written table did not grant; the table is now generated,
     /// `table()`, and these cases pin each row to what Zenoh will decide).
     #[test]
@@ -531,14 +531,14 @@ mod tests {
         assert!(!t.contains("agent/1/"), "agent 1's keys are shown as agent i's: {t}");
     }
 
-    /// Issue 31, bug 5: README's access-control table was written by hand and did not grant
+    /// Issue 31, bug 5: the access-control table of the docs was written by hand and did not grant
     /// what the rules grant (agents query `P/sim/state`). It is `fleet acl --table` now.
     #[test]
-    fn the_readme_shows_the_generated_table() {
-        let readme = include_str!("../../README.md");
+    fn the_docs_show_the_generated_table() {
+        let readme = include_str!("../../docs/security.md");
         assert!(
             readme.contains(&table()),
-            "README \"Security\" must hold the table `fleet acl --table` prints; regenerate it:\n{}",
+            "docs/security.md must hold the table `fleet acl --table` prints; regenerate it:\n{}",
             table()
         );
     }

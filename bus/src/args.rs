@@ -71,7 +71,7 @@ pub struct BusArgs {
     pub run_id: Option<String>,
     /// Mutual TLS: the directory `fleet certs` wrote (`ca.pem`, `<identity>.pem`, `<identity>.key`).
     /// The session then trusts only that CA and proves `--identity` with its certificate; the
-    /// endpoints must be `quic/HOST:PORT` (README "Security" says why not `tls/`). The router's
+    /// endpoints must be `quic/HOST:PORT` (docs/security.md says why not `tls/`). The router's
     /// access control decides by that identity. Keys a --zenoh-config file sets win.
     #[arg(long, value_name = "DIR", env = ENV_CERTS, requires = "identity")]
     pub certs: Option<PathBuf>,
@@ -83,7 +83,7 @@ pub struct BusArgs {
     /// A process that hosts the router (`--session-mode router`: the simulator or the chaos
     /// proxy in place of `fleet router`): Zenoh's access control to enforce on every session
     /// that connects, the JSON5 `fleet acl` prints and `fleet up --secure` writes to
-    /// OUT/access_control.json5 (README "Security").
+    /// OUT/access_control.json5 (docs/security.md).
     #[arg(long = "access-control", value_name = "FILE")]
     pub access_control: Option<PathBuf>,
 }
@@ -179,7 +179,7 @@ impl BusArgs {
 #[derive(Debug, Clone, PartialEq, Args)]
 pub struct ModeArgs {
     /// Timing mode: lockstep (the simulator waits for every torque) or realtime (paced by the
-    /// wall clock); see README "Timing model".
+    /// wall clock); see docs/timing.md.
     #[arg(long, value_enum, default_value_t = Mode::Lockstep)]
     pub mode: Mode,
 }

@@ -1,6 +1,6 @@
 //! One cancellation token per process, cancelled by SIGINT, SIGTERM or SIGHUP, or when the
 //! launcher that started the process dies; logging setup; the exit codes every fleet process
-//! uses (README "Exit codes").
+//! uses (docs/outputs.md "Outcomes, exit codes and refusals").
 //!
 //! **Parent death.** `fleet up` starts each child with [`WATCH_PARENT_ENV`] set and a pipe on
 //! its standard input whose write end only the launcher holds. When the launcher ends in any

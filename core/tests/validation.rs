@@ -406,7 +406,7 @@ fn the_actuator_watchdog_is_refused_shorter_than_a_period_or_with_a_pushing_brak
     let s = plant("actuator_watchdog_s = 0.02\nbrake_damping = [5.0, 7.0]").unwrap();
     assert_eq!((s.watchdog.after_s, s.watchdog.damping.as_slice()), (0.02, &[5.0, 7.0][..]));
     let d = with("[tracking]", "[tracking]").unwrap();
-    assert_eq!(d.watchdog.after_s, 0.005, "default: 5 ms (README \"Real-time safety\")");
+    assert_eq!(d.watchdog.after_s, 0.005, "default: 5 ms (docs/timing.md \"Real-time safety\")");
     assert_eq!(d.watchdog.damping.as_slice(), &[50.0, 50.0]);
     assert_eq!((d.watchdog.missed_ticks, d.watchdog.stop_after_s), (0, 5.0), "no missed-ticks limit by default");
 }

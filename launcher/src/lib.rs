@@ -6,6 +6,7 @@ mod certs;
 mod chaos;
 pub mod children;
 mod cli;
+mod clidoc;
 mod hiccup;
 pub mod lab;
 mod live;
@@ -29,7 +30,7 @@ use anyhow::Result;
 use formation_core::scenario::Scenario;
 use std::path::Path;
 
-/// An error that ends `fleet` with a specific exit code (README "Exit codes"): 3 when the run
+/// An error that ends `fleet` with a specific exit code (docs/outputs.md "Outcomes, exit codes and refusals"): 3 when the run
 /// diverged, 4 when the plant's reflex stopped a real-time fleet, 128 + signal when a signal
 /// stopped it. Every other error exits 1, usage errors 2.
 #[derive(Debug, thiserror::Error)]
@@ -59,7 +60,7 @@ impl ExitWith {
     }
 }
 
-/// The exit code of a failed command (README "Exit codes").
+/// The exit code of a failed command (docs/outputs.md "Outcomes, exit codes and refusals").
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     err.downcast_ref::<ExitWith>().map_or(1, |e| e.code)
 }
@@ -96,6 +97,10 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::View(a) => live::run(a).await,
         Command::Keys(a) => tools::keys_in_use(a).await,
         Command::Completions(a) => tools::completions(a),
+        Command::CliReference => {
+            print!("{}", clidoc::reference());
+            Ok(())
+        }
         Command::Tender(a) => tools::tender(a).await,
         Command::Chaos(a) => chaos::run(a).await,
         Command::NetBench(a) => netbench::run(a).await,

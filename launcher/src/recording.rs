@@ -1,4 +1,4 @@
-//! The flight recorder's file: Zenoh samples in MCAP (README "Recording a run"), written by a
+//! The flight recorder's file: Zenoh samples in MCAP (docs/recording.md), written by a
 //! thread of its own and read back whole or up to where a killed recorder stopped.
 //!
 //! What goes where:

@@ -168,7 +168,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
         );
     }
     if let Some((k, i)) = gap {
-        // Exit 0 means the horizon was reached (README "Exit codes"): a recording that stops
+        // Exit 0 means the horizon was reached (docs/outputs.md "Outcomes, exit codes and refusals"): a recording that stops
         // short is an error, with what was rebuilt kept.
         bail!(
             "{file_name} does not cover the whole run: it holds no torque of robot {i} for tick {k} of {ticks}{}; the \

@@ -251,7 +251,7 @@ fn continuous(
     f
 }
 
-const BEGIN: &str = "<!-- agreement:begin (fleet reproduce --readme README.md) -->";
+const BEGIN: &str = "<!-- agreement:begin (fleet reproduce --readme docs/results.md) -->";
 const END: &str = "<!-- agreement:end -->";
 
 /// Replaces the text between the agreement markers of a README.
@@ -320,7 +320,7 @@ fn agreement_table(runs: &[Run]) -> String {
          the plant integrated by dopri5 at rtol 1e-10. Continuous: the law inside the integrator. \
          \"settled to q*\" is the last coordinate to enter the 2e-5 band around the analytic end point for good \
          (– and never: q* undefined, tracking, or not within the band at T). Regenerate with \
-         `fleet reproduce --readme README.md`.\n"
+         `fleet reproduce --readme docs/results.md`.\n"
     );
     o
 }

@@ -46,7 +46,7 @@ pub fn refuse_open_listen(endpoints: &[String], who: &str, secure: &str) -> Resu
         bail!(
             "{who} would listen on {ep} without TLS or access control: anybody who reaches that port could \
              put torques for every robot and command the fleet. Use {secure} (mutual TLS + access control, \
-             README \"Security\"), listen on 127.0.0.1, or pass --insecure on a network you trust"
+             docs/security.md), listen on 127.0.0.1, or pass --insecure on a network you trust"
         );
     }
     Ok(())

@@ -104,7 +104,7 @@ fn hex(payload: &[u8]) -> String {
     s
 }
 
-/// The JSON shape of one binary message (README "Looking inside"): the one definition that
+/// The JSON shape of one binary message (docs/inspect.md): the one definition that
 /// `fleet sub --json`, `fleet get --json` and the flight recorder's channels share.
 #[derive(serde::Serialize)]
 #[serde(untagged)]

@@ -1,4 +1,4 @@
-//! Which command lines get the real-time default topology (README "Real time by default"):
+//! Which command lines get the real-time default topology (docs/timing.md "Real time by default"):
 //! only `fleet up --mode realtime` with no flag that chooses where the router lives or how the
 //! agents are grouped; any such flag is taken as given.
 

@@ -505,7 +505,7 @@ pub struct ScheduleChangeAtT {
     pub why: String,
 }
 
-/// metrics.json (documented field by field in README "Metrics").
+/// metrics.json (documented field by field in docs/outputs.md).
 #[derive(Debug, Clone, Serialize)]
 pub struct Metrics {
     /// How the run ended: `ok` (at its horizon), `diverged` (the plant left the finite numbers

@@ -26,7 +26,7 @@ fn continuous(mut f: ScenarioFile) -> ScenarioFile {
 /// 1e-5 rad of q*, with every number finite and every coordinate settled against q*. The band
 /// of sig^α is 1e-5 here, not the default 1e-6: 4-8× fewer steps on the sliding surfaces
 /// (h3: 59 s instead of 464 s in release), q moved by at most 2.8e-5 rad in the transient
-/// and the end point by 1e-7 rad (README "Continuous-time controller").
+/// and the end point by 1e-7 rad (docs/law.md "Continuous-time controller").
 fn ends_at_q_star(name: &str, horizon: f64) {
     let mut f = continuous(file(name)).with_horizon(horizon);
     f.simulation.continuous_sig_band = 1e-5;

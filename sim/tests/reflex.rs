@@ -1,4 +1,4 @@
-//! The plant's reflex against controllers that fall behind (README "The reflex"): the paper's
+//! The plant's reflex against controllers that fall behind (docs/timing.md "Real-time safety"): the paper's
 //! law driven through [`PlantTick`] the way the real-time simulator drives it, with every torque
 //! arriving `d` ticks after its measurement (a starved or overloaded controller). With the
 //! former 50 ms age limit the plant held those torques and ran away; with the reflex's

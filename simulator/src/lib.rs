@@ -1,7 +1,7 @@
 //! The plant as a fleet process: publishes each robot's measured state, takes each robot's
 //! torque, owns simulation time, and writes the run's outputs when the horizon is reached.
 //!
-//! Timing (README "Timing model"):
+//! Timing (docs/timing.md):
 //! - **lockstep**: tick k is published, then the simulator waits until it holds the torque for
 //!   tick k of every agent that is alive (its liveliness token is there): a paused agent only
 //!   slows the run. A robot whose agent is gone gets `faults.on_controller_loss` (its torque
@@ -412,7 +412,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     })
 }
 
-/// How the plant's run ended (the process's exit code says it: README "Exit codes").
+/// How the plant's run ended (the process's exit code says it: docs/outputs.md "Outcomes, exit codes and refusals").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RunEnd {
     /// The horizon was reached.

@@ -8,7 +8,7 @@ async fn main() -> ExitCode {
     let args = simulator::Args::parse();
     formation_bus::init_tracing("simulator");
     let shutdown = formation_bus::cancel_on_signals();
-    // Exit codes (README "Exit codes"): 0 the horizon was reached, 3 the plant diverged, 4
+    // Exit codes (docs/outputs.md "Outcomes, exit codes and refusals"): 0 the horizon was reached, 3 the plant diverged, 4
     // the reflex stopped the fleet, 128 + signal when stopped early (outputs kept), 1 an error.
     match simulator::run(args, shutdown).await {
         Ok(simulator::RunEnd::Complete) => ExitCode::SUCCESS,

@@ -1,7 +1,7 @@
 //! The real-time fleet keeps the wall-clock pace and reports its latency and deadline misses;
 //! its control outcome is measured against the in-process run and printed.
 //!
-//! FINDING (README "Timing model", issue notes): on this 2-core machine the 12-process fleet
+//! FINDING (docs/timing.md, issue notes): on this 2-core machine the 12-process fleet
 //! misses many ticks when a tick has little wall time (at rate 5, 2 ms a tick: ~30 % on a quiet
 //! day, over half on a busy one, 2026-12-16), and this high-gain law does not survive torques
 //! held that long: the run diverges. So the test runs the 100 Hz scenario at the wall clock
@@ -287,6 +287,113 @@ fn realtime_fleet_restarts_a_killed_agent_from_its_checkpoint() {
         .sum();
     let bound = if others_braked == 0 { 5e-3 } else { 2e-2 };
     assert!(fin < bound, "formation error {fin} at 60 s (bound {bound}: other robots braked {others_braked} ticks)");
+}
+
+/// Real time by default (issue 32, item 1): `fleet up --mode realtime` with no topology flag
+/// runs one agent host of the 8 robots and the simulator as the router, and metrics.json says
+/// so (`fleet.topology`). Its process faults: the host paused (SIGSTOP) for 2 s at 3 s, and
+/// every robot is braked for those ticks by the reflex, then released by its next fresh torque;
+/// the host killed (SIGKILL) at 10 s under `--restart on-failure`, and it comes back from its
+/// robots' checkpoints and takes the tick under way; the simulator, the router too, paused for
+/// 2 s at 16 s: one stall resumed at the wall clock, the host's session carries on, each robot
+/// commanded its brake. The run ends `ok` with the formation error at T below a tenth of the
+/// initial. There is no router failover in this topology: the router dies with the plant,
+/// which ends any run (`--routers 2` is the failover topology, tested below).
+#[test]
+fn the_realtime_default_survives_pauses_and_a_kill_of_its_agent_host_and_a_pause_of_its_router() {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    let args = ["--mode", "realtime", "--rate", "1", "--horizon", "30", "--restart", "on-failure", "--no-figures"];
+    let mut f = Fleet::start("rt-default-faults", "scenarios/test/h1-100hz.toml", &args);
+    let pause = |f: &Fleet, program: &str, after_t: f64, secs: f64| {
+        wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
+        let pid = Pid::from_raw(f.child_pid(program, None));
+        kill(pid, Signal::SIGSTOP).unwrap();
+        let stopped = std::time::Instant::now();
+        std::thread::sleep(Duration::from_secs_f64(secs));
+        kill(pid, Signal::SIGCONT).unwrap();
+        stopped.elapsed().as_secs_f64()
+    };
+    let host_stopped_s = pause(&f, "agent", 3.0, 2.0);
+    wait_until(Duration::from_secs(60), "sim time to pass 10 s", || f.sim_time().filter(|&t| t > 10.0));
+    kill(Pid::from_raw(f.child_pid("agent", None)), Signal::SIGKILL).unwrap();
+    // The restarted host's pid differs: found afresh for the router's pause.
+    pause(&f, "simulator", 16.0, 2.0);
+    let st = f.wait(Duration::from_secs(180));
+    assert!(st.success(), "fleet up failed: {}", f.stderr());
+    let m = f.metrics();
+    let fl = &m["fleet"];
+    println!(
+        "real-time default, host paused 2 s, killed, simulator paused 2 s: outcome {}, error at T {} (initial {}); \
+         topology {}; restarts {}; controller loss {}; watchdog {}; stalls {}",
+        m["outcome"],
+        m["formation_error_final"],
+        m["formation_error_initial"],
+        fl["topology"],
+        fl["restarts"]["events"],
+        fl["controller_loss"],
+        fl["watchdog"],
+        fl["stalls"]
+    );
+    let topo = &fl["topology"];
+    assert_eq!(
+        (&topo["agents_per_process"], &topo["router"], &topo["wire"], &topo["chosen_by"]),
+        (
+            &serde_json::json!(8),
+            &serde_json::json!("simulator"),
+            &serde_json::json!("batched"),
+            &serde_json::json!("real-time default")
+        ),
+        "{topo}"
+    );
+    assert_eq!(m["outcome"], "ok", "{}", m["divergence"]);
+    let (fin, init) = (m["formation_error_final"].as_f64().unwrap(), m["formation_error_initial"].as_f64().unwrap());
+    assert!(fin.is_finite() && fin < init / 10.0, "formation error {fin} at T against {init} at 0");
+    // The host's pause: every robot braked for about its 200 ticks of 10 ms (less the reflex's
+    // one-tick age limit, plus the ticks to its first fresh torque), and released.
+    let wd = &fl["watchdog"];
+    let expected = host_stopped_s * 100.0 - 1.0;
+    for r in 0..8 {
+        let braked = wd["braked_ticks"][r].as_u64().unwrap() as f64;
+        assert!(
+            braked >= 0.9 * expected,
+            "robot {} braked {braked} ticks for its host's {host_stopped_s:.3} s stop",
+            r + 1
+        );
+        assert!(wd["engaged"][r].as_u64().unwrap() >= 2, "robot {}: the pause and the kill: {wd}", r + 1);
+    }
+    // The kill: one restart of the host, every robot's controller lost once and back once,
+    // each resumed from a checkpoint taken after the pause.
+    assert_eq!(fl["restarts"]["per_process"]["agent-1-8"], 1, "{}", fl["restarts"]);
+    assert_eq!(
+        fl["controller_loss"]["losses"],
+        serde_json::json!([1, 1, 1, 1, 1, 1, 1, 1]),
+        "{}",
+        fl["controller_loss"]
+    );
+    assert_eq!(
+        fl["controller_loss"]["returns"],
+        serde_json::json!([1, 1, 1, 1, 1, 1, 1, 1]),
+        "{}",
+        fl["controller_loss"]
+    );
+    let agents = m["agents"].as_array().expect("every agent's counters");
+    assert_eq!(agents.len(), 8);
+    for a in agents {
+        assert!(
+            a["recovered_from"].as_u64().is_some_and(|k| k >= 500),
+            "agent {} resumed from {}",
+            a["id"],
+            a["recovered_from"]
+        );
+    }
+    // The simulator's (and router's) pause: a stall resumed, and every agent's brake command
+    // for the measurement that stopped coming (faults.stale_measurement_s, 0.1 s).
+    assert!(fl["stalls"]["count"].as_u64().unwrap() >= 1, "{}", fl["stalls"]);
+    assert!(fl["stalls"]["wall_s"].as_f64().unwrap() > 1.5, "{}", fl["stalls"]);
+    for a in agents {
+        assert!(a["counters"]["safe_stops"].as_u64().unwrap() >= 1, "agent {}: {}", a["id"], a["counters"]);
+    }
 }
 
 /// Real time with `--routers 2` (issue 16, item 4): kill -9 of router 1 once the run passes

@@ -8,7 +8,7 @@ import zenoh
 
 
 def header(kind):
-    """The fleet's binary header [0xF0, version 1, kind, 0] (README "Key expressions")."""
+    """The fleet's binary header [0xF0, version 1, kind, 0] (docs/fleet.md "Key expressions")."""
     return struct.pack("<4B", 0xF0, 1, kind, 0)
 
 

@@ -3,7 +3,7 @@
 zenoh-cli (PyPI `zenoh-cli`) finds decoders through the `zenoh_cli.codecs.decoders` entry point;
 this package registers `formation`. It prints every payload as one line of JSON:
 
-- the fleet's five binary messages (header `[0xF0, 1, kind, 0]`, little-endian, README "Key
+- the fleet's five binary messages (header `[0xF0, 1, kind, 0]`, little-endian, docs/fleet.md "Key
   expressions") as objects with their `schema` and fields, the same objects as
   `fleet sub --json` / `fleet get --json` print:
   sensor `{schema, robot, tick, seq, t, q, dq}`, torque `{schema, robot, tick, seq, tau,

@@ -1,5 +1,5 @@
 //! Batches: the hot-path messages of one agent host's robots for one event in one Zenoh
-//! sample (README "Batched ticks"). Four schemas, one layout:
+//! sample (docs/hosts.md "Batched ticks"). Four schemas, one layout:
 //!
 //! | schema | kind | key | entries |
 //! |---|---|---|---|

@@ -4,7 +4,7 @@
 //! the message in declaration order: `u32` robot numbers, `u64` ticks, sequence numbers and
 //! versions, `f64` numbers. Sizes are fixed per kind; a payload of another size, another
 //! header, a robot number of 0 or a non-finite number is refused with a [`DecodeError`]
-//! (receivers drop and count it). The schema of each kind is in README "Key expressions".
+//! (receivers drop and count it). The schema of each kind is in docs/fleet.md "Key expressions".
 
 /// First header byte.
 pub const MAGIC: u8 = 0xF0;

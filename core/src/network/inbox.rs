@@ -2,7 +2,7 @@
 //! newest data of every in-neighbour, with the duplicate / reorder / silence rules. The agent
 //! process and the in-process simulator run this same code.
 //!
-//! Rules (README "Robust agents"):
+//! Rules (docs/faults.md "Robust agents"):
 //! - a sample is used only if its sequence number is newer than the newest held from that
 //!   sender: the same sequence number again is a duplicate, an older one is stale (it was
 //!   reordered); neither is ever used, so an agent never goes back in time;

@@ -67,7 +67,7 @@ pub struct FaultsFile {
     /// Real time, the reflex's first limit: the plant brakes a robot whose newest torque
     /// answers a measurement older than this (plant seconds), as a drive stops when its
     /// commands come late; absent = 0.005 s
-    /// ([`crate::scenario::ActuatorWatchdog::DEFAULT_AFTER_S`], README "The reflex"), at
+    /// ([`crate::scenario::ActuatorWatchdog::DEFAULT_AFTER_S`], docs/timing.md "Real-time safety"), at
     /// least one control period. `plant.actuator_watchdog_s` is the older name of this limit
     /// (one of the two, not both).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -165,7 +165,7 @@ pub struct SimulationFile {
     #[serde(default = "default_sig_delta")]
     pub sig_derivative_delta: f64,
     /// An agent stops using a neighbour whose newest data is older than this (sim s); until
-    /// then it holds the last value (README "Robust agents").
+    /// then it holds the last value (docs/faults.md "Robust agents").
     #[serde(default = "default_neighbour_timeout")]
     pub neighbour_timeout_s: f64,
 }

@@ -243,7 +243,7 @@ impl ActuatorWatchdog {
     /// Default `faults.max_command_age_s` (plant s): the largest constant torque delay that
     /// every paper scenario survives after its start-up transient (`fleet sim` with an
     /// actuator delay from 0.5 s: all ok at 5 ms, h4-g2-b2 and h4-g2-b1 diverge at 10 ms, all at
-    /// 20 ms; README "Real-time safety"). The former 50 ms let a starved fleet run away.
+    /// 20 ms; docs/timing.md "Real-time safety"). The former 50 ms let a starved fleet run away.
     pub const DEFAULT_AFTER_S: f64 = 0.005;
     /// Default `faults.max_missed_ticks`: 0, no such limit. Measured: a real-time fleet whose
     /// torques were all a tick late (99 % of the ticks, beside busy loops) converged, and a

@@ -16,7 +16,7 @@ pub use view::*;
 
 /// Formation fleet: finite-time formation control of 2-link Lagrange arms on signed digraphs.
 ///
-/// Scenarios are TOML files (see README "Writing a scenario"; the paper's are in
+/// Scenarios are TOML files (see docs/scenarios.md; the paper's are in
 /// scenarios/paper/). Robots are numbered from 1.
 #[derive(Debug, Parser)]
 #[command(name = "fleet", version, about, long_about = None, propagate_version = true)]
@@ -44,7 +44,7 @@ pub enum Command {
     /// Run a Zenoh router (the fleet's own; `fleet up` starts one).
     Router(RouterArgs),
     /// Make a certificate authority and a certificate per identity (router, simulator, chaos,
-    /// tender, operator, observer, agent-1..N) for mutual TLS (README "Security").
+    /// tender, operator, observer, agent-1..N) for mutual TLS (docs/security.md).
     Certs(CertsArgs),
     /// Print the router's access control for a scenario (JSON; what `fleet up --secure` writes
     /// to OUT/access_control.json5), to run a secure fleet by hand.
@@ -73,6 +73,9 @@ pub enum Command {
     Keys(KeysArgs),
     /// Print shell completions for fleet (bash, zsh, fish, elvish, powershell).
     Completions(CompletionsArgs),
+    /// Print every command's --help as one Markdown page (docs/cli.md is this output:
+    /// `fleet cli-reference > docs/cli.md`).
+    CliReference,
     /// Talk to the tender-service.
     Tender(TenderArgs),
     /// The chaos proxy: apply or clear a fault plan at runtime, read its state, check its
@@ -109,7 +112,7 @@ pub struct ToolBus {
     /// A Zenoh configuration file (JSON5); --connect still wins.
     #[arg(long = "zenoh-config", value_name = "FILE", env = formation_bus::ENV_ZENOH_CONFIG)]
     pub zenoh_config: Option<PathBuf>,
-    /// Mutual TLS with a `fleet certs` directory (a secure fleet: `tls/` endpoints).
+    /// Mutual TLS with a `fleet certs` directory (a secure fleet: `quic/` endpoints).
     #[arg(long, value_name = "DIR", env = formation_bus::ENV_CERTS, requires = "identity")]
     pub certs: Option<PathBuf>,
     /// The identity to prove with --certs: `observer` reads, `operator` also commands.
@@ -265,7 +268,7 @@ pub struct UpArgs {
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
     pub routers: u8,
     /// Mutual TLS on every link and the router's access control (default deny, each process
-    /// only its job; README "Security"): certificates from --certs, or made into OUT/certs.
+    /// only its job; docs/security.md): certificates from --certs, or made into OUT/certs.
     #[arg(long)]
     pub secure: bool,
     /// The `fleet certs` directory for --secure (default: new certificates in OUT/certs).
@@ -307,7 +310,7 @@ pub struct UpArgs {
     /// fleet), clients of the router at ENDPOINT, in run --run-id, with the run's scenario file
     /// (its OUT/scenario.toml) and --prefix. Waits for the run's simulator at most
     /// --startup-timeout-s; ends (exit 0) when the run has reached its horizon and the
-    /// simulator is gone, exit 1 when it went away before. README "Machines that join a run".
+    /// simulator is gone, exit 1 when it went away before. docs/hosts.md.
     #[arg(long, value_name = "ENDPOINT", requires_all = ["run_id", "agents"],
           conflicts_with_all = ["connect", "listen", "lab_hosts", "lab", "record", "view", "routers", "proxy_hosts_router", "sim_hosts_router"])]
     pub join: Option<String>,
@@ -350,8 +353,8 @@ pub struct UpArgs {
     #[arg(long)]
     pub no_figures: bool,
     /// Record every sample of the run (`{prefix}/**`) and the liveliness of its processes to
-    /// this MCAP file, with the resolved scenario and the chaos plan as attachments (README
-    /// "Recording a run"; open it in Foxglove, replay it with `fleet replay`).
+    /// this MCAP file, with the resolved scenario and the chaos plan as attachments (docs/recording.md;
+    /// open it in Foxglove, replay it with `fleet replay`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
     /// Serve the live view of the run (as `fleet view` does) on this address, default
@@ -413,11 +416,11 @@ pub struct UpArgs {
     /// Default: 1, or in real time with no topology flag (--agents-per-process,
     /// --sim-hosts-router, --proxy-hosts-router, --routers, --connect, --join, --agents,
     /// --lab-hosts, --lab, --per-robot-wire) the fastest topology measured: hosts of 8 with the simulator
-    /// as the router (README "Timing model", BENCHMARKS.md "Real time by default").
+    /// as the router (docs/timing.md, BENCHMARKS.md "Real time by default").
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
     pub agents_per_process: Option<u32>,
     /// With --agents-per-process K > 1, keep every hot-path message on its robot's own key
-    /// instead of batching a host's (README "Agent hosts and batched ticks"): by default the
+    /// instead of batching a host's (docs/hosts.md "Batched ticks"): by default the
     /// simulator sends a host's sensor samples of a tick in one message, the host its torques
     /// of an event in one, the relay a host's bundles of a routing step in one.
     #[arg(long)]
@@ -474,7 +477,7 @@ impl UpArgs {
     }
 }
 
-/// Robots per agent host of the real-time default topology (README "Timing model").
+/// Robots per agent host of the real-time default topology (docs/timing.md).
 pub const REALTIME_AGENTS_PER_PROCESS: u32 = 8;
 
 /// `fleet net-bench --topologies`: where the Zenoh router lives.
@@ -609,7 +612,7 @@ pub struct AclArgs {
     /// Key prefix of the fleet.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
-    /// Print the rules as the Markdown table of the README (prefix `P`, agent `i`) instead of
+    /// Print the rules as the Markdown table of docs/security.md (prefix `P`, agent `i`) instead of
     /// the JSON the router loads.
     #[arg(long)]
     pub table: bool,
@@ -631,7 +634,7 @@ pub struct GetArgs {
     #[arg(long, default_value_t = 5.0, value_parser = formation_bus::positive)]
     pub timeout: f64,
     /// JSON Lines: one object per reply, `{"key", "ok", "encoding", "value"}` (binary messages
-    /// decoded into objects, README "Looking inside").
+    /// decoded into objects, docs/inspect.md).
     #[arg(long)]
     pub json: bool,
     /// Connection.
@@ -892,7 +895,7 @@ pub struct ReproduceArgs {
     /// Window of the sampling study, from t = 0 (s).
     #[arg(long, default_value_t = 5.0, value_parser = formation_bus::positive)]
     pub study_window: f64,
-    /// Rewrite the agreement table of this README (between `<!-- agreement:begin -->` and
+    /// Rewrite the agreement table of this Markdown file (docs/results.md) (between `<!-- agreement:begin -->` and
     /// `<!-- agreement:end -->`) from this run; needs --controller both.
     #[arg(long)]
     pub readme: Option<PathBuf>,
