@@ -229,6 +229,10 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
         }
     }
     let (watch_nodes, pfx, who) = (nodes.clone(), p.clone(), args.id.to_string());
+    let relay_gone = match mode {
+        formation_bus::Mode::Lockstep => "the relay is gone: lockstep ticks run with the data held",
+        formation_bus::Mode::Realtime => "the relay is gone: the neighbours' data held ages out (neighbour timeout)",
+    };
     let sim_gone = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let _services = bus
         .watch_alive(&keys::alive_services(&p), move |s| {
@@ -236,7 +240,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
             if s.key == keys::alive(&pfx, keys::role::CHAOS, 0) {
                 if !s.put {
                     // Also at every normal end (the fleet stops): information, not a warning.
-                    tracing::info!(robots = %who, "the relay is gone: lockstep ticks run with the data held");
+                    tracing::info!(robots = %who, "{relay_gone}");
                 }
                 for node in watch_nodes.iter() {
                     node.lock().set_relay_alive(s.put);

@@ -231,6 +231,9 @@ impl StrayCounts {
 /// What a session opened as the router logs once it listens (`fleet up` waits for it).
 pub const ROUTER_LISTENING: &str = "router session open: listening";
 
+/// The longest [`Bus::close`] waits for the session's links to close.
+pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(1);
+
 /// An open session with the fleet's prefix.
 pub struct Bus {
     session: zenoh::Session,
@@ -629,8 +632,24 @@ impl Bus {
 
     /// Closes the session (undeclares everything at once).
     pub async fn close(self) {
-        if let Err(e) = self.session.close().await {
-            tracing::warn!(err = %e, "closing the Zenoh session");
+        // A router's session over QUIC took 10 s to close while its clients were still
+        // connected (measured 2026-12-25: every secure fleet routed by the simulator ended 10 s
+        // after its outputs were written). Whatever is still in flight then is not waited for
+        // longer than CLOSE_TIMEOUT: the process's work is done.
+        let started = std::time::Instant::now();
+        let closed = tokio::time::timeout(CLOSE_TIMEOUT, self.session.close()).await;
+        match closed {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => tracing::warn!(err = %e, "closing the Zenoh session"),
+            Err(_) => {
+                tracing::info!(
+                    waited_s = started.elapsed().as_secs_f64(),
+                    "the Zenoh session did not close within 1 s (its router is gone?): its links are left to the \
+                     operating system"
+                );
+                // Dropping it would close it again, blocking, for as long (zenoh's Session::drop).
+                std::mem::forget(self.session);
+            }
         }
     }
 

@@ -444,3 +444,19 @@ fn the_agents_stale_measurement_timeout_defaults_to_a_tenth_of_a_second_and_is_r
     let p = with("[tracking]", "[plant]\nactuator_watchdog_s = 0.2\n\n[tracking]").unwrap();
     assert_eq!(p.stale_measurement_s, 0.1, "no longer follows the plant's age limit");
 }
+
+#[test]
+fn the_saturation_option_needs_a_torque_limit_and_a_known_value() {
+    let freeze = "gamma = [3.0, 3.0, 3.0, 3.0, 3.0]\nsaturation = \"freeze\"";
+    expect_field(with("gamma = [3.0, 3.0, 3.0, 3.0, 3.0]", freeze), "gains.saturation", "plant.torque_limit");
+    let odd = "gamma = [3.0, 3.0, 3.0, 3.0, 3.0]\nsaturation = \"clip\"";
+    expect_field(with("gamma = [3.0, 3.0, 3.0, 3.0, 3.0]", odd), "gains.saturation", "\"clip\" is not");
+    let s = Scenario::from_toml(&format!(
+        "{}\n[plant]\ntorque_limit = [200.0, 100.0]\n",
+        BASE.replacen("gamma = [3.0, 3.0, 3.0, 3.0, 3.0]", freeze, 1)
+    ))
+    .unwrap();
+    assert!(s.robots.iter().all(|r| r.gains.freeze_at == Some(nalgebra::Vector2::new(200.0, 100.0))));
+    // The default integrates always (the paper's law).
+    assert!(Scenario::from_toml(BASE).unwrap().robots.iter().all(|r| r.gains.freeze_at.is_none()));
+}

@@ -31,6 +31,48 @@ struct Proc {
     _lifeline: Option<std::process::ChildStdin>,
     status: Option<ExitStatus>,
     tail: Arc<Mutex<VecDeque<String>>>,
+    /// Its CPU time (user + system, s) when last read, the final one read from the exited
+    /// process before it is reaped.
+    cpu_s: f64,
+    /// Its CPU time when [`Supervisor::mark_cpu`] was called (0 if started after).
+    cpu_at_mark_s: f64,
+}
+
+impl Proc {
+    /// `try_wait`, with the process's final CPU time read first: an exited child that is not
+    /// yet reaped keeps its /proc entry, times included.
+    fn try_wait(&mut self) -> std::io::Result<Option<ExitStatus>> {
+        use nix::sys::wait::{Id, WaitPidFlag, WaitStatus, waitid};
+        let flags = WaitPidFlag::WEXITED | WaitPidFlag::WNOHANG | WaitPidFlag::WNOWAIT;
+        if !matches!(waitid(Id::Pid(Pid::from_raw(self.child.id() as i32)), flags), Ok(WaitStatus::StillAlive))
+            && let Some(c) = cpu_seconds(self.child.id())
+        {
+            self.cpu_s = c;
+        }
+        self.child.try_wait()
+    }
+
+    /// `wait`, after the final CPU time is read (see [`Self::try_wait`]).
+    fn wait(&mut self) -> std::io::Result<ExitStatus> {
+        use nix::sys::wait::{Id, WaitPidFlag, waitid};
+        if waitid(Id::Pid(Pid::from_raw(self.child.id() as i32)), WaitPidFlag::WEXITED | WaitPidFlag::WNOWAIT).is_ok()
+            && let Some(c) = cpu_seconds(self.child.id())
+        {
+            self.cpu_s = c;
+        }
+        self.child.wait()
+    }
+}
+
+/// The CPU time (user + system, s) of process `pid` so far, from /proc/PID/stat.
+fn cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the command name in parentheses (which may hold spaces): state is field 3,
+    // utime 14 and stime 15, in clock ticks.
+    let fields: Vec<&str> = stat.get(stat.rfind(')')? + 1..)?.split_whitespace().collect();
+    let ticks: f64 = fields.get(11)?.parse::<f64>().ok()? + fields.get(12)?.parse::<f64>().ok()?;
+    let hz = nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK).ok().flatten().unwrap_or(100) as f64;
+    Some(ticks / hz)
 }
 
 /// Supervises the fleet's processes.
@@ -131,7 +173,7 @@ impl Supervisor {
             if p.status.is_some() {
                 return true;
             }
-            if let Ok(Some(st)) = p.child.try_wait() {
+            if let Ok(Some(st)) = p.try_wait() {
                 p.status = Some(st);
                 return true;
             }
@@ -212,6 +254,8 @@ impl Supervisor {
             child,
             _lifeline: lifeline,
             status: None,
+            cpu_s: 0.0,
+            cpu_at_mark_s: 0.0,
             tail,
         })
     }
@@ -220,7 +264,7 @@ impl Supervisor {
     pub fn poll(&mut self) -> Option<(String, ExitStatus)> {
         for p in &mut self.procs {
             if p.status.is_none()
-                && let Ok(Some(st)) = p.child.try_wait()
+                && let Ok(Some(st)) = p.try_wait()
             {
                 p.status = Some(st);
                 return Some((p.name.clone(), st));
@@ -231,7 +275,7 @@ impl Supervisor {
 
     /// True while `name` runs.
     pub fn is_running(&mut self, name: &str) -> bool {
-        self.procs.iter_mut().any(|p| p.name == name && p.status.is_none() && matches!(p.child.try_wait(), Ok(None)))
+        self.procs.iter_mut().any(|p| p.name == name && p.status.is_none() && matches!(p.try_wait(), Ok(None)))
     }
 
     /// The last lines `name` printed.
@@ -260,6 +304,40 @@ impl Supervisor {
         self.procs.iter().map(|p| p.child.id()).collect()
     }
 
+    /// Reads every running child's CPU time, and remembers it as where the accounting of
+    /// [`Self::cpu_since_mark`] starts (`fleet up`: when the fleet is alive, so that start-up
+    /// is not counted).
+    pub fn mark_cpu(&mut self) {
+        self.sample_cpu();
+        for p in &mut self.procs {
+            p.cpu_at_mark_s = p.cpu_s;
+        }
+    }
+
+    /// Reads every running child's CPU time (a child that exits is read once more before it
+    /// is reaped).
+    pub fn sample_cpu(&mut self) {
+        for p in self.procs.iter_mut().filter(|p| p.status.is_none()) {
+            if let Some(c) = cpu_seconds(p.child.id()) {
+                p.cpu_s = c;
+            }
+        }
+    }
+
+    /// The CPU time (s) each child used since [`Self::mark_cpu`], by child name (a restarted
+    /// child's runs added up), in the order they were started.
+    pub fn cpu_since_mark(&self) -> Vec<(String, f64)> {
+        let mut out: Vec<(String, f64)> = Vec::new();
+        for p in &self.procs {
+            let used = (p.cpu_s - p.cpu_at_mark_s).max(0.0);
+            match out.iter_mut().find(|(n, _)| *n == p.name) {
+                Some((_, c)) => *c += used,
+                None => out.push((p.name.clone(), used)),
+            }
+        }
+        out
+    }
+
     /// Stops one child (SIGTERM to its process group, SIGKILL after `grace`) and reaps it;
     /// true when it stopped on SIGTERM (or had already exited).
     pub fn stop_one(&mut self, name: &str, grace: Duration) -> bool {
@@ -272,14 +350,14 @@ impl Supervisor {
         let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGCONT);
         let deadline = Instant::now() + grace;
         while Instant::now() < deadline {
-            if let Ok(Some(st)) = p.child.try_wait() {
+            if let Ok(Some(st)) = p.try_wait() {
                 p.status = Some(st);
                 return true;
             }
             std::thread::sleep(Duration::from_millis(20));
         }
         let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGKILL);
-        p.status = p.child.wait().ok();
+        p.status = p.wait().ok();
         false
     }
 
@@ -306,7 +384,7 @@ impl Supervisor {
         while Instant::now() < deadline {
             let mut alive = false;
             for p in self.procs.iter_mut().filter(chosen) {
-                match p.child.try_wait() {
+                match p.try_wait() {
                     Ok(Some(st)) => p.status = Some(st),
                     _ => alive = true,
                 }
@@ -320,7 +398,7 @@ impl Supervisor {
         for p in self.procs.iter_mut().filter(chosen) {
             let _ = killpg(Pid::from_raw(p.child.id() as i32), Signal::SIGKILL);
             let _ = p.child.kill();
-            p.status = p.child.wait().ok();
+            p.status = p.wait().ok();
             killed.push(p.name.clone());
         }
         killed

@@ -20,6 +20,7 @@ mod reproduce;
 pub mod restart;
 mod routers;
 mod sim;
+mod sweep;
 mod tools;
 pub mod up;
 mod view;
@@ -97,6 +98,7 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::View(a) => live::run(a).await,
         Command::Keys(a) => tools::keys_in_use(a).await,
         Command::Completions(a) => tools::completions(a),
+        Command::Sweep(a) => sweep::run(a),
         Command::CliReference => {
             print!("{}", clidoc::reference());
             Ok(())

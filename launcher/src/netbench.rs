@@ -31,16 +31,19 @@ struct Row {
     rate_hz: f64,
     per_process: u32,
     topology: Topology,
-    secure: bool,
+    secure: Security,
     metrics: serde_json::Value,
     floor: Option<crate::hiccup::HiccupReport>,
 }
 
-/// The scenario `file` with dt and the control period set to 1/`rate_hz` (the recording
-/// period rounded up to a whole number of them).
+/// The scenario `file` with the control period set to 1/`rate_hz`, its plant step no longer
+/// than that (the arm's integration is physics, not the control rate: 1 ms stays 1 ms at
+/// 250 Hz) and the recording period rounded up to a whole number of periods.
 fn at_rate(mut file: formation_core::scenario::ScenarioFile, rate_hz: f64) -> formation_core::scenario::ScenarioFile {
     let period = 1.0 / rate_hz;
-    file.simulation.dt_s = period;
+    // The largest step of at most the scenario's that divides the period into whole steps.
+    let steps = (period / file.simulation.dt_s - 1e-9).ceil().max(1.0);
+    file.simulation.dt_s = period / steps;
     file.simulation.control_period_s = period;
     file.simulation.record_every_s = period * (file.simulation.record_every_s / period - 1e-9).ceil().max(1.0);
     file
@@ -76,7 +79,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
     };
     let mut plan = Vec::new();
     for &net in &nets {
-        plan.push((formation_bus::Mode::Lockstep, native_hz, first_k, net, topologies[0], false, 1));
+        plan.push((formation_bus::Mode::Lockstep, native_hz, first_k, net, topologies[0], Security::Plain, 1));
     }
     for pass in 1..=a.passes {
         for &hz in &a.rates_hz {
@@ -84,7 +87,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
                 for &t in &topologies {
                     for &sec in &a.security {
                         for &net in &nets {
-                            plan.push((formation_bus::Mode::Realtime, hz, k, net, t, sec == Security::Secure, pass));
+                            plan.push((formation_bus::Mode::Realtime, hz, k, net, t, sec, pass));
                         }
                     }
                 }
@@ -94,8 +97,11 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     for (mode, hz, k, lab, topology, secure, pass) in plan {
         let mut name = format!("{mode}-{hz}hz-k{k}-{}", topology.as_str());
-        if secure {
-            name.push_str("-secure");
+        match secure {
+            Security::Plain => {}
+            Security::Quic => name.push_str("-quic"),
+            Security::Tls => name.push_str("-tls"),
+            Security::Secure => name.push_str("-secure"),
         }
         if let Some(n) = lab {
             name.push_str(&format!("-lab{n}"));
@@ -132,7 +138,11 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             mode,
             rate: 1.0,
             out: out.clone(),
-            listen: None,
+            // QUIC without TLS is Zenoh's reliable UDP link (`?rel=1`).
+            listen: match (secure, lab) {
+                (Security::Quic, None) => Some(format!("udp/127.0.0.1:{}?rel=1", crate::up::free_udp_port()?)),
+                _ => None,
+            },
             connect: None,
             routers: 1,
             prefix: format!("bench{}", name.replace(['-', '.'], "")),
@@ -158,9 +168,10 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             bin_dir: None,
             quiet: true,
             json: false,
-            secure,
+            secure: matches!(secure, Security::Tls | Security::Secure),
             certs: None,
             insecure: false,
+            without_access_control: secure == Security::Tls,
             lab_hosts: lab,
             lab_mtu: 1500,
             lab: None,
@@ -181,9 +192,9 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
     }
     let rtt50 = rtt.value_at_quantile(0.5) as f64;
     println!(
-        "\n| run | network | router | TLS | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | chain floor (2 threads): misses, back p99 (µs) | misses ÷ chain floor | outcome | formation error at T |"
+        "\n| run | network | router | TLS | rate (Hz) | K | ticks | ticks/s | µs per tick | × ping-pong p50 | sensor→torque p50 / p99 / max (µs) | ticks missing a torque | floor: paced-loop misses, wake-up p99 (µs) | misses ÷ floor | chain floor (2 threads): misses, back p99 (µs) | misses ÷ chain floor | CPU per tick (µs): all, simulator, agents | outcome | formation error at T |"
     );
-    println!("|---|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---|---:|");
+    println!("|---|---|---|---|---:|---:|---:|---:|---:|---:|---|---:|---|---:|---|---:|---|---|---:|");
     for r in &rows {
         let m = &r.metrics;
         // A run that diverged or stopped early ran the ticks up to its end.
@@ -217,12 +228,25 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             ),
             formation_bus::Mode::Lockstep => ("-".into(), "-".into()),
         };
+        // fleet.cpu: each process's user + system time while the fleet ran.
+        let cpu = &f["cpu"];
+        let part = |pick: &dyn Fn(&str) -> bool| -> f64 {
+            cpu["per_process_s"]
+                .as_object()
+                .map_or(f64::NAN, |o| o.iter().filter(|(n, _)| pick(n)).filter_map(|(_, v)| v.as_f64()).sum::<f64>())
+        };
+        let cpu_s = format!(
+            "{:.0}, {:.0}, {:.0}",
+            cpu["total_s"].as_f64().unwrap_or(f64::NAN) * 1e6 / ticks,
+            part(&|n| n == "simulator") * 1e6 / ticks,
+            part(&|n| n.starts_with("agent")) * 1e6 / ticks
+        );
         println!(
-            "| {} | {} | {} | {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {chain} | {chain_ratio} | {} | {:.3e} |",
+            "| {} | {} | {} | {} | {} | {} | {ticks} | {:.0} | {us_tick:.0} | {:.1} | {lat_s} | {misses} | {floor} | {ratio} | {chain} | {chain_ratio} | {cpu_s} | {} | {:.3e} |",
             r.mode,
             r.lab.map_or_else(|| "loopback".to_string(), |n| format!("{} lab hosts", n + 1)),
             r.topology.as_str(),
-            if r.secure { "QUIC+ACL" } else { "plain" },
+            r.secure.as_str(),
             r.rate_hz,
             r.per_process,
             ticks / wall,
@@ -358,8 +382,11 @@ mod tests {
         let s = formation_core::scenario::Scenario::from_toml(&text).unwrap();
         for hz in [1000.0, 250.0, 100.0] {
             let f = at_rate(s.file.clone(), hz);
-            assert_eq!(f.simulation.dt_s, 1.0 / hz);
+            // The plant keeps its 1 ms step; the period is a whole number of them.
+            assert!((f.simulation.dt_s - 1e-3).abs() < 1e-15, "{hz} Hz: dt {}", f.simulation.dt_s);
             assert_eq!(f.simulation.control_period_s, 1.0 / hz);
+            let steps = f.simulation.control_period_s / f.simulation.dt_s;
+            assert!((steps - steps.round()).abs() < 1e-9, "{hz} Hz: {steps} steps a period");
             let k = f.simulation.record_every_s * hz;
             assert!(
                 (k - k.round()).abs() < 1e-9 && f.simulation.record_every_s >= s.file.simulation.record_every_s - 1e-12

@@ -99,6 +99,7 @@ impl Routers {
         fleet: &Path,
         secure: Option<&(PathBuf, PathBuf)>,
         insecure: bool,
+        without_access_control: bool,
     ) -> Result<()> {
         for (i, ep) in self.endpoints.iter().enumerate() {
             let mut router = RouterArgs::on(ep);
@@ -109,7 +110,7 @@ impl Routers {
             };
             if let Some((certs, acl)) = secure {
                 router.certs = Some(certs.clone());
-                router.access_control = Some(acl.clone());
+                router.access_control = (!without_access_control).then(|| acl.clone());
             }
             router.insecure = insecure;
             let name = self.name(i);

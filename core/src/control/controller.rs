@@ -209,6 +209,13 @@ impl AgentController {
             ls += w * own.s_bar - a * nb.s_bar;
         }
         let (out, y) = self.evaluate(m, r, &own, &lr, &ldr, &ls);
+        // Conditional integration: while the motor cannot give the torque asked, neither
+        // integrator winds up (gains.saturation = "freeze").
+        if let Some(l) = &self.gains.freeze_at
+            && (out.tau[0].abs() >= l[0] || out.tau[1].abs() >= l[1])
+        {
+            return Rates { out, theta_hat: Theta::zeros(), s_bar: Vector2::zeros() };
+        }
         let grad = y.transpose() * out.xi;
         Rates { out, theta_hat: -self.gains.gamma.component_mul(&grad), s_bar: own.r_bar }
     }
@@ -340,6 +347,33 @@ mod tests {
         assert_relative_eq!(c.theta_hat, expected, epsilon = 1e-12);
         // The update is not trivially zero.
         assert!((c.theta_hat - before).norm() > 1e-6);
+    }
+
+    /// `gains.saturation = "freeze"`: a tick whose commanded torque reaches the limit on a
+    /// joint moves neither θ̂ nor s̄; below the limit the step is the paper's, to the bit.
+    #[test]
+    fn conditional_integration_freezes_theta_hat_and_s_bar_at_the_limit_only() {
+        let m = Measurement { q: Vector2::new(0.4, 1.3), dq: Vector2::new(1.0, -2.0) };
+        let free = {
+            let mut c = controller(Protocol::FiniteTime);
+            let out = c.step(&m, &Reference::default(), std::iter::empty(), 0.01).unwrap();
+            (c, out)
+        };
+        let tau = free.1.tau;
+        assert!(tau.norm() > 1.0, "a torque to saturate: {tau}");
+        // A limit the torque reaches on joint 2 only: frozen.
+        let mut c = controller(Protocol::FiniteTime);
+        c.gains.freeze_at = Some(Vector2::new(tau[0].abs() * 2.0, tau[1].abs() * 0.5));
+        let before = c.clone();
+        let out = c.step(&m, &Reference::default(), std::iter::empty(), 0.01).unwrap();
+        assert_eq!(out.tau, tau, "the law's torque itself is unchanged (the plant limits it)");
+        assert_eq!((c.theta_hat, c.s_bar), (before.theta_hat, before.s_bar), "frozen at the limit");
+        assert!((free.0.theta_hat - before.theta_hat).norm() > 1e-6 && free.0.s_bar.norm() > 1e-6);
+        // A limit above both torques: exactly the paper's step.
+        let mut c = controller(Protocol::FiniteTime);
+        c.gains.freeze_at = Some(tau.abs() * 2.0);
+        c.step(&m, &Reference::default(), std::iter::empty(), 0.01).unwrap();
+        assert_eq!((c.theta_hat, c.s_bar), (free.0.theta_hat, free.0.s_bar));
     }
 
     #[test]

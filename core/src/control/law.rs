@@ -39,6 +39,10 @@ pub struct Gains {
     /// Band of the Lipschitz sig^α ([`super::sig_banded`]); 0 (the exact sig^α) except in the
     /// continuous closed loop.
     pub sig_band: f64,
+    /// Conditional integration (`gains.saturation = "freeze"`): the actuator's limit per joint
+    /// (N·m). On an instant whose commanded |τ_j| reaches it on a joint, θ̂ and s̄ do not move
+    /// (their rates are 0). None: they always integrate (the paper's law).
+    pub freeze_at: Option<Vector2<f64>>,
 }
 
 impl Gains {
@@ -55,6 +59,7 @@ impl Gains {
             gamma: SVector::<f64, 5>::repeat(3.0),
             sig_delta: Self::DEFAULT_SIG_DELTA,
             sig_band: 0.0,
+            freeze_at: None,
         }
     }
 

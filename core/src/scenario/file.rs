@@ -229,6 +229,12 @@ pub struct GainsFile {
     pub k2: [f64; 2],
     /// diag(Γ_i), 5 entries.
     pub gamma: [f64; 5],
+    /// What the law's integrators (θ̂ and s̄) do while a commanded torque is beyond the plant's
+    /// limit (`plant.torque_limit`): `"integrate"` (the paper's law, the default) or
+    /// `"freeze"` (conditional integration: neither θ̂ nor s̄ moves on a tick whose τ is
+    /// beyond the limit on a joint, so neither winds up while the motor cannot follow).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub saturation: Option<String>,
     /// Per-robot overrides (`[[gains.robot]]`).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub robot: Vec<GainOverride>,

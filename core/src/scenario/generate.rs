@@ -88,6 +88,7 @@ pub fn generate(n: usize, horizon_s: f64) -> ScenarioFile {
             k1: g.k1.into(),
             k2: g.k2.into(),
             gamma: g.gamma.as_slice().try_into().expect("Γ has 5 entries"),
+            saturation: None,
             robot: robot_gains,
         },
         robots,

@@ -84,7 +84,20 @@ pub fn validate(file: ScenarioFile) -> Result<Scenario, ConfigError> {
     };
     let watchdog = validate_watchdog(&file.plant, file.faults.as_ref(), sim.control_period)?;
     let h = validate_formation(&file.formation, n)?;
-    let gains = validate_gains(&file.gains, n, file.simulation.sig_derivative_delta)?;
+    let mut gains = validate_gains(&file.gains, n, file.simulation.sig_derivative_delta)?;
+    match (file.gains.saturation.as_deref(), torque_limit) {
+        (None | Some("integrate"), _) => {}
+        (Some("freeze"), Some(l)) => gains.iter_mut().for_each(|g| g.freeze_at = Some(l)),
+        (Some("freeze"), None) => {
+            return Err(invalid(
+                "gains.saturation",
+                "\"freeze\" stops the integrators while a torque is beyond plant.torque_limit, and the scenario sets none",
+            ));
+        }
+        (Some(other), _) => {
+            return Err(invalid("gains.saturation", format!("\"{other}\" is not \"integrate\" or \"freeze\"")));
+        }
+    }
 
     let mut robots = Vec::with_capacity(n);
     for (k, r) in file.robots.iter().enumerate() {
@@ -531,6 +544,7 @@ fn validate_gains(g: &GainsFile, n: usize, sig_delta: f64) -> Result<Vec<Gains>,
             gamma: SVector::<f64, 5>::from_column_slice(gamma),
             sig_delta,
             sig_band: 0.0,
+            freeze_at: None,
         })
     };
     let base = check("gains", g.alpha, &g.beta, &g.k1, &g.k2, &g.gamma)?;

@@ -8,10 +8,12 @@ use std::path::PathBuf;
 mod chaos;
 mod lab;
 mod recording;
+mod sweep;
 mod view;
 pub use chaos::*;
 pub use lab::*;
 pub use recording::*;
+pub use sweep::*;
 pub use view::*;
 
 /// Formation fleet: finite-time formation control of 2-link Lagrange arms on signed digraphs.
@@ -39,6 +41,10 @@ pub enum Command {
     Check(CheckArgs),
     /// Measure simulator performance and print the figures (see BENCHMARKS.md).
     Bench(BenchArgs),
+    /// Run a grid over any scenario parameters in process (every core, resumable): per point
+    /// the outcome, formation error, settling, peak torque and saturation; CSV, JSON, a report
+    /// and a heat map.
+    Sweep(SweepArgs),
     /// Start the whole fleet as processes (router, relay, tender-service, agents, simulator).
     Up(Box<UpArgs>),
     /// Run a Zenoh router (the fleet's own; `fleet up` starts one).
@@ -278,6 +284,11 @@ pub struct UpArgs {
     /// reaches the port could command every robot).
     #[arg(long, conflicts_with = "secure")]
     pub insecure: bool,
+    /// `fleet net-bench --security tls` only (no flag): --secure's mutual TLS without the
+    /// router's access control, to measure what each costs apart. Never set from a command
+    /// line.
+    #[arg(skip)]
+    pub without_access_control: bool,
     /// Key prefix, so several fleets can share one router.
     #[arg(long, default_value = formation_core::messages::keys::DEFAULT_PREFIX)]
     pub prefix: String,
@@ -507,8 +518,25 @@ impl Topology {
 pub enum Security {
     /// Plain TCP on loopback.
     Plain,
+    /// Profile: Zenoh's reliable UDP link, which is QUIC without TLS (`udp/...?rel=1`): what
+    /// QUIC itself costs, apart from the encryption and the access control.
+    Quic,
+    /// Profile: `--secure`'s mutual TLS over QUIC without the router's access control.
+    Tls,
     /// `fleet up --secure`: mutual TLS over QUIC and the access control.
     Secure,
+}
+
+impl Security {
+    /// The name in the table.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Plain => "plain",
+            Self::Quic => "QUIC, no TLS",
+            Self::Tls => "QUIC+TLS, no ACL",
+            Self::Secure => "QUIC+TLS+ACL",
+        }
+    }
 }
 
 /// `fleet up --lab-routers`.
@@ -776,7 +804,9 @@ pub struct NetBenchArgs {
     pub topologies: Vec<Topology>,
     /// Plain and/or secure runs (comma-separated: `plain`, `secure` = `fleet up --secure`,
     /// mutual TLS over QUIC and the access control); each rate, K and topology runs once per
-    /// value, one after the other.
+    /// value, one after the other. To see where a secure run's time goes, two steps between:
+    /// `quic` (QUIC without TLS: Zenoh's reliable UDP link) and `tls` (mutual TLS over QUIC
+    /// without the access control).
     #[arg(long, value_delimiter = ',', value_enum, default_value = "plain")]
     pub security: Vec<Security>,
     /// Times the whole real-time plan is run (pass 1 of every row, then pass 2, ...): the

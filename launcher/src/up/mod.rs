@@ -349,7 +349,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         let listen = BusArgs {
             certs: secure.as_ref().map(|(d, _)| d.clone()),
             identity: secure.as_ref().map(|_| "chaos".into()),
-            access_control: secure.as_ref().map(|(_, acl)| acl.clone()),
+            access_control: secure.as_ref().filter(|_| !a.without_access_control).map(|(_, acl)| acl.clone()),
             ..listen
         };
         let proxy = chaos::relay::Args::new(listen, resolved.clone(), a.mode);
@@ -363,14 +363,20 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
             session_mode: Some(formation_bus::SessionMode::Router),
             connect: Vec::new(),
             // Secure: the router's access control, enforced by the simulator that hosts it.
-            access_control: secure.as_ref().map(|(_, acl)| acl.clone()),
+            access_control: secure.as_ref().filter(|_| !a.without_access_control).map(|(_, acl)| acl.clone()),
             ..plant.bus
         };
         sup.spawn_env("simulator", &programs["simulator"], &plant.to_args(), None)?;
         wait_router(&mut sup, "simulator", &endpoint)?;
     } else if !joining {
         // A lab's router listens on h0's address, which only the lab and this machine reach.
-        routers.start(&mut sup, &fleet, secure.as_ref(), a.insecure || (lab.is_some() && !a.secure))?;
+        routers.start(
+            &mut sup,
+            &fleet,
+            secure.as_ref(),
+            a.insecure || (lab.is_some() && !a.secure),
+            a.without_access_control,
+        )?;
     }
     // One run per prefix: on a shared router, a second fleet on the same prefix would start on
     // the first one's liveliness tokens and mix with its traffic. Held to the end of the run.
@@ -478,6 +484,17 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         tracing::warn!(?killed, "children did not stop on SIGTERM within the grace period and were killed");
     }
     let pids = sup.pids();
+    // The CPU each process used while the fleet ran (user + system, from /proc; each read
+    // last when it exited): what a tick costs the machine, process by process.
+    let cpu = sup.cpu_since_mark();
+    let total: f64 = cpu.iter().map(|(_, c)| c).sum();
+    let per_process: serde_json::Map<String, serde_json::Value> =
+        cpu.into_iter().map(|(n, c)| (n, serde_json::json!((c * 1e3).round() / 1e3))).collect();
+    amend_metrics(
+        &a.out,
+        "cpu",
+        serde_json::json!({"since": "fleet alive", "total_s": (total * 1e3).round() / 1e3, "per_process_s": per_process}),
+    );
     drop(sup);
     if let Some(k) = kernel.as_mut() {
         amend_metrics(&a.out, "kernel_faults", k.finish());
@@ -592,7 +609,11 @@ fn secure_setup(
     let acl = a.out.join("access_control.json5");
     let text = serde_json::to_string_pretty(&formation_bus::acl::access_control(&a.prefix, robots, per))?;
     std::fs::write(&acl, text).with_context(|| format!("writing {}", acl.display()))?;
-    tracing::info!(certs = %certs.display(), access_control = %acl.display(), "secure fleet: mutual TLS and access control");
+    if a.without_access_control {
+        tracing::warn!(certs = %certs.display(), "fleet net-bench --security tls: mutual TLS WITHOUT the access control (a measurement)");
+    } else {
+        tracing::info!(certs = %certs.display(), access_control = %acl.display(), "secure fleet: mutual TLS and access control");
+    }
     Ok((certs, acl))
 }
 

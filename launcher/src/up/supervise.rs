@@ -27,10 +27,27 @@ pub(super) async fn supervise(
     sup: &mut Supervisor,
     restarts: &mut crate::restart::Restarts,
     bar: &ProgressBar,
+    kernel: Option<&mut crate::lab::faults::KernelChaos>,
+) -> Result<()> {
+    let bus = Bus::open(bus_args, SessionMode::Client).await?;
+    let result = supervise_on(&bus, a, s, sup, restarts, bar, kernel).await;
+    // Closed here, bounded: when the simulator hosted the router over QUIC, the session's
+    // implicit close waited 10 s for the dead router (every secure fleet routed by the
+    // simulator ended 10 s late, measured 2026-12-25).
+    bus.close().await;
+    result
+}
+
+async fn supervise_on(
+    bus: &Bus,
+    a: &UpArgs,
+    s: &formation_core::scenario::Scenario,
+    sup: &mut Supervisor,
+    restarts: &mut crate::restart::Restarts,
+    bar: &ProgressBar,
     mut kernel: Option<&mut crate::lab::faults::KernelChaos>,
 ) -> Result<()> {
     let mut stop = StopSignals::new()?;
-    let bus = Bus::open(bus_args, SessionMode::Client).await?;
     let p = bus.prefix().to_string();
     let mut need: HashSet<String> = (1..=s.len()).map(|i| keys::alive(&p, keys::role::AGENT, i)).collect();
     for (role, id) in [(keys::role::SIMULATOR, 0), (keys::role::CHAOS, 0), (keys::role::TENDER, 0)] {
@@ -56,7 +73,7 @@ pub(super) async fn supervise(
     let (ntx, mut nrx) = tokio::sync::mpsc::unbounded_channel::<(Result<crate::nemesis::Request, String>, Answer)>();
     let tasks = formation_bus::Tasks::new(formation_bus::CancellationToken::new());
     let ignored = std::sync::Arc::new(formation_bus::Throttle::new());
-    let _nemesis = formation_bus::serve_command(&bus, &keys::nemesis(&p), &tasks, ignored, move |q| {
+    let _nemesis = formation_bus::serve_command(bus, &keys::nemesis(&p), &tasks, ignored, move |q| {
         let ntx = ntx.clone();
         async move {
             let req = match q.payload().filter(|b| !b.is_empty()) {
@@ -105,6 +122,8 @@ pub(super) async fn supervise(
     // One token per robot (a host of K robots holds K) and one per service; the processes are
     // the children started (the routers among them).
     tracing::info!(processes = sup.pids().len(), tokens = total, "fleet alive");
+    // metrics.json `fleet.cpu`: what each process spends from here to its end.
+    sup.mark_cpu();
     let period = s.sim.control_period;
     let horizon = s.sim.horizon;
     let mut done = false;

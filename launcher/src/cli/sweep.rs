@@ -1,0 +1,39 @@
+//! Flags of `fleet sweep`.
+
+use super::*;
+
+/// `fleet sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// The scenario file every point starts from.
+    pub scenario: PathBuf,
+    /// A swept parameter, PATH=VALUES (repeatable; the grid is every combination): PATH is a
+    /// dotted path into the scenario file (`plant.torque_limit`, `gains.k1`,
+    /// `gains.robot.0.k2`, `simulation.control_period_s`, `chaos.fault.0.rate`; numbers index
+    /// arrays), VALUES a comma-separated list (`100,200,500`) or `lin:START:STOP:N` /
+    /// `log:START:STOP:N`. A number for an array field sets every entry
+    /// (`plant.torque_limit=300` is `[300, 300]`).
+    #[arg(long = "param", value_name = "PATH=VALUES", required = true)]
+    pub params: Vec<String>,
+    /// A point converges when its formation error at T is below this (rad).
+    #[arg(long, default_value_t = 1e-3)]
+    pub tolerance: f64,
+    /// Horizon of every point (s; default: the scenario's).
+    #[arg(long)]
+    pub horizon: Option<f64>,
+    /// The pictures' axes: one or two of the --param paths (default: the first two with more
+    /// than one value). The others are fixed or marginalised (the lowest error over them).
+    #[arg(long, value_delimiter = ',', value_name = "PATH")]
+    pub axes: Vec<String>,
+    /// Output folder: sweep.csv, sweep.json, report.md, heatmap.png/svg, line.png/svg, and
+    /// points/<id>/ (each point's scenario.toml and metrics.json). Points already there with
+    /// the same scenario are not run again.
+    #[arg(long, default_value = "out/sweep")]
+    pub out: PathBuf,
+    /// Points run at once (default: every core; each point on one thread).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Skip the pictures.
+    #[arg(long)]
+    pub no_figures: bool,
+}
