@@ -586,9 +586,8 @@ fn draw_heatmap(a: &ChaosSweepArgs, points: &[SweepPoint], dir: &Path) -> Result
                     let Some(p) = points.iter().find(|p| p.delay_ms == d && p.loss == l) else { continue };
                     let lg = if p.final_error.is_finite() { p.final_error.max(1e-12).log10() } else { 3.0 };
                     // 1e-6 rad (green) .. 1 rad (red); NaN/inf drawn as black.
-                    let u = ((lg + 6.0) / 6.0).clamp(0.0, 1.0);
                     let color = if p.final_error.is_finite() {
-                        HSLColor(0.33 * (1.0 - u), 0.8, 0.45)
+                        crate::sweep::plot::colour(lg)
                     } else {
                         HSLColor(0.0, 0.0, 0.0)
                     };

@@ -140,8 +140,6 @@ fn realtime_batched_agent_host_at_250_hz_holds_the_formation() {
 /// 0.17 at 40 s; fault-free 0.2 at 10 s): asserted at 30 s against a tenth of the initial 8.77.
 #[test]
 fn realtime_fleet_survives_pauses_of_its_own_processes() {
-    use nix::sys::signal::{Signal, kill};
-    use nix::unistd::Pid;
     let scenario = "scenarios/test/h1-100hz.toml";
     let mut f =
         // A process per robot (agent 3 is paused alone), through `fleet router` (the proxy's
@@ -151,15 +149,6 @@ fn realtime_fleet_survives_pauses_of_its_own_processes() {
             scenario,
             &["--mode", "realtime", "--rate", "1", "--horizon", "30", "--no-figures", "--agents-per-process", "1"],
         );
-    let pause = |f: &Fleet, program: &str, id: Option<usize>, after_t: f64, secs: f64| {
-        wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
-        let pid = Pid::from_raw(f.child_pid(program, id));
-        kill(pid, Signal::SIGSTOP).unwrap();
-        let stopped = std::time::Instant::now();
-        std::thread::sleep(Duration::from_secs_f64(secs));
-        kill(pid, Signal::SIGCONT).unwrap();
-        stopped.elapsed().as_secs_f64()
-    };
     // Early, so that the formation has 6 s of sim time to recover from the proxy's stop.
     pause(&f, "simulator", None, 2.0, 1.0);
     let agent3_stopped_s = pause(&f, "agent", Some(3), 3.0, 5.0);
@@ -305,20 +294,11 @@ fn the_realtime_default_survives_pauses_and_a_kill_of_its_agent_host_and_a_pause
     use nix::unistd::Pid;
     let args = ["--mode", "realtime", "--rate", "1", "--horizon", "30", "--restart", "on-failure", "--no-figures"];
     let mut f = Fleet::start("rt-default-faults", "scenarios/test/h1-100hz.toml", &args);
-    let pause = |f: &Fleet, program: &str, after_t: f64, secs: f64| {
-        wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
-        let pid = Pid::from_raw(f.child_pid(program, None));
-        kill(pid, Signal::SIGSTOP).unwrap();
-        let stopped = std::time::Instant::now();
-        std::thread::sleep(Duration::from_secs_f64(secs));
-        kill(pid, Signal::SIGCONT).unwrap();
-        stopped.elapsed().as_secs_f64()
-    };
-    let host_stopped_s = pause(&f, "agent", 3.0, 2.0);
+    let host_stopped_s = pause(&f, "agent", None, 3.0, 2.0);
     wait_until(Duration::from_secs(60), "sim time to pass 10 s", || f.sim_time().filter(|&t| t > 10.0));
     kill(Pid::from_raw(f.child_pid("agent", None)), Signal::SIGKILL).unwrap();
     // The restarted host's pid differs: found afresh for the router's pause.
-    pause(&f, "simulator", 16.0, 2.0);
+    pause(&f, "simulator", None, 16.0, 2.0);
     let st = f.wait(Duration::from_secs(180));
     assert!(st.success(), "fleet up failed: {}", f.stderr());
     let m = f.metrics();
@@ -534,4 +514,18 @@ fn an_overloaded_realtime_fleet_ends_ok_or_in_reflex_never_diverged() {
         (0..header.len()).filter(|&c| header[c].starts_with('q') || header[c].starts_with("dq")).collect();
     assert_eq!(states.len(), 4 * 8, "{header:?}");
     assert!(rows.iter().all(|r| states.iter().all(|&c| r[c].is_finite())), "a non-finite state in trajectory.csv");
+}
+
+/// Once the fleet's sim time passes `after_t`, stops `program` (the agent `--id id`) with
+/// SIGSTOP for `secs` of wall time, then SIGCONT; how long it was stopped (s).
+fn pause(f: &Fleet, program: &str, id: Option<usize>, after_t: f64, secs: f64) -> f64 {
+    use nix::sys::signal::{Signal, kill};
+    use nix::unistd::Pid;
+    wait_until(Duration::from_secs(60), "sim time to pass the pause", || f.sim_time().filter(|&t| t > after_t));
+    let pid = Pid::from_raw(f.child_pid(program, id));
+    kill(pid, Signal::SIGSTOP).unwrap();
+    let stopped = std::time::Instant::now();
+    std::thread::sleep(Duration::from_secs_f64(secs));
+    kill(pid, Signal::SIGCONT).unwrap();
+    stopped.elapsed().as_secs_f64()
 }

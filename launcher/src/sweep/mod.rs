@@ -6,7 +6,7 @@
 //! the same scenario text is not run again.
 
 mod params;
-mod plot;
+pub(crate) mod plot;
 
 use crate::cli::SweepArgs;
 use anyhow::{Context, Result, bail};

@@ -99,8 +99,9 @@ fn cell(points: &[Point], matches: impl Fn(&Point) -> bool) -> Option<Cell> {
     })
 }
 
-/// The colour of log10 error `lg`: green at 1e-6 rad and below, red at 1 rad and above.
-fn colour(lg: f64) -> HSLColor {
+/// The colour of log10 error `lg`: green at 1e-6 rad and below, red at 1 rad and above (also
+/// `fleet chaos sweep`'s heat map).
+pub(crate) fn colour(lg: f64) -> HSLColor {
     let u = ((lg + 6.0) / 6.0).clamp(0.0, 1.0);
     HSLColor(0.33 * (1.0 - u), 0.8, 0.45)
 }
@@ -334,35 +335,25 @@ impl Figure for Line<'_> {
             ))?
             .label(format!("tolerance {:.0e} rad", self.tolerance))
             .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(20, 60, 230)));
-        let palette = [
-            BLACK,
-            RGBColor(200, 30, 30),
-            RGBColor(20, 140, 40),
-            RGBColor(140, 60, 200),
-            RGBColor(230, 130, 0),
-            RGBColor(0, 150, 170),
-            RGBColor(120, 120, 120),
-            RGBColor(200, 0, 140),
-        ];
         for (k, (name, cs)) in series.iter().enumerate() {
-            let colour = palette[k % palette.len()];
+            let line = formation_sim::output::plots::colour(k);
             let pts: Vec<(f64, f64)> = cs
                 .iter()
                 .enumerate()
                 .filter_map(|(i, c)| c.and_then(|c| c.log_error).map(|lg| (i as f64, lg)))
                 .collect();
             chart
-                .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))?
+                .draw_series(LineSeries::new(pts.clone(), line.stroke_width(2)))?
                 .label(name.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
-            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, colour.filled())))?;
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], line));
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, line.filled())))?;
             let div: Vec<(f64, f64)> = cs
                 .iter()
                 .enumerate()
                 .filter(|(_, c)| c.is_some_and(|c| c.log_error.is_none()))
                 .map(|(i, _)| (i as f64, hi - 0.3))
                 .collect();
-            chart.draw_series(div.iter().map(|&p| Cross::new(p, 7, colour.stroke_width(3))))?;
+            chart.draw_series(div.iter().map(|&p| Cross::new(p, 7, line.stroke_width(3))))?;
         }
         chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
         Ok(())

@@ -83,7 +83,8 @@ pub fn draw_run(dir: &Path, s: &Scenario, rec: &Recording) -> Result<bool> {
     Ok(true)
 }
 
-fn colour(i: usize) -> RGBColor {
+/// The i-th colour of the figures' line palette (cycles).
+pub fn colour(i: usize) -> RGBColor {
     const C: [RGBColor; 10] = [
         RGBColor(31, 119, 180),
         RGBColor(255, 127, 14),
