@@ -235,7 +235,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     };
     let sim_gone = Arc::new(std::sync::atomic::AtomicBool::new(false));
     let _services = bus
-        .watch_alive(&keys::alive_services(&p), move |s| {
+        .watch_alive(&keys::alive_services(&p), formation_bus::token_loss_grace(mode), move |s| {
             use std::sync::atomic::Ordering::Relaxed;
             if s.key == keys::alive(&pfx, keys::role::CHAOS, 0) {
                 if !s.put {

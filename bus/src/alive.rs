@@ -1,18 +1,37 @@
-//! Liveliness with a grace: a token that goes away and comes back within [`TOKEN_LOSS_GRACE`]
-//! never left. A router that dies takes every token of its clients with it; under `fleet up
-//! --routers 2` the clients re-declare them on the other router within milliseconds (measured:
-//! 10 ms for two clients, `BENCHMARKS.md`), and without the grace every process would see all
-//! the others die and come back — the simulator would apply the controller-loss policy to every
-//! robot, the relay would route without everybody, and a lockstep run would change. A process
-//! that is really gone (killed, its session closed) is reported once the grace has passed.
+//! Liveliness with a grace: a token that goes away and comes back within the grace never left.
+//! A router that dies takes every token of its clients with it; under `fleet up --routers 2`
+//! the clients re-declare them on the other router within milliseconds (measured: 10 ms for
+//! two clients on a quiet machine, `BENCHMARKS.md`), and without the grace every process would
+//! see all the others die and come back — the simulator would apply the controller-loss policy
+//! to every robot, the relay would route without everybody, and a lockstep run would change. A
+//! process that is really gone (killed, its session closed) is reported once the grace has
+//! passed.
+//!
+//! The grace depends on the mode ([`token_loss_grace`]). Real time must notice a dead
+//! controller fast (its robot brakes meanwhile in any case): 200 ms. Lockstep has no deadline,
+//! and its promise is that a failover changes nothing, whatever the machine's load: under two
+//! loaded cores a failover took longer than 200 ms (the tokens' time away is logged when they
+//! come back), so lockstep gives them 2 s; a killed agent then holds the run 2 s longer.
 
+use crate::Mode;
 use crate::bus::Incoming;
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// How long a liveliness token may be away before its process counts as gone.
+/// Real time: how long a liveliness token may be away before its process counts as gone.
 pub const TOKEN_LOSS_GRACE: Duration = Duration::from_millis(200);
+
+/// Lockstep: how long a liveliness token may be away before its process counts as gone.
+pub const LOCKSTEP_TOKEN_LOSS_GRACE: Duration = Duration::from_secs(2);
+
+/// The grace of a fleet running in `mode`.
+pub fn token_loss_grace(mode: Mode) -> Duration {
+    match mode {
+        Mode::Lockstep => LOCKSTEP_TOKEN_LOSS_GRACE,
+        Mode::Realtime => TOKEN_LOSS_GRACE,
+    }
+}
 
 #[derive(Debug, Default)]
 struct Entry {
@@ -20,6 +39,8 @@ struct Entry {
     generation: u64,
     /// Deleted, not yet reported, not yet back.
     pending: bool,
+    /// When the pending delete came.
+    since: Option<Instant>,
 }
 
 #[derive(Default)]
@@ -64,13 +85,20 @@ impl<F: Fn(Incoming) + Send + Sync + 'static> Grace<F> {
         e.generation += 1;
         if put {
             if std::mem::take(&mut e.pending) {
-                tracing::debug!(key, "liveliness token back within the grace: it never left");
+                let away_ms = e.since.take().map(|t| t.elapsed().as_secs_f64() * 1e3);
+                tracing::info!(
+                    key,
+                    away_ms,
+                    grace_ms = self.grace.as_millis() as u64,
+                    "liveliness token back within the grace: it never left"
+                );
                 return;
             }
             (self.shared.f)(incoming(key, true));
             return;
         }
         e.pending = true;
+        e.since = Some(Instant::now());
         let generation = e.generation;
         st.due.push_back((Instant::now() + self.grace, key.to_string(), generation));
         if st.worker {

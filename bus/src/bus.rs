@@ -1,6 +1,6 @@
 //! The Zenoh session and the typed operations the fleet uses.
 
-pub use crate::alive::TOKEN_LOSS_GRACE;
+pub use crate::alive::{LOCKSTEP_TOKEN_LOSS_GRACE, TOKEN_LOSS_GRACE, token_loss_grace};
 use crate::args::{BusArgs, SessionMode};
 use serde::Serialize;
 use std::collections::{BTreeMap, HashSet};
@@ -560,15 +560,15 @@ impl Bus {
 
     /// Watches liveliness tokens under `key_expr`: the callback gets every appearance (put)
     /// and disappearance (delete), starting with the tokens alive now. A token that comes
-    /// back within [`TOKEN_LOSS_GRACE`] never left (no delete, no put): a router's death
-    /// deletes every token of its clients, which re-declare them on the other router of
-    /// `fleet up --routers 2` a few milliseconds later. So a killed process is reported
-    /// [`TOKEN_LOSS_GRACE`] after its socket closed.
-    pub async fn watch_alive<F>(&self, key_expr: &str, f: F) -> Result<WatchedSub, BusError>
+    /// back within `grace` ([`token_loss_grace`] of the fleet's mode) never left (no delete,
+    /// no put): a router's death deletes every token of its clients, which re-declare them on
+    /// the other router of `fleet up --routers 2` a few milliseconds later. So a killed
+    /// process is reported `grace` after its socket closed.
+    pub async fn watch_alive<F>(&self, key_expr: &str, grace: Duration, f: F) -> Result<WatchedSub, BusError>
     where
         F: Fn(Incoming) + Send + Sync + 'static,
     {
-        let grace = Arc::new(crate::alive::Grace::new(TOKEN_LOSS_GRACE, f));
+        let grace = Arc::new(crate::alive::Grace::new(grace, f));
         let sub = self
             .session
             .liveliness()
@@ -610,7 +610,7 @@ impl Bus {
     ) -> Result<(), BusError> {
         let (tx, mut rx) = mpsc::unbounded_channel();
         let _watch = self
-            .watch_alive(&format!("{}/alive/**", self.prefix), move |s| {
+            .watch_alive(&format!("{}/alive/**", self.prefix), TOKEN_LOSS_GRACE, move |s| {
                 let _ = tx.send((s.key, s.put));
             })
             .await?;

@@ -25,8 +25,8 @@ pub use args::{
     non_negative, positive, push_flag, push_opt, push_switch, read_scenario, run_id,
 };
 pub use bus::{
-    Bus, BusError, Incoming, Publisher, QueryRequest, ROUTER_LISTENING, Replies, Reply, StrayCounts, TOKEN_LOSS_GRACE,
-    Token, WatchedSub,
+    Bus, BusError, Incoming, LOCKSTEP_TOKEN_LOSS_GRACE, Publisher, QueryRequest, ROUTER_LISTENING, Replies, Reply,
+    StrayCounts, TOKEN_LOSS_GRACE, Token, WatchedSub, token_loss_grace,
 };
 pub use process::{Tasks, Throttle, serve, serve_command, serve_json};
 pub use shutdown::{

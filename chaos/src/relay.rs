@@ -580,7 +580,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
 
     let (c, pfx) = (core.clone(), p.clone());
     let _alive = bus
-        .watch_alive(&keys::alive_agents(&p), move |s| {
+        .watch_alive(&keys::alive_agents(&p), formation_bus::token_loss_grace(mode), move |s| {
             if mode == Mode::Lockstep
                 && let Some(r) = keys::agent_of_alive(&pfx, &s.key).filter(|r| r.get() <= n)
             {

@@ -17,9 +17,9 @@ pub struct Live {
 }
 
 impl Live {
-    /// Subscribes to `key_expr` and to the liveliness tokens under the bus's prefix, and
-    /// writes what comes to `path`.
-    pub async fn start(bus: &Bus, key_expr: &str, path: &Path, header: Header) -> Result<Self> {
+    /// Subscribes to `key_expr` and to the liveliness tokens under the bus's prefix (a token
+    /// away for less than `grace`, the fleet's, never left), and writes what comes to `path`.
+    pub async fn start(bus: &Bus, key_expr: &str, path: &Path, header: Header, grace: Duration) -> Result<Self> {
         let recorder = Recorder::create(path, header)?;
         let sink = recorder.sink();
         let sub = bus
@@ -36,7 +36,7 @@ impl Live {
             .await?;
         let sink = recorder.sink();
         let alive = bus
-            .watch_alive(&keys::all_alive(bus.prefix()), move |s| {
+            .watch_alive(&keys::all_alive(bus.prefix()), grace, move |s| {
                 sink.send(Entry {
                     key: s.key,
                     payload: Vec::new(),
@@ -128,18 +128,26 @@ pub async fn record(a: RecordArgs) -> Result<()> {
         header.attachments.push(("scenario.toml".into(), "application/toml".into(), text));
     }
     header.attachments.extend(state_attachments(&bus).await);
+    // The fleet's own liveliness grace, from the simulator's state (real time's without one).
+    let mode = header
+        .attachments
+        .iter()
+        .find(|(name, _, _)| name == "sim_state.json")
+        .and_then(|(_, _, json)| serde_json::from_slice::<serde_json::Value>(json).ok())
+        .and_then(|v| serde_json::from_value::<formation_bus::Mode>(v["mode"].clone()).ok())
+        .unwrap_or(formation_bus::Mode::Realtime);
     // The run is over when the simulator says so (its last progress message) or its token goes.
     let (_progress, mut progress) = bus.subscribe_channel(&keys::sim_progress(&p)).await?;
     let sim_token = keys::alive(&p, keys::role::SIMULATOR, 0);
     let (gone_tx, mut gone) = tokio::sync::mpsc::unbounded_channel();
     let _sim = bus
-        .watch_alive(&sim_token, move |s| {
+        .watch_alive(&sim_token, formation_bus::token_loss_grace(mode), move |s| {
             if !s.put {
                 let _ = gone_tx.send(());
             }
         })
         .await?;
-    let live = Live::start(&bus, &key_expr, &a.out, header).await?;
+    let live = Live::start(&bus, &key_expr, &a.out, header, formation_bus::token_loss_grace(mode)).await?;
     eprintln!("recording {key_expr} to {} (Ctrl-C to stop)", a.out.display());
     let shutdown = formation_bus::cancel_on_signals();
     let until = a.duration.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));

@@ -116,6 +116,7 @@ pub struct Restarts {
     routers: usize,
     started: Instant,
     recent: HashMap<String, VecDeque<Instant>>,
+    first_backoff: Duration,
     pending: Vec<(String, Instant, usize)>,
     /// Every restart decided, in order.
     pub events: Vec<RestartEvent>,
@@ -169,10 +170,23 @@ impl Restarts {
             routers,
             started: Instant::now(),
             recent: HashMap::new(),
+            first_backoff: FIRST_BACKOFF,
             pending: Vec::new(),
             events: Vec::new(),
             nemesis: Vec::new(),
         })
+    }
+
+    /// Restarts wait until every process has counted the dead one gone: a token back within
+    /// the liveliness `grace` never left (`formation_bus::token_loss_grace`), so a restart
+    /// inside it would be a process nobody saw go (in lockstep the simulator would apply no
+    /// controller-loss policy and the relay would wait for data of ticks the new agent never
+    /// ran). The first back-off is at least the grace and 50 ms (the start-up of a process,
+    /// 100 ms or more to open its session, adds to that margin): 250 ms after real time's
+    /// 200 ms grace as before, 2.05 s after lockstep's 2 s.
+    pub fn after_the_grace(mut self, grace: Duration) -> Self {
+        self.first_backoff = FIRST_BACKOFF.max(grace + Duration::from_millis(50));
+        self
     }
 
     /// The policy of a child: its role's override, else `--restart` for agents, `on-failure`
@@ -205,7 +219,8 @@ impl Restarts {
         if recent.len() >= self.limit as usize {
             return Decision::LimitReached { count: recent.len() + 1 };
         }
-        let backoff = FIRST_BACKOFF.saturating_mul(1 << recent.len().min(8)).min(MAX_BACKOFF);
+        let backoff =
+            self.first_backoff.saturating_mul(1 << recent.len().min(8)).min(MAX_BACKOFF.max(self.first_backoff));
         recent.push_back(now);
         let count = recent.len();
         self.events.push(RestartEvent {
@@ -347,6 +362,23 @@ mod tests {
             }
         }
         assert_eq!(backoffs, [250, 500, 1000]);
+        // After a grace of 2 s (lockstep's) the first restart waits 2.05 s, doubling up to 4 s;
+        // after real time's 200 ms the back-off is as without a grace.
+        let mut g =
+            Restarts::new(RestartPolicy::OnFailure, &[], 3, 60.0, 1).unwrap().after_the_grace(Duration::from_secs(2));
+        let waits: Vec<u128> = (0..3)
+            .map(|_| match g.died("agent-2", true, "killed by SIGKILL", 2.0) {
+                Decision::Restart { backoff, .. } => backoff.as_millis(),
+                _ => panic!("restart expected"),
+            })
+            .collect();
+        assert_eq!(waits, [2050, 4000, 4000]);
+        let mut g = Restarts::new(RestartPolicy::OnFailure, &[], 3, 60.0, 1)
+            .unwrap()
+            .after_the_grace(Duration::from_millis(200));
+        assert!(
+            matches!(g.died("agent-2", true, "killed by SIGKILL", 2.0), Decision::Restart { backoff, .. } if backoff.as_millis() == 250)
+        );
         assert!(matches!(r.died("agent-2", true, "killed by SIGKILL", 3.0), Decision::LimitReached { count: 4 }));
         // Another agent has its own budget.
         assert!(matches!(r.died("agent-5", true, "exit code 1", 3.0), Decision::Restart { count: 1, .. }));

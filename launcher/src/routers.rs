@@ -6,7 +6,7 @@
 //! gets both endpoints. A Zenoh client holds one session to one router at a time; when that
 //! router dies the client opens a session to the other within milliseconds and declares its
 //! subscribers, queryables and liveliness tokens there again. The tokens' brief absence is
-//! hidden by `formation_bus::TOKEN_LOSS_GRACE`, so nobody counts the others as gone; messages
+//! hidden by the liveliness grace (`formation_bus::token_loss_grace`), so nobody counts the others as gone; messages
 //! lost in flight are recovered by the lockstep re-requests (`--resend-ms`). A router is
 //! stateless, so a dead one is restarted on its port (`--restart-role router=never` stops the
 //! fleet instead).
@@ -51,7 +51,7 @@ impl Routers {
             } else if a.secure {
                 Some(
                     "over QUIC a client whose router died first waits for a handshake with the dead one to time out \
-                     before it tries the other, longer than the 200 ms liveliness grace (measured: 4 of 8 agents \
+                     before it tries the other, longer than the real-time 200 ms liveliness grace (measured: 4 of 8 agents \
                      counted lost and braked); the two routers' access control does allow their link (`fleet acl`), \
                      so two `fleet router --certs --access-control --connect` joined with --connect A,B work, \
                      without that guarantee",

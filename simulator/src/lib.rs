@@ -136,7 +136,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     // gets `faults.on_controller_loss`.
     let pfx = p.clone();
     let _alive = bus
-        .watch_alive(&keys::alive_agents(&p), move |s| {
+        .watch_alive(&keys::alive_agents(&p), formation_bus::token_loss_grace(mode), move |s| {
             if let Some(r) = keys::agent_of_alive(&pfx, &s.key).filter(|r| r.get() <= n) {
                 let _ = tx_alive.send(Inbound::Alive(r.index(), s.put));
             }

@@ -392,19 +392,26 @@ pub fn rows_difference(a: &[Vec<f64>], b: &[Vec<f64>]) -> f64 {
         return f64::INFINITY;
     }
     let mut worst = 0.0f64;
+    let mut first = None;
     for (k, (x, y)) in a.iter().zip(b).enumerate() {
         if x.len() != y.len() {
             eprintln!("row {k}: {} cells against {}", x.len(), y.len());
             return f64::INFINITY;
         }
-        for (p, q) in x.iter().zip(y) {
+        for (c, (p, q)) in x.iter().zip(y).enumerate() {
             let d = match (p.is_nan(), q.is_nan()) {
                 (true, true) => 0.0,
                 (false, false) => (p - q).abs(),
                 _ => f64::INFINITY,
             };
+            if d != 0.0 && first.is_none() {
+                first = Some((k, c, *p, *q));
+            }
             worst = worst.max(d);
         }
+    }
+    if let Some((k, c, p, q)) = first {
+        eprintln!("first difference: row {k} (t = {}), column {c}: {p} against {q}; largest {worst}", a[k][0]);
     }
     worst
 }

@@ -268,8 +268,8 @@ pub struct UpArgs {
     pub connect: Option<String>,
     /// Routers to start: 1, or 2 linked ones on two loopback ports for failover. With 2,
     /// every process gets both endpoints and, when its router dies, carries on through the
-    /// other within milliseconds (liveliness is given `TOKEN_LOSS_GRACE`, 200 ms, to come
-    /// back; lockstep re-requests what was lost in flight); a dead router restarts on its
+    /// other within milliseconds (liveliness is given a grace to come back, 2 s in lockstep,
+    /// 200 ms in real time; lockstep re-requests what was lost in flight); a dead router restarts on its
     /// port. The children are `router-1` and `router-2` (`fleet chaos kill router/2`).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u8).range(1..=2))]
     pub routers: u8,

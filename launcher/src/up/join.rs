@@ -82,7 +82,7 @@ async fn follow(
     need.insert(sim_token.clone());
     let (ltx, mut lrx) = tokio::sync::mpsc::unbounded_channel();
     let _alive = bus
-        .watch_alive(&keys::all_alive(&p), move |s| {
+        .watch_alive(&keys::all_alive(&p), formation_bus::token_loss_grace(a.mode), move |s| {
             let _ = ltx.send((s.key, s.put));
         })
         .await?;

@@ -238,7 +238,8 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     crate::nemesis::check_plan(&s.process_faults, per, own_routers)
         .with_context(|| format!("invalid scenario {}", path.display()))?;
     let mut restarts =
-        crate::restart::Restarts::new(a.restart, &a.restart_role, a.restart_limit, a.restart_window_s, own_routers)?;
+        crate::restart::Restarts::new(a.restart, &a.restart_role, a.restart_limit, a.restart_window_s, own_routers)?
+            .after_the_grace(formation_bus::token_loss_grace(a.mode));
     // A port in use is refused before anything starts.
     let view_listener = match a.view {
         Some(addr) => Some(crate::live::bind(addr).await?),
@@ -550,7 +551,7 @@ async fn start_recording(
             ("chaos_plan.json".into(), "application/json".into(), serde_json::to_vec_pretty(&s.chaos)?),
         ],
     };
-    let live = crate::record::Live::start(&rbus, &key, path, header)
+    let live = crate::record::Live::start(&rbus, &key, path, header, formation_bus::token_loss_grace(a.mode))
         .await
         .with_context(|| format!("--record {}", path.display()))?;
     Ok((rbus, live))

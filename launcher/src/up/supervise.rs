@@ -55,7 +55,7 @@ async fn supervise_on(
     }
     let (ltx, mut lrx) = tokio::sync::mpsc::unbounded_channel();
     let _alive = bus
-        .watch_alive(&keys::all_alive(&p), move |s| {
+        .watch_alive(&keys::all_alive(&p), formation_bus::token_loss_grace(a.mode), move |s| {
             let _ = ltx.send((s.key, s.put));
         })
         .await?;
