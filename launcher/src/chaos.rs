@@ -10,11 +10,8 @@ use formation_core::messages::agent_to_agent::{Bundle, SharedData};
 use formation_core::messages::{WireMessage, keys};
 use formation_core::network::Timeline;
 use formation_core::scenario::{ScenarioFile, generate, validate};
-use formation_sim::RunOptions;
 use indicatif::ProgressBar;
-use plotters::prelude::*;
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -377,241 +374,87 @@ async fn probe_with(
     })
 }
 
-/// One grid point of the sweep.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct SweepPoint {
-    /// Fixed delay (ms).
-    pub delay_ms: f64,
-    /// Loss rate.
-    pub loss: f64,
-    /// Formation error at T (rad).
-    pub final_error: f64,
-    /// Largest formation error after the faults cleared (the whole run without --until-s).
-    pub peak_error_after_clear: f64,
-    /// final_error < tolerance.
-    pub converged: bool,
-}
-
+/// `fleet chaos sweep`: a preset of `fleet sweep` (one implementation, the same outputs). The
+/// scenario with its `[chaos]` replaced by two faults on every link for the whole run (or
+/// until `--until-s`): `chaos.fault.0` a delay d ± `--jitter-fraction` × d uniform, and
+/// `chaos.fault.1` an independent loss; neighbour data previous-tick, so every point, the
+/// fault-free corner too, runs the relay's rules as the lockstep fleet does. That scenario is
+/// written to OUT/base.toml and swept over `chaos.fault.0.fixed_ms` (`--delays-ms`) and
+/// `chaos.fault.1.rate` (`--losses`), `chaos.fault.0.jitter_ms` following the delay.
 fn sweep(a: ChaosSweepArgs) -> Result<()> {
     if let Some(u) = a.until_s
         && !(u > 0.0 && u < a.horizon)
     {
         bail!("--until-s {u} must be in (0, --horizon {}) so the fleet has time to recover", a.horizon);
     }
+    if a.delays_ms.is_empty() || a.losses.is_empty() {
+        bail!("--delays-ms and --losses: at least one value each");
+    }
     let (base, shown) = crate::paper::file_or(a.scenario.as_deref(), "h4-g1-ft")?;
     let mut base = base.with_horizon(a.horizon);
     if let Some(t) = a.neighbour_timeout_s {
         base.simulation.neighbour_timeout_s = t;
     }
-    let timeout = validate(base.clone()).with_context(|| format!("invalid scenario {shown}"))?.sim.neighbour_timeout;
-    let mut grid = Vec::new();
-    for &d in &a.delays_ms {
-        for &l in &a.losses {
-            grid.push((d, l));
-        }
-    }
-    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())).max(1);
-    let bar = ProgressBar::new(grid.len() as u64);
-    let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<Option<Result<SweepPoint>>>> = Mutex::new((0..grid.len()).map(|_| None).collect());
-    std::thread::scope(|sc| {
-        for _ in 0..jobs.min(grid.len()) {
-            sc.spawn(|| {
-                loop {
-                    let k = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(&(d, l)) = grid.get(k) else { break };
-                    let r = sweep_point(&base, &a, d, l);
-                    if let Ok(mut g) = results.lock() {
-                        g[k] = Some(r);
-                    }
-                    bar.inc(1);
-                }
-            });
-        }
-    });
-    bar.finish_and_clear();
-    let points: Vec<SweepPoint> =
-        results.into_inner().unwrap_or_default().into_iter().flatten().collect::<Result<Vec<_>>>()?;
-    std::fs::create_dir_all(&a.out)?;
-    let mut csv = String::from("delay_ms,loss,final_error,peak_error_after_clear,converged\n");
-    for p in &points {
-        csv.push_str(&format!(
-            "{},{},{:e},{:e},{}\n",
-            p.delay_ms, p.loss, p.final_error, p.peak_error_after_clear, p.converged
-        ));
-    }
-    std::fs::write(a.out.join("sweep.csv"), csv)?;
-    let md = sweep_markdown(&a, &points, timeout);
-    std::fs::write(a.out.join("sweep.md"), &md)?;
-    let drew = formation_sim::output::plots::font_ready() && draw_heatmap(&a, &points, &a.out).is_ok();
-    println!("{md}");
-    println!(
-        "-> {}/sweep.csv, sweep.md{}",
-        a.out.display(),
-        if drew { ", heatmap.png, heatmap.svg" } else { " (no font: heat-map skipped)" }
-    );
-    Ok(())
-}
-
-fn sweep_point(base: &ScenarioFile, a: &ChaosSweepArgs, delay_ms: f64, loss: f64) -> Result<SweepPoint> {
-    let mut f = base.clone();
-    let mut faults = Vec::new();
-    if delay_ms > 0.0 {
-        faults.push(FaultFile {
-            kind: "delay".into(),
-            until_s: a.until_s,
-            fixed_ms: Some(delay_ms),
-            jitter_ms: Some(delay_ms * a.jitter_fraction),
-            ..Default::default()
-        });
-    }
-    if loss > 0.0 {
-        faults.push(FaultFile { kind: "loss".into(), until_s: a.until_s, rate: Some(loss), ..Default::default() });
-    }
-    f.chaos = Some(ChaosFile { seed: a.seed, fault: faults, switch: Vec::new(), process: Vec::new() });
-    // Keep the relay path even for the fault-free corner, so every point runs the same code.
-    f.simulation.neighbour_data = "previous-tick".into();
-    let s = validate(f).with_context(|| format!("grid point delay {delay_ms} ms, loss {loss}"))?;
-    let rec = if s.chaos.is_transparent() {
-        formation_sim::inprocess::run_relayed(&s, &RunOptions { settling_history: false, ..Default::default() })
-    } else {
-        formation_sim::run(&s, &RunOptions { settling_history: false, ..Default::default() })
+    base.simulation.neighbour_data = "previous-tick".into();
+    let delay = FaultFile {
+        kind: "delay".into(),
+        until_s: a.until_s,
+        fixed_ms: Some(0.0),
+        jitter_ms: Some(0.0),
+        ..Default::default()
     };
-    let peak = rec
-        .times
-        .iter()
-        .zip(&rec.formation_error)
-        .filter(|(t, _)| **t >= a.until_s.unwrap_or(0.0))
-        .map(|(_, e)| *e)
-        .fold(0.0, |m: f64, e| if e.is_nan() || m.is_nan() { f64::NAN } else { m.max(e) });
-    let fe = rec.formation_error_final;
-    Ok(SweepPoint { delay_ms, loss, final_error: fe, peak_error_after_clear: peak, converged: fe < a.tolerance })
-}
-
-fn sweep_markdown(a: &ChaosSweepArgs, points: &[SweepPoint], timeout_s: f64) -> String {
-    let mut md = format!(
-        "Final formation error (rad) at T = {} s of `{}` (silence timeout {} s), faults on every link {} \
-         (delay d ± {:.0} % d uniform, independent loss), seed {}; **bold** = above the tolerance {:.0e}.\n\n",
-        a.horizon,
-        a.scenario
-            .as_ref()
-            .map_or_else(|| "scenarios/paper/h4-g1-ft.toml (built in)".into(), |p| p.display().to_string()),
-        timeout_s,
-        match a.until_s {
-            Some(u) => format!("from 0 to {u} s"),
-            None => "for the whole run".into(),
-        },
+    let loss = FaultFile { kind: "loss".into(), until_s: a.until_s, rate: Some(0.0), ..Default::default() };
+    base.chaos = Some(ChaosFile { seed: a.seed, fault: vec![delay, loss], switch: Vec::new(), process: Vec::new() });
+    let timeout = validate(base.clone()).with_context(|| format!("invalid scenario {shown}"))?.sim.neighbour_timeout;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let base_path = a.out.join("base.toml");
+    let text = format!(
+        "# `fleet chaos sweep` of {shown}: [chaos] replaced by the sweep's two faults, previous-tick neighbour \
+         data.\n{}",
+        toml::to_string(&base)?
+    );
+    std::fs::write(&base_path, text).with_context(|| format!("writing {}", base_path.display()))?;
+    let list = |v: &[f64]| v.iter().map(|x| format!("{x}")).collect::<Vec<_>>().join(",");
+    let (delay_path, loss_path) = ("chaos.fault.0.fixed_ms", "chaos.fault.1.rate");
+    let args = crate::cli::SweepArgs {
+        scenario: base_path,
+        params: vec![format!("{delay_path}={}", list(&a.delays_ms)), format!("{loss_path}={}", list(&a.losses))],
+        tolerance: a.tolerance,
+        horizon: None,
+        axes: vec![loss_path.into(), delay_path.into()],
+        out: a.out.clone(),
+        jobs: a.jobs,
+        no_figures: false,
+        derived: vec![crate::sweep::Derived {
+            path: "chaos.fault.0.jitter_ms".into(),
+            factor: a.jitter_fraction,
+            of: delay_path.into(),
+        }],
+    };
+    let points = crate::sweep::run(&args)?;
+    let value = |p: &crate::sweep::Point, i: usize| p.values[i].parse::<f64>().unwrap_or(f64::NAN);
+    let ok = |p: &crate::sweep::Point| p.status == crate::sweep::Status::Ok;
+    let largest = |i: usize, other: usize| {
+        points.iter().filter(|p| ok(p) && value(p, other) == 0.0).map(|p| value(p, i)).fold(f64::NAN, f64::max)
+    };
+    let shown_or = |x: f64, unit: &str| if x.is_nan() { "none of the grid".to_string() } else { format!("{x}{unit}") };
+    let margins = format!(
+        "Margins of {shown} (silence timeout {timeout} s, faults on every link {}, delay d ± {:.0} % d uniform, \
+         seed {}, tolerance {:e} rad): largest delay that converges without loss: {}; largest loss that converges \
+         without delay: {}; {} of {} grid points converge.",
+        a.until_s.map_or_else(|| "for the whole run".into(), |u| format!("from 0 to {u} s")),
         a.jitter_fraction * 100.0,
         a.seed,
-        a.tolerance
-    );
-    md.push_str("| delay \\ loss |");
-    for l in &a.losses {
-        md.push_str(&format!(" {l} |"));
-    }
-    md.push_str("\n|---|");
-    md.push_str(&"---|".repeat(a.losses.len()));
-    md.push('\n');
-    for &d in &a.delays_ms {
-        md.push_str(&format!("| {d} ms |"));
-        for &l in &a.losses {
-            match points.iter().find(|p| p.delay_ms == d && p.loss == l) {
-                Some(p) if p.converged => md.push_str(&format!(" {:.1e} |", p.final_error)),
-                Some(p) => md.push_str(&format!(" **{:.1e}** |", p.final_error)),
-                None => md.push_str(" - |"),
-            }
-        }
-        md.push('\n');
-    }
-    let max_delay = a
-        .delays_ms
-        .iter()
-        .copied()
-        .filter(|&d| points.iter().any(|p| p.delay_ms == d && p.loss == 0.0 && p.converged))
-        .fold(f64::NAN, f64::max);
-    let max_loss = a
-        .losses
-        .iter()
-        .copied()
-        .filter(|&l| points.iter().any(|p| p.loss == l && p.delay_ms == 0.0 && p.converged))
-        .fold(f64::NAN, f64::max);
-    md.push_str(&format!(
-        "\nMargins: largest delay that converges without loss: {max_delay} ms; largest loss that converges \
-         without delay: {max_loss}; {} of {} grid points converge.\n",
-        points.iter().filter(|p| p.converged).count(),
+        a.tolerance,
+        shown_or(largest(0, 1), " ms"),
+        shown_or(largest(1, 0), ""),
+        points.iter().filter(|p| ok(p)).count(),
         points.len()
-    ));
-    md
-}
-
-fn draw_heatmap(a: &ChaosSweepArgs, points: &[SweepPoint], dir: &Path) -> Result<()> {
-    struct Heat<'a>(&'a ChaosSweepArgs, &'a [SweepPoint]);
-    impl formation_sim::output::plots::Figure for Heat<'_> {
-        fn draw<DB: DrawingBackend>(
-            &self,
-            root: &DrawingArea<DB, plotters::coord::Shift>,
-        ) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
-            let (a, points) = (self.0, self.1);
-            root.fill(&WHITE)?;
-            let (nx, ny) = (a.losses.len(), a.delays_ms.len());
-            let mut chart = ChartBuilder::on(root)
-                .caption(
-                    format!("log10 final formation error (rad), framed: above {:.0e} rad", a.tolerance),
-                    ("sans-serif", 22),
-                )
-                .margin(12)
-                .x_label_area_size(40)
-                .y_label_area_size(70)
-                .build_cartesian_2d(0.0..nx as f64, 0.0..ny as f64)?;
-            chart
-                .configure_mesh()
-                .disable_mesh()
-                .disable_x_axis()
-                .disable_y_axis()
-                .x_desc("independent loss rate")
-                .y_desc("delay (ms, ±25 % uniform jitter)")
-                .draw()?;
-            // Row and column headers at the cell centres (the mesh labels would sit on edges).
-            let font = ("sans-serif", 15).into_font();
-            for (ix, l) in a.losses.iter().enumerate() {
-                let (px, py) = chart.backend_coord(&(ix as f64 + 0.4, 0.0));
-                root.draw(&Text::new(format!("{l}"), (px, py + 8), font.clone()))?;
-            }
-            for (iy, d) in a.delays_ms.iter().enumerate() {
-                let (px, py) = chart.backend_coord(&(0.0, iy as f64 + 0.5));
-                root.draw(&Text::new(format!("{d}"), (px - 45, py - 7), font.clone()))?;
-            }
-            for (iy, &d) in a.delays_ms.iter().enumerate() {
-                for (ix, &l) in a.losses.iter().enumerate() {
-                    let Some(p) = points.iter().find(|p| p.delay_ms == d && p.loss == l) else { continue };
-                    let lg = if p.final_error.is_finite() { p.final_error.max(1e-12).log10() } else { 3.0 };
-                    // 1e-6 rad (green) .. 1 rad (red); NaN/inf drawn as black.
-                    let color = if p.final_error.is_finite() {
-                        crate::sweep::plot::colour(lg)
-                    } else {
-                        HSLColor(0.0, 0.0, 0.0)
-                    };
-                    let (x0, y0) = (ix as f64, iy as f64);
-                    chart.draw_series(std::iter::once(Rectangle::new(
-                        [(x0, y0), (x0 + 1.0, y0 + 1.0)],
-                        color.filled(),
-                    )))?;
-                    let label = if p.final_error.is_finite() { format!("{lg:.1}") } else { "div".into() };
-                    chart.draw_series(std::iter::once(Text::new(
-                        label,
-                        (x0 + 0.3, y0 + 0.6),
-                        ("sans-serif", 14).into_font().color(&WHITE),
-                    )))?;
-                    if !p.converged {
-                        chart.draw_series(std::iter::once(Rectangle::new(
-                            [(x0 + 0.02, y0 + 0.02), (x0 + 0.98, y0 + 0.98)],
-                            BLACK.stroke_width(2),
-                        )))?;
-                    }
-                }
-            }
-            Ok(())
-        }
-    }
-    formation_sim::output::plots::save(&Heat(a, points), dir, "heatmap", (900, 650))
+    );
+    let report = a.out.join("report.md");
+    let mut md = std::fs::read_to_string(&report).unwrap_or_default();
+    md.push_str(&format!("\n{margins}\n"));
+    std::fs::write(&report, md)?;
+    println!("{margins}");
+    Ok(())
 }

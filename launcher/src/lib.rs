@@ -98,7 +98,7 @@ pub async fn run(cli: Cli) -> Result<()> {
         Command::View(a) => live::run(a).await,
         Command::Keys(a) => tools::keys_in_use(a).await,
         Command::Completions(a) => tools::completions(a),
-        Command::Sweep(a) => sweep::run(a),
+        Command::Sweep(a) => sweep::run(&a).map(|_| ()),
         Command::CliReference => {
             print!("{}", clidoc::reference());
             Ok(())

@@ -368,9 +368,10 @@ fn the_proxy_delays_and_loses_what_its_plan_says() {
     assert_eq!(r["sent"], 3000);
 }
 
-/// `fleet chaos sweep` end to end on a small grid: the table, the CSV, the heat-map, and the
-/// margins it reports (the fault-free corner converges, a delay past the silence timeout
-/// does not).
+/// `fleet chaos sweep` end to end on a small grid, as the preset of `fleet sweep` it is: the
+/// base scenario it sweeps, the CSV and report of `fleet sweep` with the margins it adds, the
+/// jitter following the delay in every point's own scenario file, and the heat map (the
+/// fault-free corner converges, a delay past the silence timeout does not).
 #[test]
 fn the_sweep_writes_its_table_heat_map_and_margins() {
     fleet_tests::ensure_binaries();
@@ -385,15 +386,26 @@ fn the_sweep_writes_its_table_heat_map_and_margins() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     println!("{stdout}");
     let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
-    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    assert_eq!(&head[..4], ["index", "chaos.fault.0.fixed_ms", "chaos.fault.1.rate", "status"]);
+    let dir = head.iter().position(|h| *h == "dir").unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), 4);
-    let point = |d: &str, l: &str| rows.iter().find(|r| r[0] == d && r[1] == l).unwrap().clone();
-    assert_eq!(point("0", "0")[4], "true", "the fault-free fleet converges");
-    assert_eq!(point("800", "0")[4], "false", "800 ms is past the 0.5 s silence timeout");
+    let point = |d: &str, l: &str| rows.iter().find(|r| r[1] == d && r[2] == l).unwrap().clone();
+    assert_eq!(point("0", "0")[3], "ok", "the fault-free fleet converges");
+    assert_eq!(point("800", "0")[3], "not converged", "800 ms is past the 0.5 s silence timeout");
     assert!(stdout.contains("largest delay that converges without loss: 0 ms"), "{stdout}");
-    let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
-    assert!(md.contains("| 800 ms |") && md.contains("Margins"));
-    if stdout.contains("heatmap.png") {
+    // The jitter follows the delay in the point's own scenario: 0.25 × 800 ms.
+    let text = std::fs::read_to_string(out.join(point("800", "0.5")[dir]).join("scenario.toml")).unwrap();
+    let v: toml::Value = toml::from_str(&text).unwrap();
+    let fault = &v["chaos"]["fault"];
+    assert_eq!((fault[0]["fixed_ms"].as_float(), fault[0]["jitter_ms"].as_float()), (Some(800.0), Some(200.0)));
+    assert_eq!(fault[1]["rate"].as_float(), Some(0.5));
+    assert!(out.join("base.toml").is_file(), "the scenario the preset sweeps is kept");
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("Margins of") && md.contains("| `chaos.fault.0.fixed_ms` |"), "{md}");
+    if md.contains("heatmap.png") {
         assert!(std::fs::metadata(out.join("heatmap.png")).unwrap().len() > 1000);
     }
 }

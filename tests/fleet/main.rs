@@ -7,6 +7,7 @@
 mod chaos;
 mod faults;
 mod lab;
+mod limited;
 mod lockstep;
 mod machine;
 mod malformed;

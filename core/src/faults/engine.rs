@@ -106,8 +106,13 @@ impl Engine {
             if !(f.channel == self.channel && f.active(t) && f.scope.hits(from, to)) {
                 continue;
             }
+            // A fault that cannot act (a rate of 0, a delay without jitter's noise) draws
+            // nothing: a fault of magnitude 0 is the same run as no fault (a sweep's corner).
             match f.effect {
                 Effect::Partition => dropped = true,
+                Effect::Loss { rate } if rate <= 0.0 => {}
+                Effect::Duplicate { rate } | Effect::Reorder { rate, .. } if rate <= 0.0 => {}
+                Effect::Delay { fixed_s, jitter_s, .. } if jitter_s <= 0.0 => v.delay_s += fixed_s,
                 Effect::Loss { rate } => dropped |= link.rng.random::<f64>() < rate,
                 Effect::GilbertElliott { p, r, loss_good, loss_bad } => {
                     let bad = link.bad[k];
@@ -206,6 +211,42 @@ mod tests {
     /// Wilson score interval half-width check: |p̂ - p| within 4.5 standard errors.
     fn within(measured: f64, p: f64, n: usize) -> bool {
         (measured - p).abs() <= 4.5 * (p * (1.0 - p) / n as f64).sqrt()
+    }
+
+    #[test]
+    fn a_fault_of_magnitude_zero_is_no_fault() {
+        let fault = |effect| Fault {
+            channel: Channel::Agents,
+            from_s: 0.0,
+            until_s: f64::INFINITY,
+            scope: Scope::Fleet,
+            effect,
+        };
+        let run = |faults: Vec<Fault>| {
+            let mut e = Engine::new(ChaosPlan { kernel: Vec::new(), seed: 7, faults });
+            (0..2000).map(|_| e.decide(1, 2, 0.0, 1.0)).collect::<Vec<_>>()
+        };
+        let loss = || fault(Effect::Loss { rate: 0.3 });
+        let jitter = || fault(Effect::Delay { fixed_s: 0.05, jitter_s: 0.01, jitter: Jitter::Uniform });
+        let alone = run(vec![loss(), jitter()]);
+        let zeros = [
+            Effect::Loss { rate: 0.0 },
+            Effect::Duplicate { rate: 0.0 },
+            Effect::Reorder { rate: 0.0, gap_s: 0.005 },
+            Effect::Delay { fixed_s: 0.0, jitter_s: 0.0, jitter: Jitter::Normal },
+        ];
+        for z in zeros {
+            assert_eq!(run(vec![fault(z), loss(), jitter()]), alone, "{z:?} changed the other faults' draws");
+        }
+        // A fixed delay without jitter adds its delay and draws nothing either.
+        let fixed =
+            run(vec![fault(Effect::Delay { fixed_s: 0.1, jitter_s: 0.0, jitter: Jitter::Uniform }), loss(), jitter()]);
+        for (a, b) in fixed.iter().zip(&alone) {
+            assert_eq!(a.copies, b.copies);
+            assert!((a.delay_s - b.delay_s - 0.1).abs() < 1e-12 || a.copies == 0);
+        }
+        // And a loss that can act does draw: the same plan with 0.3 loss first differs.
+        assert_ne!(run(vec![fault(Effect::Loss { rate: 0.3 }), loss(), jitter()]), alone);
     }
 
     #[test]

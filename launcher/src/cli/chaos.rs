@@ -24,8 +24,10 @@ pub enum ChaosAction {
     /// data through it and measure delay, loss and the per-message overhead against a direct
     /// path through the same router.
     Probe(ChaosProbeArgs),
-    /// Robustness margins: run a delay x loss grid in lockstep semantics and write a table,
-    /// a heat-map of the final formation error and the largest delay / loss that converge.
+    /// Robustness margins: a preset of `fleet sweep` over delay x loss on every link (the
+    /// scenario's [chaos] replaced by a delay and a loss fault, previous-tick neighbour data
+    /// as the lockstep fleet), with `fleet sweep`'s outputs and the largest delay / loss that
+    /// converge.
     Sweep(ChaosSweepArgs),
     /// Kill one process of a running `fleet up` (SIGKILL): under `--restart on-failure` an
     /// agent comes back (from its checkpoint); a router of `--routers 2` or `--lab-routers
@@ -154,10 +156,14 @@ pub struct ChaosSweepArgs {
     /// than this is not used, so it caps the delay the fleet can use at all.
     #[arg(long, value_parser = formation_bus::positive)]
     pub neighbour_timeout_s: Option<f64>,
-    /// Output directory (sweep.csv, sweep.md, heatmap.png/svg).
+    /// Output folder: base.toml (the scenario swept: `fleet sweep base.toml --param
+    /// chaos.fault.0.fixed_ms=... --param chaos.fault.1.rate=...` runs the same points,
+    /// the jitter then set by hand), and `fleet sweep`'s sweep.csv, sweep.json, report.md
+    /// (with the margins), heatmap.png/svg, line.png/svg and points/. Points already there
+    /// are not run again.
     #[arg(long, default_value = "out/sweep")]
     pub out: PathBuf,
-    /// Worker threads (default: all cores).
+    /// Points run at once (default: every core; each point on one thread).
     #[arg(long)]
     pub jobs: Option<usize>,
 }

@@ -36,4 +36,7 @@ pub struct SweepArgs {
     /// Skip the pictures.
     #[arg(long)]
     pub no_figures: bool,
+    /// Parameters that follow swept ones (set by presets such as `fleet chaos sweep`).
+    #[arg(skip)]
+    pub derived: Vec<crate::sweep::Derived>,
 }

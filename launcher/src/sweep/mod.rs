@@ -19,6 +19,25 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
+/// A parameter that follows a swept one: `path` = `factor` × the value at `of` (a preset's
+/// rule, e.g. `fleet chaos sweep`'s jitter as a fraction of the delay). Applied to every point
+/// after the swept values, so each point's scenario.toml holds the result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Derived {
+    /// The field set.
+    pub path: String,
+    /// Its factor.
+    pub factor: f64,
+    /// The field it follows.
+    pub of: String,
+}
+
+impl std::fmt::Display for Derived {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "`{}` = {} × `{}`", self.path, self.factor, self.of)
+    }
+}
+
 /// What became of one grid point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -72,12 +91,16 @@ pub struct Point {
     pub peak_abs_dq: Option<f64>,
     /// Sim time the run diverged at (s).
     pub diverged_at_s: Option<f64>,
+    /// The largest formation error from the end of the last chaos fault on (rad; None
+    /// without faults, or when one of them lasts the whole run).
+    #[serde(default)]
+    pub peak_error_after_faults: Option<f64>,
     /// Its folder under the output folder.
     pub dir: String,
 }
 
-/// `fleet sweep`.
-pub fn run(a: SweepArgs) -> Result<()> {
+/// `fleet sweep`: runs the grid, writes the outputs and returns the points in grid order.
+pub fn run(a: &SweepArgs) -> Result<Vec<Point>> {
     if !(a.tolerance.is_finite() && a.tolerance > 0.0) {
         bail!("--tolerance {}: must be a positive number of radians", a.tolerance);
     }
@@ -116,7 +139,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
                 loop {
                     let k = next.fetch_add(1, Ordering::Relaxed);
                     let Some(values) = grid.get(k) else { break };
-                    match point(&a, &base, &params, k, values) {
+                    match point(a, &base, &params, k, values) {
                         Ok((p, again)) => {
                             if again {
                                 resumed.fetch_add(1, Ordering::Relaxed);
@@ -148,7 +171,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
             points.first().and_then(|p| p.refused.clone()).unwrap_or_default()
         );
     }
-    write_outputs(&a, &params, &points, &axes)?;
+    write_outputs(a, &params, &points, &axes)?;
     let count = |s: Status| points.iter().filter(|p| p.status == s).count();
     println!(
         "{} points ({} run before and kept): {} ok, {} not converged (error at T ≥ {:e} rad), {} DIVERGED, {} refused -> {}",
@@ -161,7 +184,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
         count(Status::Refused),
         a.out.join("report.md").display()
     );
-    Ok(())
+    Ok(points)
 }
 
 /// The grid point `values`: its scenario, then its result (from its folder when it ran before
@@ -187,9 +210,10 @@ fn point(
         saturated_share: None,
         peak_abs_dq: None,
         diverged_at_s: None,
+        peak_error_after_faults: None,
         dir: String::new(),
     };
-    let (text, s) = match scenario_of(base, params, values) {
+    let (text, s) = match scenario_of(base, params, values, &a.derived) {
         Ok(x) => x,
         Err(e) => {
             p.refused = Some(format!("{e:#}"));
@@ -225,20 +249,28 @@ fn point(
 
 /// The scenario of a grid point: the base with every parameter set, as the TOML text a user
 /// can run with `fleet sim`, and validated.
-fn scenario_of(base: &toml::Value, params: &[Param], values: &[toml::Value]) -> Result<(String, Scenario)> {
-    let mut v = base.clone();
-    for (p, x) in params.iter().zip(values) {
-        params::set(&mut v, &p.path, x, false).with_context(|| format!("{}={}", p.path, params::label(x)))?;
-    }
-    let mut text = toml::to_string(&v)?;
+fn scenario_of(
+    base: &toml::Value,
+    params: &[Param],
+    values: &[toml::Value],
+    derived: &[Derived],
+) -> Result<(String, Scenario)> {
+    let with = |as_pair: bool| -> Result<toml::Value> {
+        let mut v = base.clone();
+        for (p, x) in params.iter().zip(values) {
+            params::set(&mut v, &p.path, x, as_pair).with_context(|| format!("{}={}", p.path, params::label(x)))?;
+        }
+        for d in derived {
+            let of = params::number_at(&v, &d.of).with_context(|| format!("{d}: `{}` is not a number", d.of))?;
+            params::set(&mut v, &d.path, &toml::Value::Float(d.factor * of), as_pair)?;
+        }
+        Ok(v)
+    };
+    let mut text = toml::to_string(&with(false)?)?;
     let mut file = ScenarioFile::parse(&text);
     if file.is_err() {
         // A number for an absent per-joint field (plant.torque_limit=300): [300, 300].
-        let mut w = base.clone();
-        for (p, x) in params.iter().zip(values) {
-            params::set(&mut w, &p.path, x, true)?;
-        }
-        let t = toml::to_string(&w)?;
+        let t = toml::to_string(&with(true)?)?;
         if let Ok(f) = ScenarioFile::parse(&t) {
             (text, file) = (t, Ok(f));
         }
@@ -269,6 +301,15 @@ fn measure(p: &mut Point, s: &Scenario, rec: &Recording, m: &formation_sim::Metr
         .settling_time_q_star_s
         .as_ref()
         .and_then(|v| v.iter().flatten().try_fold(0.0f64, |acc, t| t.map(|t| acc.max(t))));
+    let faults_end = s.chaos.faults.iter().map(|f| f.until_s).fold(f64::NAN, f64::max);
+    p.peak_error_after_faults = (faults_end.is_finite()).then(|| {
+        rec.times
+            .iter()
+            .zip(&rec.formation_error)
+            .filter(|(t, _)| **t >= faults_end - 1e-12)
+            .map(|(_, e)| *e)
+            .fold(0.0, |m: f64, e| if e.is_nan() || m.is_nan() { f64::NAN } else { m.max(e) })
+    });
     p.peak_abs_torque = Some(rec.max_abs_torque.iter().flatten().fold(0.0, |a: f64, &t| a.max(t)));
     p.peak_abs_dq = Some(rec.rows.iter().flat_map(|r| r.dq).fold(0.0, |a: f64, d| a.max(d.abs())));
     p.saturated_share = s.torque_limit.map(|limit| {
@@ -299,7 +340,7 @@ fn write_outputs(a: &SweepArgs, params: &[Param], points: &[Point], axes: &plot:
     }
     csv.push_str(
         "status,formation_error_final,distance_to_q_star_final,settling_time_s,settling_time_q_star_s,\
-         peak_abs_torque,saturated_share,peak_abs_dq,diverged_at_s,refused,dir\n",
+         peak_abs_torque,saturated_share,peak_abs_dq,diverged_at_s,peak_error_after_faults,refused,dir\n",
     );
     for p in points {
         csv.push_str(&format!("{},", p.index));
@@ -308,7 +349,7 @@ fn write_outputs(a: &SweepArgs, params: &[Param], points: &[Point], axes: &plot:
             csv.push(',');
         }
         csv.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{}\n",
+            "{},{},{},{},{},{},{},{},{},{},{},{}\n",
             p.status.as_str(),
             opt(p.formation_error_final),
             opt(p.distance_to_q_star_final),
@@ -318,6 +359,7 @@ fn write_outputs(a: &SweepArgs, params: &[Param], points: &[Point], axes: &plot:
             opt(p.saturated_share),
             opt(p.peak_abs_dq),
             opt(p.diverged_at_s),
+            opt(p.peak_error_after_faults),
             csv_field(p.refused.as_deref().unwrap_or_default()),
             p.dir
         ));
@@ -327,6 +369,7 @@ fn write_outputs(a: &SweepArgs, params: &[Param], points: &[Point], axes: &plot:
         "scenario": a.scenario.display().to_string(),
         "tolerance": a.tolerance,
         "horizon_s": a.horizon,
+        "derived": a.derived,
         "params": params.iter().map(|p| serde_json::json!({
             "path": p.path, "values": p.values.iter().map(params::label).collect::<Vec<_>>()
         })).collect::<Vec<_>>(),
@@ -365,6 +408,9 @@ fn report(a: &SweepArgs, params: &[Param], points: &[Point], axes: &plot::Axes, 
         let v: Vec<String> = p.values.iter().map(params::label).collect();
         md.push_str(&format!("- `{}`: {}\n", p.path, v.join(", ")));
     }
+    for d in &a.derived {
+        md.push_str(&format!("- {d} at every point\n"));
+    }
     for pic in pictures {
         let name = pic.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         md.push_str(&format!("\n![{name}]({name})\n"));
@@ -376,11 +422,18 @@ fn report(a: &SweepArgs, params: &[Param], points: &[Point], axes: &plot::Axes, 
     for p in params {
         md.push_str(&format!(" `{}` |", p.path));
     }
-    md.push_str(
-        " outcome | error at T (rad) | settled (s) | peak \\|τ\\| (N·m) | saturated | peak \\|q̇\\| (rad/s) |\n|---|",
-    );
+    let after = points.iter().any(|p| p.peak_error_after_faults.is_some());
+    md.push_str(" outcome | error at T (rad) | settled (s) | peak \\|τ\\| (N·m) | saturated | peak \\|q̇\\| (rad/s) |");
+    if after {
+        md.push_str(" peak error after the faults (rad) |");
+    }
+    md.push_str("\n|---|");
     md.push_str(&"---|".repeat(params.len()));
-    md.push_str("---|---:|---:|---:|---:|---:|\n");
+    md.push_str("---|---:|---:|---:|---:|---:|");
+    if after {
+        md.push_str("---:|");
+    }
+    md.push('\n');
     let num = |x: Option<f64>, f: &dyn Fn(f64) -> String| x.map_or_else(|| "-".to_string(), f);
     for p in points {
         md.push_str(&format!("| {} |", p.index));
@@ -393,13 +446,17 @@ fn report(a: &SweepArgs, params: &[Param], points: &[Point], axes: &plot::Axes, 
             (s, _, _) => s.as_str().to_string(),
         };
         md.push_str(&format!(
-            " {outcome} | {} | {} | {} | {} | {} |\n",
+            " {outcome} | {} | {} | {} | {} | {} |",
             num(p.formation_error_final, &|x| format!("{x:.2e}")),
             num(p.settling_time_s.filter(|_| p.status == Status::Ok), &|x| format!("{x:.2}")),
             num(p.peak_abs_torque, &|x| format!("{x:.0}")),
             num(p.saturated_share, &|x| format!("{:.1} %", x * 100.0)),
             num(p.peak_abs_dq, &|x| format!("{x:.2}")),
         ));
+        if after {
+            md.push_str(&format!(" {} |", num(p.peak_error_after_faults, &|x| format!("{x:.2e}"))));
+        }
+        md.push('\n');
     }
     md
 }

@@ -171,6 +171,23 @@ fn as_float(v: &Value) -> Value {
     }
 }
 
+/// The number at `path` (dotted, numbers index arrays), if there is one.
+pub fn number_at(root: &Value, path: &str) -> Option<f64> {
+    let mut at = root;
+    for key in path.split('.') {
+        at = match at {
+            Value::Table(t) => t.get(key)?,
+            Value::Array(a) => a.get(key.parse::<usize>().ok()?)?,
+            _ => return None,
+        };
+    }
+    match at {
+        Value::Float(x) => Some(*x),
+        Value::Integer(i) => Some(*i as f64),
+        _ => None,
+    }
+}
+
 /// A value as a label (`300`, `0.3`, `rk4`).
 pub fn label(v: &Value) -> String {
     match v {
