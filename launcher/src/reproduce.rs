@@ -201,6 +201,7 @@ pub fn run(a: ReproduceArgs) -> Result<()> {
                         .collect(),
                     floor: None,
                     reference: None,
+                    marks: Vec::new(),
                 };
                 plots::save(&fig, &a.out, &format!("sampling_{name}"), (1000, 500))?;
             }

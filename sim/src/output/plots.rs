@@ -74,13 +74,33 @@ pub fn draw_run(dir: &Path, s: &Scenario, rec: &Recording) -> Result<bool> {
     save(&Plane { s, rec }, dir, "plane", (900, 800))?;
     save(&TimeSeries { rec, title: &s.name, what: Quantity::Displacement }, dir, "displacements", (1100, 800))?;
     save(&TimeSeries { rec, title: &s.name, what: Quantity::Velocity }, dir, "velocities", (1100, 800))?;
-    save(
-        &error_curves(format!("{}: formation error", s.name), &[(s.name.clone(), rec)]),
-        dir,
-        "formation_error",
-        (1000, 500),
-    )?;
+    let mut fig = error_curves(format!("{}: formation error", s.name), &[(s.name.clone(), rec)]);
+    fig.marks = switches(s);
+    save(&fig, dir, "formation_error", (1000, 500))?;
     Ok(true)
+}
+
+/// The times a run's conditions change, labelled: every tender phase's start (who tracks J)
+/// and end, and every topology switch.
+pub fn switches(s: &Scenario) -> Vec<(f64, String)> {
+    let mut marks: Vec<(f64, String)> = Vec::new();
+    let robots = |v: &[usize]| v.iter().map(|i| (i + 1).to_string()).collect::<Vec<_>>().join(",");
+    if let Some(t) = &s.tracking {
+        for p in &t.tenders.phases {
+            marks.push((p.from, format!("tender: {} track J", robots(&p.robots))));
+        }
+        for p in &t.tenders.phases {
+            let starts_another = t.tenders.phases.iter().any(|q| (q.from - p.until).abs() < 1e-9);
+            if p.until < s.sim.horizon && !starts_another {
+                marks.push((p.until, "tender: nobody tracks".into()));
+            }
+        }
+    }
+    for ph in s.topologies.iter().filter(|p| p.from_s > 0.0) {
+        marks.push((ph.from_s, "graph switch".into()));
+    }
+    marks.sort_by(|a, b| a.0.total_cmp(&b.0));
+    marks
 }
 
 /// The i-th colour of the figures' line palette (cycles).
@@ -260,8 +280,9 @@ pub fn error_curves(title: String, runs: &[(String, &Recording)]) -> LogCurves {
             .iter()
             .map(|(label, r)| (label.clone(), r.times.iter().copied().zip(r.formation_error.iter().copied()).collect()))
             .collect(),
-        floor: Some(1e-9),
+        floor: None,
         reference: Some(1e-3),
+        marks: Vec::new(),
     }
 }
 
@@ -276,8 +297,10 @@ pub struct LogCurves {
     pub curves: Vec<(String, Vec<(f64, f64)>)>,
     /// Lowest y shown (values below are drawn on it); None: from the data.
     pub floor: Option<f64>,
-    /// A horizontal reference line at this y, labelled with its value.
+    /// A horizontal reference line at this y (red, labelled with its value), kept in range.
     pub reference: Option<f64>,
+    /// Vertical marks (t, label): the tender phases and topology switches of a run.
+    pub marks: Vec<(f64, String)>,
 }
 
 impl Figure for LogCurves {
@@ -285,11 +308,17 @@ impl Figure for LogCurves {
         root.fill(&WHITE)?;
         let finite = || self.curves.iter().flat_map(|(_, c)| c.iter().copied()).filter(|(_, y)| y.is_finite());
         let t1 = finite().map(|(t, _)| t).fold(1e-3, f64::max);
+        // Fitted to the data (and the reference line): half the smallest positive value to
+        // twice the largest, on whole decades.
+        let decade_down = |v: f64| 10f64.powf(v.log10().floor());
+        let decade_up = |v: f64| 10f64.powf(v.log10().ceil());
         let floor = self.floor.unwrap_or_else(|| {
             let hi = finite().map(|(_, y)| y).fold(1e-12, f64::max);
-            (finite().map(|(_, y)| y).filter(|&y| y > 0.0).fold(hi, f64::min) * 0.5).max(hi * 1e-12)
+            let lo = finite().map(|(_, y)| y).filter(|&y| y > 0.0).fold(hi, f64::min).max(hi * 1e-12);
+            decade_down(self.reference.map_or(lo, |r| lo.min(r)) * 0.5)
         });
-        let hi = finite().map(|(_, y)| y).fold(floor * 10.0, f64::max) * 2.0;
+        let top = finite().map(|(_, y)| y).fold(floor * 10.0, f64::max);
+        let hi = decade_up(self.reference.map_or(top, |r| top.max(r)) * 1.5);
         let mut chart = ChartBuilder::on(root)
             .caption(&self.title, ("sans-serif", 20))
             .margin(10)
@@ -311,10 +340,22 @@ impl Figure for LogCurves {
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
         }
         if let Some(r) = self.reference {
+            let red = RGBColor(214, 39, 40);
             chart
-                .draw_series(LineSeries::new([(0.0, r), (t1, r)], BLACK.mix(0.4).stroke_width(1)))?
-                .label(format!("{r:.0e}"))
-                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.mix(0.4)));
+                .draw_series(DashedLineSeries::new([(0.0, r), (t1, r)], 10, 6, red.stroke_width(2)))?
+                .label(format!("{r:.0e} rad: in formation below"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], red.stroke_width(2)));
+        }
+        let grey = BLACK.mix(0.55);
+        for (k, (t, label)) in self.marks.iter().enumerate() {
+            chart.draw_series(DashedLineSeries::new([(*t, floor), (*t, hi)], 6, 4, grey.stroke_width(1)))?;
+            // Labels step down so that marks close in time do not overwrite each other.
+            let (px, py) = chart.backend_coord(&(*t, hi));
+            root.draw(&Text::new(
+                label.clone(),
+                (px + 4, py + 4 + 16 * (k as i32 % 3)),
+                ("sans-serif", 13).into_font(),
+            ))?;
         }
         chart
             .configure_series_labels()
