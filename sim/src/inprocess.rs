@@ -397,6 +397,40 @@ mod tests {
         rows.chain(r.formation_error.iter().copied()).chain(r.times.iter().copied()).map(f64::to_bits).collect()
     }
 
+    /// Without faults the sampled loop and the lockstep fleet's in-process twin are the same
+    /// run bit for bit (previous-tick data): the loop's neighbour rule (the graph in force at
+    /// the consuming tick, tick 0 on tick-0 data) is the relay's. Tender phases with their
+    /// switch (h4-g2-b2), the signed graph G2, and the graph switch of switching.toml; every
+    /// tick recorded, the limited plant of scenarios/limited/ too.
+    #[test]
+    fn the_sampled_loop_is_the_relayed_twin_without_faults() {
+        let file = |rel: &str| {
+            let path = format!("{}/../{rel}", env!("CARGO_MANIFEST_DIR"));
+            Scenario::from_toml(&std::fs::read_to_string(path).expect("scenario")).expect("valid")
+        };
+        for (name, mut s) in [
+            ("h4-g2-b2", paper("h4-g2-b2")),
+            ("switching", planned("", "hold")),
+            ("limited h4-g1-ft", file("scenarios/limited/h4-g1-ft.toml")),
+        ] {
+            s.sim.neighbour_pattern = NeighbourPattern::PreviousTick;
+            s.sim.ticks = s.sim.ticks.min(20_000);
+            s.sim.record_every = 1;
+            let opts = RunOptions::default();
+            let one = Workers::with_grain(1, 1);
+            let sampled = one.install(|| run_sampled(&s, &opts, &one));
+            let relayed = run_relayed(&s, &opts);
+            assert!(sampled.end.is_none() && sampled.rows.len() > 8 * 1000, "{name}");
+            assert!(bits(&sampled) == bits(&relayed), "{name}: the sampled loop and the relayed twin differ");
+        }
+        // And the check can fail: same-tick data is another run.
+        let mut s = paper("h4-g2-b2");
+        s.sim.ticks = 2000;
+        let one = Workers::with_grain(1, 1);
+        let same = one.install(|| run_sampled(&s, &RunOptions::default(), &one));
+        assert!(bits(&same) != bits(&run_relayed(&s, &RunOptions::default())));
+    }
+
     /// Tender tracking with its phase switch, a graph switch, both information patterns and
     /// the adaptive plant, with the 8 robots split down to one per part on 2 and 3 threads:
     /// the same run, bit for bit, as on one thread.
