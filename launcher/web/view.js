@@ -55,6 +55,7 @@ function drawArms(f) {
     const bx = step * (k + 0.5);
     g.fillStyle = "#999";
     g.fillRect(bx - 8, by, 16, 6);
+    if (a.tracking) { g.strokeStyle = "#e0a100"; g.lineWidth = 3; g.beginPath(); g.arc(bx, by, 10, 0, 7); g.stroke(); }
     g.fillStyle = "#1d2330";
     g.textAlign = "center";
     g.fillText(String(a.id), bx, by + 20);
@@ -68,7 +69,9 @@ function drawArms(f) {
     const [q1, q2] = a.q;
     const x1 = bx + L * Math.cos(q1), y1 = by - L * Math.sin(q1);
     const x2 = x1 + L * Math.cos(q1 + q2), y2 = y1 - L * Math.sin(q1 + q2);
-    g.strokeStyle = a.stale || a.lost ? "#aaa" : a.tracking ? "#e0a100" : color(k);
+    // A robot keeps its colour (the trajectories' and the graph's) while it tracks J(t):
+    // tracking is the gold ring at its base and the label under it.
+    g.strokeStyle = a.stale || a.lost ? "#aaa" : color(k);
     g.lineWidth = 5; g.lineCap = "round";
     g.setLineDash(a.stale ? [6, 5] : []);
     g.beginPath(); g.moveTo(bx, by); g.lineTo(x1, y1); g.lineTo(x2, y2); g.stroke();
@@ -87,12 +90,49 @@ function bounds(points) {
   return [x0 - px, x1 + px, y0 - py, y1 + py];
 }
 
-function axes(g, w, h, m, b, xl, yl, logy) {
-  g.strokeStyle = "#d9dde5"; g.lineWidth = 1; g.strokeRect(m, 6, w - m - 6, h - m - 6);
-  g.fillStyle = "#6b7385";
-  g.fillText(xl + " " + fmt(b[0], 2) + " .. " + fmt(b[1], 2), m + 4, h - m + 16);
-  const y = logy ? "1e" + fmt(b[2], 0) + " .. 1e" + fmt(b[3], 0) : fmt(b[2], 2) + " .. " + fmt(b[3], 2);
-  g.save(); g.translate(12, h - m); g.rotate(-Math.PI / 2); g.fillText(yl + " " + y, 0, 0); g.restore();
+// Round tick values over [lo, hi]: 1, 2 or 5 times a power of ten apart, about n of them.
+function ticks(lo, hi, n) {
+  const raw = (hi - lo) / Math.max(1, n);
+  if (!(raw > 0) || !isFinite(raw)) return [];
+  const p = Math.pow(10, Math.floor(Math.log10(raw)));
+  const step = [1, 2, 5, 10].map((k) => k * p).find((s) => s >= raw);
+  const out = [];
+  for (let v = Math.ceil(lo / step) * step; v <= hi + step * 1e-9; v += step) out.push(Math.abs(v) < step * 1e-9 ? 0 : v);
+  return out;
+}
+
+const ML = 46, MB = 34; // left and bottom margins of a chart, for its tick labels
+
+// A chart's frame, its ticks with labels and the axis names; logy: y is log10 of the value.
+function axes(g, w, h, b, xl, yl, logy) {
+  const X = (x) => ML + ((x - b[0]) / (b[1] - b[0])) * (w - ML - 8);
+  const Y = (y) => h - MB - ((y - b[2]) / (b[3] - b[2])) * (h - MB - 8);
+  g.strokeStyle = "#d9dde5"; g.lineWidth = 1; g.strokeRect(ML, 8, w - ML - 8, h - MB - 8);
+  g.fillStyle = "#6b7385"; g.strokeStyle = "#eef0f4";
+  // As many decimals as the ticks' step needs (0, 0.5, 1; 0, 2, 4).
+  const label = (vs) => {
+    const step = vs.length > 1 ? vs[1] - vs[0] : 1;
+    const d = Math.max(0, -Math.floor(Math.log10(step) + 1e-9));
+    return (v) => v.toFixed(d);
+  };
+  g.textAlign = "center";
+  const xs = ticks(b[0], b[1], Math.max(3, Math.floor((w - ML) / 70)));
+  const xl_ = label(xs);
+  for (const v of xs) {
+    g.beginPath(); g.moveTo(X(v), 8); g.lineTo(X(v), h - MB); g.stroke();
+    g.fillText(xl_(v), X(v), h - MB + 14);
+  }
+  g.fillText(xl, ML + (w - ML - 8) / 2, h - 4);
+  g.textAlign = "right";
+  const ys = logy ? Array.from({ length: b[3] - b[2] + 1 }, (_, i) => b[2] + i) : ticks(b[2], b[3], 4);
+  const yl_ = label(ys);
+  for (const v of ys) {
+    g.beginPath(); g.moveTo(ML, Y(v)); g.lineTo(w - 8, Y(v)); g.stroke();
+    g.fillText(logy ? "1e" + v : yl_(v), ML - 4, Y(v) + 4);
+  }
+  g.textAlign = "left";
+  g.save(); g.translate(11, 8 + (h - MB - 8) / 2); g.rotate(-Math.PI / 2); g.textAlign = "center"; g.fillText(yl, 0, 0); g.restore();
+  return { X, Y };
 }
 
 function drawTrajectories(f) {
@@ -100,10 +140,7 @@ function drawTrajectories(f) {
   const all = trails.flat();
   const b = bounds(all);
   if (!b) return missing(g, w, h, "no trajectory yet");
-  const m = 24;
-  const X = (x) => m + ((x - b[0]) / (b[1] - b[0])) * (w - m - 6);
-  const Y = (y) => h - m - ((y - b[2]) / (b[3] - b[2])) * (h - m - 6);
-  axes(g, w, h, m, b, "q1", "q2", false);
+  const { X, Y } = axes(g, w, h, b, "q1 (rad)", "q2 (rad)", false);
   trails.forEach((tr, k) => {
     if (!tr || tr.length === 0) return;
     g.strokeStyle = color(k); g.lineWidth = 1.5; g.beginPath();
@@ -124,12 +161,11 @@ function drawError() {
   b[0] = Math.max(0, b[0]);
   b[2] = Math.floor(b[2]); b[3] = Math.ceil(b[3]);
   if (b[3] === b[2]) b[3] += 1;
-  const m = 24;
-  const X = (x) => m + ((x - b[0]) / (b[1] - b[0])) * (w - m - 6);
-  const Y = (y) => h - m - ((y - b[2]) / (b[3] - b[2])) * (h - m - 6);
-  g.strokeStyle = "#eef0f4";
-  for (let d = b[2]; d <= b[3]; d++) { g.beginPath(); g.moveTo(m, Y(d)); g.lineTo(w - 6, Y(d)); g.stroke(); }
-  axes(g, w, h, m, b, "t s", "error rad", true);
+  b[2] = Math.min(b[2], -3); // the 1e-3 line in view
+  const { X, Y } = axes(g, w, h, b, "t (s)", "error (rad)", true);
+  g.strokeStyle = "#c62828"; g.lineWidth = 1.5; g.setLineDash([8, 5]);
+  g.beginPath(); g.moveTo(ML, Y(-3)); g.lineTo(w - 8, Y(-3)); g.stroke(); g.setLineDash([]);
+  g.fillStyle = "#c62828"; g.fillText("1e-3: in formation below", ML + 6, Y(-3) - 4);
   g.strokeStyle = "#1565c0"; g.lineWidth = 1.8; g.beginPath();
   pts.forEach(([x, y], i) => (i ? g.lineTo(X(x), Y(y)) : g.moveTo(X(x), Y(y))));
   g.stroke();
@@ -180,7 +216,12 @@ function esc(s) {
 function drawLinks(f) {
   const links = Array.isArray(f.links) ? f.links.slice() : [];
   view.dropped = links.reduce((s, l) => s + (num(l.dropped) ? l.dropped : 0), 0);
-  if (!(f.received && f.received.chaos_state)) { $("links").innerHTML = '<p class="none">no data: the chaos proxy\'s state (chaos/state) has not answered</p>'; return; }
+  if (!(f.received && f.received.chaos_state)) {
+    $("links").innerHTML = playback(f)
+      ? '<p class="dim">not in the recording: it holds no answer of the chaos proxy\'s state (chaos/state)</p>'
+      : '<p class="none">no data: the chaos proxy\'s state (chaos/state) has not answered</p>';
+    return;
+  }
   if (links.length === 0) { $("links").innerHTML = "<p>no link has carried a message yet</p>"; return; }
   links.sort((a, b) => b.dropped - a.dropped || a.to - b.to || a.from - b.from);
   const rows = links.slice(0, 14).map((l) => {
@@ -192,13 +233,18 @@ function drawLinks(f) {
     (links.length > 14 ? `<p>${links.length - 14} more links; ${view.dropped} dropped in all</p>` : `<p>${view.dropped} dropped in all</p>`);
 }
 
+// Playing a recording (`fleet view --play`): a feed it does not hold is not a fault.
+const playback = (f) => typeof f.source === "string" && f.source.startsWith("recording");
+
 function drawFeeds(f) {
   const received = f.received || {}, ages = f.ages_s || {}, problems = f.problems || {};
   view.problems = problems;
   const feeds = ["sensor", "progress", "sim_state", "chaos_state", "tender"].map((k) => {
     const age = ages[k];
-    const cls = !num(age) || (age > 2 && !f.done) ? "none" : "";
-    return `<tr><td class="${cls}">${k}</td><td>${received[k] || 0}</td><td class="${cls}">${num(age) ? age.toFixed(1) + " s ago" : "never"}</td></tr>`;
+    const absent = !num(age);
+    const cls = absent && playback(f) ? "dim" : absent || (age > 2 && !f.done) ? "none" : "";
+    const newest = num(age) ? age.toFixed(1) + " s ago" : playback(f) ? "not recorded" : "never";
+    return `<tr><td class="${cls}">${k}</td><td>${received[k] || 0}</td><td class="${cls}">${newest}</td></tr>`;
   });
   const probs = Object.entries(problems).map(([k, p]) => `<li class="none">${esc(k)}: ${p.count} refused (last: ${esc(p.last)})</li>`);
   $("feeds").innerHTML = `<table><tr><th>feed</th><th>samples</th><th>newest</th></tr>${feeds.join("")}</table>` +
@@ -240,6 +286,7 @@ function onFrame(f) {
     view.error = f.error[1];
   }
   $("source").textContent = f.source || "-";
+  $("source").title = f.source || "";
   $("scenario").textContent = f.scenario || "-";
   $("mode").textContent = f.mode || "-";
   $("t").textContent = `${fmt(f.t, 2)} / ${num(f.horizon) ? f.horizon.toFixed(1) : "?"} s${f.done ? " (done)" : ""}`;

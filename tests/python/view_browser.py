@@ -28,7 +28,7 @@ import urllib.request
 CHROMIUM_FLAGS = [
     "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
-    "--disable-dev-shm-usage", "--window-size=1400,1000",
+    "--disable-dev-shm-usage", "--window-size=1280,1000",
 ]
 
 
