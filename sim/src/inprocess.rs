@@ -8,8 +8,9 @@
 //! 2. every robot computes the data it shares, (r̄, dr̄, s̄)(t_k);
 //! 3. every [`AgentStep`] runs once with its in-neighbours' data of tick k (`same-tick`) or of
 //!    tick k-1 (`previous-tick`, the lockstep fleet's pattern; tick 0 uses tick 0), read from
-//!    the graph in force;
-//! 4. the plant holds each torque (after its torque limit) over [t_k, t_{k+1}) and integrates
+//!    the relay's in-neighbour tables ([`Timeline`]: the graph in force at t_k);
+//! 4. [`PlantTick::end_tick`] (the end of a tick of every runner): the plant holds each torque
+//!    (after its torque limit) over [t_k, t_{k+1}), records, and integrates
 //!    every arm with its true θ_i (RK4 sub-steps or Dormand-Prince).
 //!
 //! That loop allocates nothing: every buffer is sized before the first tick.
@@ -18,7 +19,7 @@
 //! proxy's [`LockstepRelay`] and the plant links, wired as the processes are.
 
 use crate::parallel::{Robots, Workers};
-use crate::record::{Recorder, Recording};
+use crate::record::{Observe, Recorder, Recording, Theta};
 use formation_core::control::{Measurement, NeighbourData, Reference};
 use formation_core::faults::process::{Boundary, agent_outages, boundary};
 use formation_core::faults::{Engine, Recovery};
@@ -31,6 +32,7 @@ use formation_core::plant::ArmSpan;
 use formation_core::protocol::{AgentMachine, AgentStep, MachineConfig, Output, PlantTick};
 use formation_core::scenario::{Controller, NeighbourPattern, Scenario, SignalSample};
 use nalgebra::Vector2;
+use std::convert::Infallible;
 use std::time::{Duration, Instant};
 
 /// Options of an in-process run.
@@ -84,6 +86,7 @@ fn run_sampled(s: &Scenario, opts: &RunOptions<'_>, w: &Workers) -> Recording {
     let mut previous = vec![NeighbourData::default(); n];
     let mut meas = vec![Measurement::default(); n];
     let mut taus = vec![Vector2::zeros(); n];
+    let timeline = Timeline::new(s);
     for k in 0..s.sim.ticks {
         let t = clock.time(k as u64);
         // One J(t) for the fleet (every robot's schedule is the scenario's).
@@ -97,6 +100,8 @@ fn run_sampled(s: &Scenario, opts: &RunOptions<'_>, w: &Workers) -> Recording {
                 *sh = steps[i].share(k as u64, m, &reference(b[i], &j)).data;
             }
         });
+        // Previous-tick data is the relay's rule: data of tick c is consumed at tick
+        // `base_tick(c)` (c + 1; tick 0's at tick 0).
         if k == 0 {
             previous.copy_from_slice(&shared);
         }
@@ -104,34 +109,34 @@ fn run_sampled(s: &Scenario, opts: &RunOptions<'_>, w: &Workers) -> Recording {
             NeighbourPattern::SameTick => &shared,
             NeighbourPattern::PreviousTick => &previous,
         };
-        // Weights of the graph in force at the consuming tick t_k (ERRATA 2: j -> i).
-        let graph = &s.topology_at(t).graph;
+        // The relay's in-neighbour tables: the graph in force at the consuming tick t_k, its
+        // edges j -> i by j (ERRATA 2), the table every bundle of tick k carries.
+        let phase = timeline.at(t);
         w.each(Robots::all(&mut steps, &mut taus), &|p: Robots<'_, AgentStep, Vector2<f64>>| {
             for (x, (step, tau)) in p.a.iter_mut().zip(p.b.iter_mut()).enumerate() {
                 let i = p.first + x;
-                let nbrs = graph.in_neighbours(i).iter().map(|&(jx, a)| (a, &view[jx]));
+                let nbrs = phase.inn[i].iter().map(|e| (e.weight, &view[e.from.index()]));
                 *tau = step.step(&meas[i], &reference(b[i], &j), nbrs).out.tau;
             }
         });
         for (i, tau) in taus.iter().enumerate() {
             plant.command(i, *tau);
         }
-        plant.actuate(k as u64);
-        rec.observe(k, plant.arms(), Some(plant.applied()), |i| steps[i].controller().theta_hat.norm(), &b, &j);
-        w.each(plant.advance_parts(), &|p: ArmSpan<'_>| p.advance());
-        if let Some(d) = plant.check(k as u64 + 1) {
-            // Diverged: record the state found, end the run here (an outcome, not a success).
-            rec.diverged(d);
-            let j = s.reference_at(clock.time(k as u64 + 1), &mut b);
-            rec.observe(k + 1, plant.arms(), None, |i| steps[i].controller().theta_hat.norm(), &b, &j);
+        let mut obs = Observe::new(&mut rec, s, &mut b, Theta::Steps(&steps)).at(k as u64, j);
+        let Ok(end) = plant.end_tick(k as u64, &mut obs, |p| {
+            w.each(p.advance_parts(), &|p: ArmSpan<'_>| p.advance());
+            Ok::<_, Infallible>(())
+        });
+        if !rec.ended(end) {
             return rec.finish(plant.steps(), start.elapsed().as_secs_f64());
         }
         previous.copy_from_slice(&shared);
         progress(opts, k, s.sim.ticks);
     }
-    let t_end = clock.time(s.sim.ticks as u64);
-    let j = s.reference_at(t_end, &mut b);
-    rec.observe(s.sim.ticks, plant.arms(), None, |i| steps[i].controller().theta_hat.norm(), &b, &j);
+    // The horizon: the final state.
+    let mut obs = Observe::new(&mut rec, s, &mut b, Theta::Steps(&steps));
+    let Ok(end) = plant.end_tick(s.sim.ticks as u64, &mut obs, |_| Ok::<_, Infallible>(()));
+    rec.ended(end);
     rec.finish(plant.steps(), start.elapsed().as_secs_f64())
 }
 
@@ -148,13 +153,11 @@ fn reference(b: f64, j: &SignalSample) -> Reference {
     Reference { b, j: j.j, dj: j.dj, ddj: j.ddj }
 }
 
-/// The plant's half of a lockstep tick once its torques are offered, and the recorder: the
-/// one order that the in-process twin ([`run_relayed`]) and `fleet report`'s re-run of a
-/// recording share (the simulator process keeps the same order in its loop, between its
-/// waits).
+/// The plant and its recorder, for a lockstep run whose torques are offered as messages: the
+/// in-process twin ([`run_relayed`]) and `fleet report`'s re-run of a recording. Its
+/// [`Self::end_tick`] is [`PlantTick::end_tick`], as in the simulator process.
 pub struct RecordedPlant<'a> {
     s: &'a Scenario,
-    clock: SimClock,
     /// The plant: sense each tick, offer the torques to it, then [`Self::end_tick`].
     pub plant: PlantTick,
     rec: Recorder,
@@ -164,35 +167,19 @@ pub struct RecordedPlant<'a> {
 impl<'a> RecordedPlant<'a> {
     /// The plant of `s` at t = 0 and an empty recorder.
     pub fn new(s: &'a Scenario, settling_history: bool) -> Self {
-        Self {
-            s,
-            clock: SimClock::new(s.sim.control_period),
-            plant: PlantTick::new(s),
-            rec: Recorder::new(s, settling_history),
-            b: vec![0.0; s.len()],
-        }
+        Self { s, plant: PlantTick::new(s), rec: Recorder::new(s, settling_history), b: vec![0.0; s.len()] }
     }
 
     /// Ends tick `k` (its torques offered): at the horizon records the final state; else
     /// actuates, records the state with the applied torques, advances and checks the state
     /// bound. False when the run is over (the horizon, or a divergence, recorded as such).
     pub fn end_tick(&mut self, k: u64) -> bool {
-        let Self { s, clock, plant, rec, b } = self;
-        let j = s.reference_at(clock.time(k), b);
-        if k >= s.sim.ticks as u64 {
-            rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
-            return false;
-        }
-        plant.actuate(k);
-        rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
-        plant.advance();
-        if let Some(d) = plant.check(k + 1) {
-            rec.diverged(d);
-            let j = s.reference_at(clock.time(k + 1), b);
-            rec.observe(k as usize + 1, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
-            return false;
-        }
-        true
+        let Self { s, plant, rec, b } = self;
+        let Ok(end) = plant.end_tick(k, &mut Observe::new(rec, s, b, Theta::Held), |p| {
+            p.advance();
+            Ok::<_, Infallible>(())
+        });
+        rec.ended(end)
     }
 
     /// Ends the run before its horizon for `reason` (the outputs say so).

@@ -14,27 +14,23 @@
 //!   `deadline_fraction` of the period with the newest torque it holds for each robot (a torque
 //!   for tick k that is not there yet counts as a miss and the previous one is held).
 //!
-//! The plant's tick itself is [`formation_core::protocol::PlantTick`] (the same code as the
-//! in-process runs); this process only publishes its sensor samples, hands it the torques that
-//! arrive, and keeps time. The hot loop runs on its own OS thread with blocking channel waits,
+//! The plant's tick itself is [`formation_core::protocol::PlantTick`], ended by
+//! [`PlantTick::end_tick`](formation_core::protocol::PlantTick::end_tick) (the same code as the
+//! in-process runs); this process only publishes its sensor samples, gathers the torques that
+//! arrive (the lockstep wait or the real-time window) and keeps time. The hot loop runs on its own OS thread with blocking channel waits,
 //! which have microsecond resolution (Tokio timers have a millisecond granularity, too coarse
 //! for a 1 kHz plant).
 
 use anyhow::{Context, Result, bail};
-use formation_bus::{Bus, CancellationToken, Publisher, SessionMode, Tasks, Throttle};
-use formation_core::ids::{RobotId, SimClock};
+use formation_bus::{Bus, CancellationToken, SessionMode, Tasks, Throttle};
 use formation_core::messages::agent_to_agent::SharedData;
 use formation_core::messages::agent_to_sim::{BrakeCommand, Command, TorqueCommand};
 use formation_core::messages::batch;
 use formation_core::messages::checkpoint::Checkpoint;
-use formation_core::messages::state::{Mode, SimProgress, SimState};
+use formation_core::messages::state::{Mode, SimState};
 use formation_core::messages::{DecodeError, WireMessage, keys};
-use formation_core::protocol::PlantTick;
-use formation_core::scenario::Scenario;
 use formation_sim::output;
-use formation_sim::record::{End, Recorder};
-use hdrhistogram::Histogram;
-use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use formation_sim::record::End;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -42,10 +38,9 @@ mod args;
 mod controllers;
 mod latency;
 mod planned;
+mod plant_loop;
 mod wire;
 pub use args::{Args, LOCKSTEP_DEADLINE_MS, RESEND_MS, SETTLE_S};
-use controllers::{Controllers, watch_brakes};
-use latency::{LatencyBook, RING};
 pub use wire::{decode_command, decode_command_batch};
 
 /// What reaches the plant thread.
@@ -257,7 +252,7 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     };
     tracing::info!(ticks = s.sim.ticks, horizon_s = s.sim.horizon, "fleet alive: running");
 
-    let timing = Timing {
+    let timing = plant_loop::Timing {
         mode,
         rate: args.rate,
         lockstep_deadline: Duration::from_secs_f64(args.lockstep_deadline_ms * 1e-3),
@@ -276,7 +271,8 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<RunEnd> {
     std::thread::Builder::new()
         .name("plant".into())
         .spawn(move || {
-            let r = run_loop(&s2, timing, &mut sensors, &progress, &rx, &st2, &sd);
+            let io = plant_loop::Io { sensors: &mut sensors, progress: &progress, rx: &rx, state: &st2, shutdown: &sd };
+            let r = plant_loop::run_loop(&s2, timing, io);
             let _ = done_tx.send(r);
         })
         .context("starting the plant thread")?;
@@ -423,400 +419,4 @@ pub enum RunEnd {
     Reflex,
     /// Stopped early by a signal; outputs hold the run up to then.
     Aborted,
-}
-
-struct Timing {
-    mode: Mode,
-    rate: f64,
-    lockstep_deadline: Duration,
-    resend: Duration,
-    deadline_fraction: f64,
-    /// Real time: ticks [0, settle_ticks) wait for every live agent's torque (`--settle-s`).
-    settle_ticks: u64,
-    planned: planned::Planned,
-}
-
-/// Real time, settle phase: how long a tick waits for its torques at most.
-const SETTLE_WAIT: Duration = Duration::from_secs(1);
-
-struct LoopOut {
-    rec: formation_sim::Recording,
-    misses: u64,
-    missing: u64,
-    late: u64,
-    /// Realtime ticks whose sensor data went out after their own deadline (the plant loop was
-    /// behind the wall clock).
-    overruns: u64,
-    latency: Histogram<u64>,
-    /// Time to publish one tick's sensor samples (µs).
-    publish: Histogram<u64>,
-    /// Counters of the sensor (0 -> i) and actuator (i -> 0) links under chaos.
-    plant_links: Vec<formation_core::messages::state::LinkCounters>,
-    /// Real time: stalls longer than the watchdog after which the loop resumed at the wall
-    /// clock, and the wall time they took.
-    stalls: u64,
-    stalled_s: f64,
-    /// Real time: the settle phase's ticks and wall time.
-    settle: (u64, f64),
-    /// Real time: what the actuator watchdog did.
-    watchdog: Option<formation_core::protocol::WatchdogCounts>,
-    /// Real time: the agents' brake commands the plant took, per robot.
-    brake_commands: Vec<u64>,
-    controllers: Controllers,
-    /// The planned process faults carried out.
-    planned: Vec<serde_json::Value>,
-}
-
-/// Stopped early (a signal, or the launcher stopping the fleet): keep what the run has, up to
-/// the state at t_k, and say so in the outputs.
-fn abort_at(rec: &mut Recorder, plant: &PlantTick, s: &Scenario, k: u64, b: &mut [f64]) {
-    let t = SimClock::new(s.sim.control_period).time(k);
-    let j = s.reference_at(t, b);
-    rec.aborted(format!("stopped by a shutdown signal at tick {k} of {} (t = {t} s)", s.sim.ticks));
-    rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
-}
-
-/// Real time: robot i's new command, taken `into` its tick of `period`, acts from its arrival:
-/// the arm runs with the old one up to there (`done` is the fraction of the tick already run).
-fn apply_from(plant: &mut PlantTick, i: usize, into: Duration, period: Duration, done: &mut f64) {
-    let f = into.div_duration_f64(period).clamp(0.0, 1.0);
-    plant.advance_span(i, f - *done);
-    *done = f;
-    plant.reapply(i);
-}
-
-/// Drives the plant's tick ([`PlantTick`]): publish the sensor samples, collect torques until
-/// the tick's deadline (lockstep: every torque or the wall-clock deadline; realtime: the end
-/// of the wall period, applying each torque from its arrival), record, advance.
-fn run_loop(
-    s: &Scenario,
-    mut timing: Timing,
-    sensors: &mut wire::SensorOut,
-    progress: &Publisher,
-    rx: &Receiver<Inbound>,
-    state: &Mutex<SimState>,
-    shutdown: &CancellationToken,
-) -> Result<LoopOut> {
-    let n = s.len();
-    let planned = &mut timing.planned;
-    let clock = SimClock::new(s.sim.control_period);
-    let wall_period = Duration::from_secs_f64(clock.period / timing.rate);
-    let mut plant = PlantTick::new(s);
-    let realtime = timing.mode == Mode::Realtime;
-    if realtime {
-        plant.arm_watchdog(&s.watchdog);
-    }
-    // Real time: a loop this far behind the wall clock (a SIGSTOP, a starved process) resumes
-    // at the wall clock instead of running the missed ticks in a burst (the watchdog time is
-    // validated to be at least one control period).
-    let stall_after = Duration::from_secs_f64(
-        s.watchdog.after_s.max(formation_core::scenario::ActuatorWatchdog::STALL_AFTER_S) / timing.rate,
-    );
-    let (mut stalls, mut stalled) = (0u64, Duration::ZERO);
-    let mut settled = Duration::ZERO;
-    let mut braked = vec![false; n];
-    let brake_log = Throttle::new();
-    let mut rec = Recorder::new(s, true);
-    let mut ctl = Controllers::new(n);
-    let mut fresh = vec![false; n];
-    let mut done_frac = vec![0.0f64; n];
-    let mut b_sched = vec![0.0; n];
-    let mut book = LatencyBook {
-        sent: [(u64::MAX, Instant::now()); RING as usize],
-        hist: Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("latency histogram")?,
-        late: 0,
-    };
-    let (mut misses, mut missing, mut overruns) = (0u64, 0u64, 0u64);
-    let missed_log = Throttle::new();
-    let mut publish = Histogram::<u64>::new_with_bounds(1, 60_000_000, 3).context("publish histogram")?;
-    let mut progress_seq = 0u64;
-    let mut last_progress = Instant::now();
-    let start = Instant::now();
-    // Tick k's wall slot starts at anchor + k periods; a stall moves the anchor.
-    let mut anchor = start;
-    let ticks = s.sim.ticks as u64;
-    for k in 0..=ticks {
-        if shutdown.is_cancelled() {
-            abort_at(&mut rec, &plant, s, k, &mut b_sched);
-            break;
-        }
-        let t = clock.time(k);
-        let settling = k < timing.settle_ticks;
-        if realtime && (settling || k == timing.settle_ticks) && k > 0 {
-            // Settling, a tick waits for its torques: being behind is no stall. The real-time
-            // clock starts anew when it ends.
-            let at = anchor + wall_period.mul_f64(k as f64);
-            if Instant::now() > at {
-                anchor = Instant::now() - wall_period.mul_f64(k as f64);
-            }
-            if k == timing.settle_ticks {
-                settled = start.elapsed();
-                tracing::info!(
-                    ticks = k,
-                    wall_s = settled.as_secs_f64(),
-                    "settled: the real-time clock starts (torques from here on are applied as they arrive)"
-                );
-            }
-        }
-        if realtime {
-            let at = anchor + wall_period.mul_f64(k as f64);
-            let now = Instant::now();
-            if at > now {
-                std::thread::sleep(at - now);
-            } else if now - at > stall_after {
-                let behind = now - at;
-                anchor += behind;
-                stalls += 1;
-                stalled += behind;
-                tracing::warn!(
-                    tick = k,
-                    behind_ms = behind.as_secs_f64() * 1e3,
-                    stalls,
-                    "the plant loop stalled: resuming at the wall clock, the missed ticks are not run in a burst"
-                );
-            }
-        }
-        // Planned process faults of this boundary (at the horizon only a start, whose agent
-        // answers the final sample as in the twin).
-        let mut lp = planned::Loop { plant: &mut plant, ctl: &mut ctl, book: &mut book, rx, shutdown };
-        planned.at_boundary(k, &mut lp)?;
-        let publish_start = Instant::now();
-        if realtime && publish_start > anchor + wall_period.mul_f64(k as f64 + timing.deadline_fraction) {
-            overruns += 1;
-        }
-        sensors.publish_tick(plant.sense(k))?;
-        let sent = Instant::now();
-        book.sent[(k % RING) as usize] = (k, sent);
-        publish.saturating_record((sent - publish_start).as_micros().max(1) as u64);
-        if timing.mode == Mode::Lockstep || settling {
-            let deadline = sent + if settling { SETTLE_WAIT } else { timing.lockstep_deadline };
-            let mut resend_at = sent + timing.resend;
-            fresh.iter_mut().for_each(|f| *f = false);
-            // Torques of tick k still awaited from live agents.
-            let mut awaited = ctl.alive.iter().filter(|a| **a).count();
-            while awaited > 0 {
-                let now = Instant::now();
-                if now >= deadline || shutdown.is_cancelled() {
-                    break;
-                }
-                if now >= resend_at {
-                    // A re-request: the sample again to every live agent still awaited.
-                    for i in (0..n).filter(|&i| !fresh[i] && ctl.alive[i]) {
-                        sensors.publish_one(i, &plant.sensed()[i])?;
-                        ctl.resent += 1;
-                    }
-                    resend_at = now + timing.resend;
-                }
-                // Waits in slices so a shutdown is seen within 50 ms, not at the deadline.
-                let wait = (deadline.min(resend_at) - now).min(Duration::from_millis(50));
-                match rx.recv_timeout(wait) {
-                    Ok(Inbound::Torque(cmd, at)) => {
-                        let i = cmd.robot.index();
-                        if cmd.tick == k && !fresh[i] {
-                            fresh[i] = true;
-                            if ctl.alive[i] {
-                                awaited -= 1;
-                            }
-                        }
-                        book.offer(&mut plant, &cmd, at, k + 1);
-                    }
-                    Ok(Inbound::Brake(cmd, _)) => {
-                        ctl.brake(&mut plant, &cmd, k, false);
-                    }
-                    Ok(Inbound::Shared(i, tick)) => planned.saw_shared(i, tick),
-                    Ok(Inbound::Alive(i, up)) => {
-                        if ctl.change(&mut plant, s.controller_loss, i, up, k) && !fresh[i] {
-                            sensors.publish_one(i, &plant.sensed()[i])?;
-                        }
-                        awaited = (0..n).filter(|&i| !fresh[i] && ctl.alive[i]).count();
-                    }
-                    Err(RecvTimeoutError::Timeout) => continue,
-                    Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
-                }
-            }
-            if shutdown.is_cancelled() {
-                abort_at(&mut rec, &plant, s, k, &mut b_sched);
-                break;
-            }
-            for i in (0..n).filter(|&i| !fresh[i] && !ctl.alive[i]) {
-                ctl.lost_ticks[i] += 1;
-            }
-            if awaited > 0 {
-                misses += 1;
-                missing += awaited as u64;
-                let who: Vec<usize> =
-                    (0..n).filter(|&i| !fresh[i] && ctl.alive[i]).map(|i| RobotId::from_index(i).get()).collect();
-                tracing::warn!(tick = k, missing = ?who, misses, "torques of live agents missing at the deadline: holding the previous ones");
-            }
-        }
-        let j = s.reference_at(t, &mut b_sched);
-        if k == ticks {
-            rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
-            break;
-        }
-        plant.actuate(k);
-        if realtime {
-            watch_brakes(&plant, &mut braked, k, &brake_log, s.watchdog.after_s);
-            if plant.fleet_stopped(k) {
-                let why = format!(
-                    "every robot stood braked by the plant's reflex for {} s (faults.reflex_stop_s): the torques came \
-                     too late (older than {} s, or {} ticks in a row without one for its own tick); {misses} of {k} \
-                     ticks had missed a torque",
-                    s.watchdog.stop_after_s, s.watchdog.after_s, s.watchdog.missed_ticks
-                );
-                tracing::error!(tick = k, t_s = t, "the reflex stopped the fleet: run ended (outcome reflex)");
-                rec.reflex(why);
-                rec.observe(k as usize, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
-                break;
-            }
-        }
-        rec.observe(k as usize, plant.arms(), Some(plant.applied()), |i| plant.held_theta_norm(i), plant.held_b(), &j);
-        if timing.mode == Mode::Realtime && !settling {
-            // Real time: like a real robot, the plant applies each torque from the moment it
-            // arrives: arm i is integrated with its previous torque up to the arrival (as a
-            // fraction of the wall period) and with the new one after it. A robot with no
-            // torque for tick k by the end of the period holds its previous one (a miss).
-            let tick_start = anchor + wall_period.mul_f64(k as f64);
-            let tick_end = anchor + wall_period.mul_f64(k as f64 + 1.0);
-            done_frac.iter_mut().for_each(|f| *f = 0.0);
-            fresh.iter_mut().for_each(|f| *f = false);
-            loop {
-                let now = Instant::now();
-                if now >= tick_end {
-                    break;
-                }
-                match rx.recv_timeout(tick_end - now) {
-                    Ok(Inbound::Shared(i, tick)) => planned.saw_shared(i, tick),
-                    Ok(Inbound::Alive(i, up)) => {
-                        ctl.change(&mut plant, s.controller_loss, i, up, k);
-                    }
-                    Ok(Inbound::Torque(cmd, at)) => {
-                        let i = cmd.robot.index();
-                        if cmd.tick == k {
-                            fresh[i] = true;
-                        }
-                        if book.offer(&mut plant, &cmd, at, k + 1) {
-                            apply_from(
-                                &mut plant,
-                                i,
-                                at.saturating_duration_since(tick_start),
-                                wall_period,
-                                &mut done_frac[i],
-                            );
-                        }
-                    }
-                    Ok(Inbound::Brake(cmd, at)) => {
-                        // Braked from its arrival on, like a fresh torque.
-                        let i = cmd.robot.index();
-                        if ctl.brake(&mut plant, &cmd, k, true) {
-                            apply_from(
-                                &mut plant,
-                                i,
-                                at.saturating_duration_since(tick_start),
-                                wall_period,
-                                &mut done_frac[i],
-                            );
-                        }
-                    }
-                    Err(RecvTimeoutError::Timeout) => break,
-                    Err(RecvTimeoutError::Disconnected) => bail!("the torque subscription closed"),
-                }
-            }
-            for (i, f) in done_frac.iter().enumerate() {
-                plant.advance_span(i, 1.0 - f);
-            }
-            // A robot whose agent is gone ran this tick without its controller (issue 31: the
-            // real-time branch never counted it, so `lost_ticks` read 0 with `losses` 1).
-            for i in (0..n).filter(|&i| !fresh[i] && !ctl.alive[i]) {
-                ctl.lost_ticks[i] += 1;
-            }
-            let missed = fresh.iter().filter(|f| !**f).count();
-            if missed > 0 {
-                misses += 1;
-                missing += missed as u64;
-                if missed_log.hit().is_some() {
-                    tracing::warn!(
-                        tick = k,
-                        missed,
-                        misses,
-                        "torques of tick k did not arrive within the period: held"
-                    );
-                }
-            }
-        } else {
-            plant.advance();
-        }
-        if let Some(d) = plant.check(k + 1) {
-            // Diverged: the non-finite state is recorded, never published.
-            tracing::error!(t_s = d.t_s, robot = d.robot.get(), what = %d.what, "the plant diverged: run stopped");
-            let j = s.reference_at(clock.time(k + 1), &mut b_sched);
-            rec.diverged(d);
-            rec.observe(k as usize + 1, plant.arms(), None, |i| plant.held_theta_norm(i), plant.held_b(), &j);
-            break;
-        }
-        if let Ok(mut st) = state.lock() {
-            st.t = t;
-            st.tick = k;
-            st.deadline_misses = misses;
-            st.missing_torques = missing;
-            if realtime {
-                st.stalls = stalls;
-                st.braked.clear();
-                st.braked.extend((0..n).filter(|&i| plant.braked(i)).map(|i| i + 1));
-            }
-            st.lost.clear();
-            st.lost.extend((0..n).filter(|&i| !ctl.alive[i]).map(|i| i + 1));
-        }
-        if last_progress.elapsed() >= Duration::from_millis(100) {
-            last_progress = Instant::now();
-            progress_seq += 1;
-            let msg = SimProgress {
-                tick: k,
-                t_s: t,
-                horizon_s: s.sim.horizon,
-                done: false,
-                seq: progress_seq,
-                formation_error: rec.last_formation_error().filter(|e| e.is_finite()),
-            };
-            progress.put_json_blocking(&msg)?;
-        }
-    }
-    let rec = rec.finish(plant.steps(), start.elapsed().as_secs_f64());
-    // The last state recorded: T for a complete run, earlier for a diverged or stopped one.
-    let t_end = rec.times.last().copied().unwrap_or(0.0);
-    let (k_end, complete) = (clock.periods(t_end), rec.end.is_none());
-    if let Ok(mut st) = state.lock() {
-        st.t = t_end;
-        st.tick = k_end;
-        st.done = complete;
-    }
-    progress_seq += 1;
-    let last = SimProgress {
-        tick: k_end,
-        t_s: t_end,
-        horizon_s: s.sim.horizon,
-        done: complete,
-        seq: progress_seq,
-        formation_error: rec.formation_error.last().copied().filter(|e| e.is_finite()),
-    };
-    if let Err(e) = progress.put_json_blocking(&last) {
-        tracing::warn!(err = %e, "publishing the last progress message");
-    }
-    Ok(LoopOut {
-        rec,
-        misses,
-        missing,
-        late: book.late,
-        overruns,
-        stalls,
-        stalled_s: stalled.as_secs_f64(),
-        settle: (timing.settle_ticks.min(ticks), settled.as_secs_f64()),
-        watchdog: plant.watchdog_counts(),
-        brake_commands: plant.brake_commands().to_vec(),
-        controllers: ctl,
-        planned: std::mem::take(&mut planned.done),
-        latency: book.hist,
-        publish,
-        plant_links: plant.link_counters(),
-    })
 }

@@ -18,7 +18,7 @@ pub mod agent;
 pub mod plant;
 
 pub use agent::{AgentMachine, AgentStep, MachineConfig, Output, Schedule, Stepped};
-pub use plant::{Offered, PlantTick, WatchdogCounts};
+pub use plant::{Observer, Offered, PlantTick, TickEnd, WatchdogCounts};
 
 /// The paper's H1 on G1, for the unit tests of both machines.
 #[cfg(test)]
