@@ -41,7 +41,7 @@ pub struct ChaosFile {
     /// `allow_no_spanning_tree`). Only in a scenario file: the simulator measures the
     /// formation error under the graph in force, so it must know them from the start.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub switch: Vec<crate::scenario::TopologySwitchFile>,
+    pub switch: Vec<crate::graph::TopologySwitchFile>,
     /// Planned process faults (`[[chaos.process]]`, [`super::process`]): crash, restart or
     /// pause of one of the fleet's processes at a sim time. Only in a scenario file: the
     /// simulator holds the tick boundary while `fleet up` acts.

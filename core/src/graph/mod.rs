@@ -5,11 +5,13 @@
 
 mod balance;
 mod digraph;
+mod file;
 mod laplacian;
 mod spanning;
 
 pub use balance::{Gauge, structural_balance};
 pub use digraph::{Digraph, Edge};
+pub use file::{EdgeFile, TopologySwitchFile};
 pub use laplacian::{formation_end_point, gauge_transformed, laplacian, left_null_vector};
 pub use spanning::spanning_tree_root;
 

@@ -41,7 +41,7 @@ use nalgebra::Vector2;
 pub const STATE_PER_ROBOT: usize = 11;
 const THETA: usize = 4;
 /// Default `simulation.continuous_sig_band` (see the module doc).
-pub const DEFAULT_SIG_BAND: f64 = 1e-6;
+pub use crate::scenario::DEFAULT_SIG_BAND;
 const S_BAR: usize = 9;
 
 /// The discrete inputs of the right-hand side, fixed between two switches.

@@ -4,7 +4,12 @@
 //! Robots are numbered from 1 in the file. Every field is documented in `README.md`
 //! ("Writing a scenario") and in `scenarios/paper/*.toml`.
 
+pub use crate::graph::{EdgeFile, TopologySwitchFile};
 use serde::{Deserialize, Serialize};
+
+/// Default `simulation.continuous_sig_band`: where the continuous law's sig^α is smoothed
+/// (`crate::plant::closed_loop`).
+pub const DEFAULT_SIG_BAND: f64 = 1e-6;
 
 /// A whole scenario file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -174,7 +179,7 @@ fn default_controller() -> String {
     "sampled".into()
 }
 fn default_continuous_sig_band() -> f64 {
-    crate::plant::closed_loop::DEFAULT_SIG_BAND
+    DEFAULT_SIG_BAND
 }
 fn default_integrator() -> String {
     "rk4".into()
@@ -295,35 +300,6 @@ pub struct TopologyFile {
     /// Scheduled switches (`[[topology.switch]]`), applied by the relay at their sim time.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub switch: Vec<TopologySwitchFile>,
-}
-
-/// `[[topology.switch]]`: from `at_s` on, the graph is `edges`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TopologySwitchFile {
-    /// Sim time of the switch (s), in (0, horizon), increasing.
-    pub at_s: f64,
-    /// The new edges (structural balance is required).
-    pub edges: Vec<EdgeFile>,
-    /// Accept a graph without a directed spanning tree for this interval (default false).
-    #[serde(default)]
-    pub allow_no_spanning_tree: bool,
-    /// Accept a graph that is not structurally balanced for this interval (default false): the
-    /// paper's assumption 1 fails, the recorder measures the formation error with Φ = I.
-    #[serde(default)]
-    pub allow_unbalanced: bool,
-}
-
-/// One edge.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct EdgeFile {
-    /// Sender j (1-based).
-    pub from: usize,
-    /// Receiver i (1-based).
-    pub to: usize,
-    /// a_ij, non-zero; negative = competitive.
-    pub weight: f64,
 }
 
 /// `[formation]`: exactly one of `preset` or `h`.

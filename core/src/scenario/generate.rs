@@ -72,7 +72,7 @@ pub fn generate(n: usize, horizon_s: f64) -> ScenarioFile {
             dt_s: 1e-3,
             control_period_s: 1e-3,
             controller: "sampled".into(),
-            continuous_sig_band: crate::plant::closed_loop::DEFAULT_SIG_BAND,
+            continuous_sig_band: crate::scenario::DEFAULT_SIG_BAND,
             integrator: "rk4".into(),
             rtol: 1e-10,
             atol: 1e-12,
