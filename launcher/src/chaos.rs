@@ -188,8 +188,8 @@ async fn probe(a: ChaosProbeArgs) -> Result<()> {
         Some(d) => d.clone(),
         None => std::env::current_exe()?.parent().map(Path::to_path_buf).context("locating the fleet binary")?,
     };
-    let chaos_bin = crate::up::sibling_binary(&bin_dir, "chaos")?;
-    let endpoint = format!("tcp/127.0.0.1:{}", crate::up::free_port()?);
+    let chaos_bin = crate::net::sibling_binary(&bin_dir, "chaos")?;
+    let endpoint = format!("tcp/127.0.0.1:{}", crate::net::free_port()?);
     let mut sup = Supervisor::new(&dir.join("logs"), ProgressBar::hidden(), true)?;
     let result = probe_with(&a, &mut sup, &chaos_bin, &endpoint, &scenario_path, (from, to), &s.chaos).await;
     sup.stop_all(Duration::from_secs(2));
@@ -238,8 +238,8 @@ async fn probe_with(
     let prefix = format!("probe{}", std::process::id());
     // The probe's traffic carries a run id like a fleet's, so it measures the same path.
     let run_id = Some(formation_bus::new_run_id());
-    let wait_router = |sup: &mut Supervisor| match crate::up::tcp_addr(endpoint) {
-        Some(addr) => crate::up::wait_port(addr, Duration::from_secs(15), sup),
+    let wait_router = |sup: &mut Supervisor| match crate::net::tcp_addr(endpoint) {
+        Some(addr) => crate::net::wait_port(addr, Duration::from_secs(15), sup),
         None => Ok(()),
     };
     let bus = if a.proxy_hosts_router {

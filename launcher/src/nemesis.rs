@@ -211,7 +211,7 @@ pub fn act(req: Request, f: &mut Fleet<'_>, sim_t: f64) -> Result<serde_json::Va
     let mut child = req.check(f.robots, f.restarts.routers())?;
     // `agent-3` is the process that runs robot 3: its host, with --agents-per-process.
     if let Some(i) = child.strip_prefix("agent-").and_then(|i| i.parse::<usize>().ok()) {
-        child = crate::up::agent_process(i, f.per, f.robots);
+        child = crate::hosts::agent_process(i, f.per, f.robots);
     }
     let signal = match req.action {
         Action::Kill | Action::Crash => Some(Signal::SIGKILL),
@@ -257,7 +257,8 @@ pub fn act(req: Request, f: &mut Fleet<'_>, sim_t: f64) -> Result<serde_json::Va
     let reply = serde_json::json!({
         "ok": true, "action": req.action, "process": req.process, "child": child, "pid": pid, "sim_time_s": sim_t,
     });
-    f.restarts.record_nemesis(req, &child, pid, sim_t);
+    let event = Event { request: req, child, pid, at_wall_s: f.restarts.elapsed_s(), at_sim_s: sim_t };
+    f.restarts.record_nemesis(serde_json::to_value(&event).unwrap_or_default());
     Ok(reply)
 }
 

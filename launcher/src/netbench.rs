@@ -140,7 +140,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
             out: out.clone(),
             // QUIC without TLS is Zenoh's reliable UDP link (`?rel=1`).
             listen: match (secure, lab) {
-                (Security::Quic, None) => Some(format!("udp/127.0.0.1:{}?rel=1", crate::up::free_udp_port()?)),
+                (Security::Quic, None) => Some(format!("udp/127.0.0.1:{}?rel=1", crate::net::free_udp_port()?)),
                 _ => None,
             },
             connect: None,
@@ -302,7 +302,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
 }
 
 async fn ping_pong(a: &NetBenchArgs) -> Result<Histogram<u64>> {
-    let port = crate::up::free_port()?;
+    let port = crate::net::free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let bar = ProgressBar::with_draw_target(None, ProgressDrawTarget::hidden());
     let mut sup = Supervisor::new(&a.out.join("logs"), bar, true)?;

@@ -18,68 +18,8 @@ use std::collections::{HashMap, VecDeque};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// What to do when a child dies before the horizon.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum RestartPolicy {
-    /// Stop the fleet, naming the child (the outputs up to then are kept).
-    Never,
-    /// Start it again after a back-off, when it exited non-zero or was killed by a signal.
-    OnFailure,
-}
-
-impl RestartPolicy {
-    fn as_str(self) -> &'static str {
-        match self {
-            Self::Never => "never",
-            Self::OnFailure => "on-failure",
-        }
-    }
-}
-
-/// The roles `fleet up` starts, by child-name prefix.
-const ROLES: [&str; 5] = ["agent", "simulator", "chaos", "tender", "router"];
-
-/// Why a role cannot restart (None: it can).
-fn cannot_restart(role: &str) -> Option<&'static str> {
-    match role {
-        "agent" => None,
-        "router" => {
-            Some("the router is the fleet's only one: its clients' sessions end with it (--routers 2 starts two)")
-        }
-        // simulator, chaos, tender: what a restart would lose (the reason a planned crash of
-        // them is refused with too).
-        r => formation_core::faults::Process::parse(r).and_then(formation_core::faults::Process::restart_loses),
-    }
-}
-
-/// Why `role` cannot restart in a fleet of `routers` routers (None: it can).
-fn cannot_restart_with(role: &str, routers: usize) -> Option<&'static str> {
-    if role == "router" && routers >= 2 { None } else { cannot_restart(role) }
-}
-
-/// `--restart-role ROLE=POLICY`.
-pub fn parse_role_policy(s: &str) -> Result<(String, RestartPolicy), String> {
-    let (role, policy) =
-        s.split_once('=').ok_or_else(|| format!("`{s}`: expected ROLE=POLICY, e.g. agent=on-failure"))?;
-    let role = role.trim();
-    if !ROLES.contains(&role) {
-        return Err(format!("`{role}`: unknown role (one of {})", ROLES.join(", ")));
-    }
-    let policy = match policy.trim() {
-        "never" => RestartPolicy::Never,
-        "on-failure" => RestartPolicy::OnFailure,
-        p => return Err(format!("`{p}`: unknown policy (never or on-failure)")),
-    };
-    // A router's restart is checked against --routers when the fleet starts (Restarts::new).
-    if policy == RestartPolicy::OnFailure
-        && role != "router"
-        && let Some(why) = cannot_restart(role)
-    {
-        return Err(format!("{role}=on-failure: {why}; only agents restart"));
-    }
-    Ok((role.to_string(), policy))
-}
+pub use crate::cli::RestartPolicy;
+use crate::cli::{ROLES, cannot_restart, cannot_restart_with};
 
 /// The role of a child (`agent-3` -> `agent`).
 fn role_of(child: &str) -> &str {
@@ -121,7 +61,7 @@ pub struct Restarts {
     /// Every restart decided, in order.
     pub events: Vec<RestartEvent>,
     /// Every action of the process nemesis (`fleet chaos kill|pause|resume`), in order.
-    pub nemesis: Vec<crate::nemesis::Event>,
+    pub nemesis: Vec<serde_json::Value>,
 }
 
 /// What to do about a child that just died.
@@ -248,15 +188,15 @@ impl Restarts {
             .collect()
     }
 
-    /// Records an action of the process nemesis at sim time `sim_s`.
-    pub fn record_nemesis(&mut self, request: crate::nemesis::Request, child: &str, pid: u32, sim_s: f64) {
-        self.nemesis.push(crate::nemesis::Event {
-            request,
-            child: child.to_string(),
-            pid,
-            at_wall_s: self.started.elapsed().as_secs_f64(),
-            at_sim_s: sim_s,
-        });
+    /// Wall time since the fleet started (s).
+    pub fn elapsed_s(&self) -> f64 {
+        self.started.elapsed().as_secs_f64()
+    }
+
+    /// Records an action of the process nemesis (`crate::nemesis::Event`, as metrics.json
+    /// `fleet.nemesis` lists it).
+    pub fn record_nemesis(&mut self, event: serde_json::Value) {
+        self.nemesis.push(event);
     }
 
     /// Restarts so far.
@@ -286,7 +226,7 @@ impl Restarts {
 
     /// Writes `fleet.restarts` into the run's metrics.json (the simulator wrote the rest).
     pub fn amend(&self, out: &Path) {
-        let Some(m) = crate::up::amend_fleet_metrics(out, |fleet| {
+        let Some(m) = crate::outputs::amend_fleet_metrics(out, |fleet| {
             fleet["restarts"] = self.to_json();
             fleet["nemesis"] = serde_json::to_value(&self.nemesis).unwrap_or_default();
         }) else {
@@ -314,6 +254,7 @@ impl Restarts {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cli::parse_role_policy;
 
     #[test]
     fn only_agents_restart_and_the_others_say_why() {

@@ -205,3 +205,55 @@ fn describe(p: &Path, s: &Scenario) {
         s.tracking.as_ref().map_or(String::new(), |t| format!(", {} tender phases", t.tenders.phases.len())),
     );
 }
+
+/// The paper's tender-tracking experiment, the default of `fleet up`: compiled into the
+/// binary, so `fleet up` works from any directory.
+pub const DEFAULT_SCENARIO: &str = "scenarios/paper/h4-g2-b2.toml";
+const DEFAULT_SCENARIO_TEXT: &str = include_str!("../../scenarios/paper/h4-g2-b2.toml");
+
+/// The scenario file `fleet up` (and `fleet acl`) runs: the given one, or the built-in default.
+pub(crate) fn scenario_file(path: Option<&Path>) -> Result<formation_core::scenario::ScenarioFile> {
+    match path {
+        Some(p) => read_file(p),
+        None => toml::from_str(DEFAULT_SCENARIO_TEXT).context("the built-in default scenario"),
+    }
+}
+
+/// The robot count of a scenario (validated), for `fleet acl`.
+pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
+    let shown = path.map_or_else(|| DEFAULT_SCENARIO.to_string(), |p| p.display().to_string());
+    Ok(formation_core::scenario::validate(scenario_file(path)?)
+        .with_context(|| format!("invalid scenario {shown}"))?
+        .len())
+}
+
+// The overrides are flags (`crate::cli`); applying them reads a plan file, so it is done here.
+impl crate::cli::RunOverrides {
+    /// Applies the overrides to a scenario file (reading the plan file, if any).
+    pub fn apply(&self, mut file: ScenarioFile) -> anyhow::Result<ScenarioFile> {
+        if let Some(h) = self.horizon {
+            file = file.with_horizon(h);
+        }
+        if let Some(r) = self.record_every {
+            file.simulation.record_every_s = r;
+        }
+        if let Some(plan) = &self.chaos {
+            file.chaos = Some(read_plan(plan)?);
+        }
+        if let Some(seed) = self.seed {
+            file.chaos.get_or_insert_with(Default::default).seed = seed;
+        }
+        if let Some(l) = self.on_controller_loss {
+            use formation_core::scenario::ControllerLoss;
+            file.faults.get_or_insert_with(Default::default).on_controller_loss = Some(match l {
+                crate::cli::ControllerLossArg::Brake => ControllerLoss::Brake,
+                crate::cli::ControllerLossArg::Hold => ControllerLoss::Hold,
+                crate::cli::ControllerLossArg::Zero => ControllerLoss::Zero,
+            });
+        }
+        if let Some(c) = self.checkpoint_every {
+            file.faults.get_or_insert_with(Default::default).checkpoint_every = Some(c);
+        }
+        Ok(file)
+    }
+}

@@ -80,7 +80,7 @@ pub fn acl(a: crate::cli::AclArgs) -> Result<()> {
         print!("{}", formation_bus::acl::table());
         return Ok(());
     }
-    let robots = crate::up::scenario_robots(a.scenario.as_deref())?;
+    let robots = crate::sim::scenario_robots(a.scenario.as_deref())?;
     println!(
         "{}",
         serde_json::to_string_pretty(&formation_bus::acl::access_control(

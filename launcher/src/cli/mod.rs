@@ -2,7 +2,6 @@
 
 use clap::{Args, Parser, Subcommand};
 use formation_bus::Mode;
-use formation_core::scenario::ScenarioFile;
 use std::path::PathBuf;
 
 mod chaos;
@@ -217,36 +216,6 @@ pub enum ControllerLossArg {
     Hold,
     /// Apply zero torque.
     Zero,
-}
-
-impl RunOverrides {
-    /// Applies the overrides to a scenario file (reading the plan file, if any).
-    pub fn apply(&self, mut file: ScenarioFile) -> anyhow::Result<ScenarioFile> {
-        if let Some(h) = self.horizon {
-            file = file.with_horizon(h);
-        }
-        if let Some(r) = self.record_every {
-            file.simulation.record_every_s = r;
-        }
-        if let Some(plan) = &self.chaos {
-            file.chaos = Some(crate::sim::read_plan(plan)?);
-        }
-        if let Some(seed) = self.seed {
-            file.chaos.get_or_insert_with(Default::default).seed = seed;
-        }
-        if let Some(l) = self.on_controller_loss {
-            use formation_core::scenario::ControllerLoss;
-            file.faults.get_or_insert_with(Default::default).on_controller_loss = Some(match l {
-                ControllerLossArg::Brake => ControllerLoss::Brake,
-                ControllerLossArg::Hold => ControllerLoss::Hold,
-                ControllerLossArg::Zero => ControllerLoss::Zero,
-            });
-        }
-        if let Some(c) = self.checkpoint_every {
-            file.faults.get_or_insert_with(Default::default).checkpoint_every = Some(c);
-        }
-        Ok(file)
-    }
 }
 
 /// `fleet get`.

@@ -38,5 +38,24 @@ pub struct SweepArgs {
     pub no_figures: bool,
     /// Parameters that follow swept ones (set by presets such as `fleet chaos sweep`).
     #[arg(skip)]
-    pub derived: Vec<crate::sweep::Derived>,
+    pub derived: Vec<Derived>,
+}
+
+/// A parameter that follows a swept one: `path` = `factor` × the value at `of` (a preset's
+/// rule, e.g. `fleet chaos sweep`'s jitter as a fraction of the delay). Applied to every point
+/// after the swept values, so each point's scenario.toml holds the result.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Derived {
+    /// The field set.
+    pub path: String,
+    /// Its factor.
+    pub factor: f64,
+    /// The field it follows.
+    pub of: String,
+}
+
+impl std::fmt::Display for Derived {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "`{}` = {} × `{}`", self.path, self.factor, self.of)
+    }
 }

@@ -154,14 +154,14 @@ pub struct UpArgs {
     /// zero) and its neighbours see it silent (lockstep does not wait for it). Every restart
     /// is logged with the exit status or signal and recorded in metrics.json
     /// (`fleet.restarts`). Only agents restart: see --restart-role.
-    #[arg(long, value_enum, default_value_t = crate::restart::RestartPolicy::Never)]
-    pub restart: crate::restart::RestartPolicy,
+    #[arg(long, value_enum, default_value_t = RestartPolicy::Never)]
+    pub restart: RestartPolicy,
     /// Per-role restart policy, ROLE=POLICY (repeatable), overriding --restart: agent=never or
     /// agent=on-failure; simulator, chaos and tender accept only `never` (each holds state a
     /// restart would lose; the error says which); router=on-failure (the default for it) only
     /// with --routers 2, router=never stops the fleet when one of the two dies.
-    #[arg(long = "restart-role", value_name = "ROLE=POLICY", value_parser = crate::restart::parse_role_policy)]
-    pub restart_role: Vec<(String, crate::restart::RestartPolicy)>,
+    #[arg(long = "restart-role", value_name = "ROLE=POLICY", value_parser = parse_role_policy)]
+    pub restart_role: Vec<(String, RestartPolicy)>,
     /// Where a restarted agent's controller state comes from: `checkpoint` (the newest one the
     /// simulator holds: θ̂, s̄ and the torque, at most `faults.checkpoint_every` ticks old) or `cold`
     /// (the scenario's θ̂(0), s̄ = 0: how the adaptive law recovers from a reset).
@@ -303,4 +303,67 @@ pub enum LabRouters {
     Central,
     /// A router on every lab host, linked to h0's.
     PerHost,
+}
+
+/// What to do when a child dies before the horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Stop the fleet, naming the child (the outputs up to then are kept).
+    Never,
+    /// Start it again after a back-off, when it exited non-zero or was killed by a signal.
+    OnFailure,
+}
+
+impl RestartPolicy {
+    pub(crate) fn as_str(self) -> &'static str {
+        match self {
+            Self::Never => "never",
+            Self::OnFailure => "on-failure",
+        }
+    }
+}
+
+/// The roles `fleet up` starts, by child-name prefix.
+pub(crate) const ROLES: [&str; 5] = ["agent", "simulator", "chaos", "tender", "router"];
+
+/// Why a role cannot restart (None: it can).
+pub(crate) fn cannot_restart(role: &str) -> Option<&'static str> {
+    match role {
+        "agent" => None,
+        "router" => {
+            Some("the router is the fleet's only one: its clients' sessions end with it (--routers 2 starts two)")
+        }
+        // simulator, chaos, tender: what a restart would lose (the reason a planned crash of
+        // them is refused with too).
+        r => formation_core::faults::Process::parse(r).and_then(formation_core::faults::Process::restart_loses),
+    }
+}
+
+/// Why `role` cannot restart in a fleet of `routers` routers (None: it can).
+pub(crate) fn cannot_restart_with(role: &str, routers: usize) -> Option<&'static str> {
+    if role == "router" && routers >= 2 { None } else { cannot_restart(role) }
+}
+
+/// `--restart-role ROLE=POLICY`.
+pub fn parse_role_policy(s: &str) -> std::result::Result<(String, RestartPolicy), String> {
+    let (role, policy) =
+        s.split_once('=').ok_or_else(|| format!("`{s}`: expected ROLE=POLICY, e.g. agent=on-failure"))?;
+    let role = role.trim();
+    if !ROLES.contains(&role) {
+        return Err(format!("`{role}`: unknown role (one of {})", ROLES.join(", ")));
+    }
+    let policy = match policy.trim() {
+        "never" => RestartPolicy::Never,
+        "on-failure" => RestartPolicy::OnFailure,
+        p => return Err(format!("`{p}`: unknown policy (never or on-failure)")),
+    };
+    // A router's restart is checked against --routers when the fleet starts (Restarts::new).
+    if policy == RestartPolicy::OnFailure
+        && role != "router"
+        && let Some(why) = cannot_restart(role)
+    {
+        return Err(format!("{role}=on-failure: {why}; only agents restart"));
+    }
+    Ok((role.to_string(), policy))
 }

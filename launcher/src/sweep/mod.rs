@@ -19,24 +19,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-/// A parameter that follows a swept one: `path` = `factor` × the value at `of` (a preset's
-/// rule, e.g. `fleet chaos sweep`'s jitter as a fraction of the delay). Applied to every point
-/// after the swept values, so each point's scenario.toml holds the result.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Derived {
-    /// The field set.
-    pub path: String,
-    /// Its factor.
-    pub factor: f64,
-    /// The field it follows.
-    pub of: String,
-}
-
-impl std::fmt::Display for Derived {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "`{}` = {} × `{}`", self.path, self.factor, self.of)
-    }
-}
+pub use crate::cli::Derived;
 
 /// What became of one grid point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -9,25 +9,26 @@
 
 use crate::children::{Supervisor, describe};
 use crate::cli::UpArgs;
+use crate::hosts::{agent_process, batched_hosts, host_robots, local_robots};
+use crate::net::{endpoint_host, sibling_binary, wait_router};
+pub use crate::outputs::summary;
+use crate::outputs::{amend_aborted, amend_metrics};
+use crate::sim::scenario_file;
+pub use crate::sim::{DEFAULT_SCENARIO, scenario_robots};
 use anyhow::{Context, Result, anyhow, bail};
 use formation_bus::{Bus, BusArgs, SessionMode, ToArgs};
 use formation_core::messages::keys;
 use formation_core::scenario::validate;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 mod join;
 mod lab;
 pub(crate) use lab::endpoint as lab_endpoint;
+mod routers;
 mod supervise;
 use supervise::supervise;
-
-/// The paper's tender-tracking experiment, the default of `fleet up`: compiled into the
-/// binary, so `fleet up` works from any directory.
-pub const DEFAULT_SCENARIO: &str = "scenarios/paper/h4-g2-b2.toml";
-const DEFAULT_SCENARIO_TEXT: &str = include_str!("../../../scenarios/paper/h4-g2-b2.toml");
 
 /// Most robots `fleet up` starts: one agent process each, ~12 MB resident per agent
 /// (measured with `ps` on the paper fleet), so 256 agents are ~3 GB; past that, use fewer
@@ -51,50 +52,6 @@ pub const TLS_OVER_TCP_UNSOUND: &str = " (Zenoh 1.10's tls/ link reads and write
      tasks through an UnsafeCell, which rustls does not support: eclipse-zenoh/zenoh#2557; here the chaos proxy \
      aborted within a second of a real-time run with a corrupted allocation of 140 TB. QUIC links keep their \
      send and receive streams apart)";
-
-/// A free UDP port on 127.0.0.1 (for a QUIC listener).
-pub fn free_udp_port() -> Result<u16> {
-    let s = std::net::UdpSocket::bind("127.0.0.1:0").context("finding a free UDP port on 127.0.0.1")?;
-    Ok(s.local_addr()?.port())
-}
-
-/// A free TCP port on 127.0.0.1.
-pub fn free_port() -> Result<u16> {
-    let l = TcpListener::bind("127.0.0.1:0").context("finding a free port on 127.0.0.1")?;
-    Ok(l.local_addr()?.port())
-}
-
-pub(crate) fn tcp_addr(endpoint: &str) -> Option<SocketAddr> {
-    let addr = endpoint.strip_prefix("tcp/").or_else(|| endpoint.strip_prefix("tls/"))?;
-    addr.split('#').next()?.parse().ok()
-}
-
-/// The host of an endpoint (`quic/198.18.0.1:7447` gives `198.18.0.1`), unless it is on loopback.
-fn endpoint_host(endpoint: &str) -> Option<String> {
-    let addr = endpoint.split_once('/')?.1.split('#').next()?;
-    let host = addr.rsplit_once(':')?.0.trim_start_matches('[').trim_end_matches(']');
-    (!formation_bus::is_loopback_endpoint(endpoint)).then(|| host.to_string())
-}
-
-pub(crate) fn sibling_binary(dir: &Path, name: &str) -> Result<PathBuf> {
-    let p = dir.join(name);
-    if p.is_file() {
-        Ok(p)
-    } else {
-        bail!(
-            "binary `{name}` not found in {} (build the workspace: cargo build --release --workspace, or pass --bin-dir)",
-            dir.display()
-        )
-    }
-}
-
-/// The scenario file `fleet up` (and `fleet acl`) runs: the given one, or the built-in default.
-fn scenario_file(path: Option<&Path>) -> Result<formation_core::scenario::ScenarioFile> {
-    match path {
-        Some(p) => crate::sim::read_file(p),
-        None => toml::from_str(DEFAULT_SCENARIO_TEXT).context("the built-in default scenario"),
-    }
-}
 
 /// The claim of a `fleet up` on a shared router's prefix (its liveliness token, dropped with
 /// the session at the end of the run).
@@ -140,12 +97,6 @@ async fn claim_prefix(bus_args: &BusArgs, prefix: &str, run_id: &str, endpoint: 
     }
     tracing::info!(prefix, claim = %mine, "claimed the prefix on the shared router");
     Ok(PrefixClaim { _token: token, _bus: bus })
-}
-
-/// The robot count of a scenario (validated), for `fleet acl`.
-pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
-    let shown = path.map_or_else(|| DEFAULT_SCENARIO.to_string(), |p| p.display().to_string());
-    Ok(validate(scenario_file(path)?).with_context(|| format!("invalid scenario {shown}"))?.len())
 }
 
 /// `fleet up` (also used by tests and `fleet net-bench`).
@@ -213,11 +164,11 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
         ),
         _ => None,
     };
-    let (mut routers, endpoints) = crate::routers::Routers::choose(&a)?;
+    let (mut routers, endpoints) = routers::Routers::choose(&a)?;
     let per_host = lab.as_ref().filter(|_| a.lab_routers == crate::cli::LabRouters::PerHost);
     if let Some(l) = per_host {
         // Every process is a client of its own host's router; the launcher's of h0's.
-        routers = crate::routers::Routers::per_host(&l.lab, a.secure, udp);
+        routers = routers::Routers::per_host(&l.lab, a.secure, udp);
     }
     // Router processes of the fleet's own (none when the proxy or the simulator is the router).
     let own_routers = if a.proxy_hosts_router || a.sim_hosts_router { 0 } else { routers.endpoints.len() };
@@ -616,195 +567,4 @@ fn secure_setup(
         tracing::info!(certs = %certs.display(), access_control = %acl.display(), "secure fleet: mutual TLS and access control");
     }
     Ok((certs, acl))
-}
-
-/// The one-line JSON summary of `fleet up --json`, from what the run left in `out` (so it is
-/// the same whether the run finished, diverged or was stopped).
-pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
-    let read = |name: &str| std::fs::read_to_string(out.join(name)).ok().map(|s| s.trim().to_string());
-    let metrics: serde_json::Value =
-        read("metrics.json").and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
-    let outcome = match (metrics.get("outcome").and_then(|o| o.as_str()), err) {
-        (Some(o), _) => o.to_string(),
-        (None, None) => "completed".into(),
-        (None, Some(_)) => "failed".into(),
-    };
-    serde_json::json!({
-        "outcome": outcome,
-        "exit_code": err.map_or(0, crate::exit_code),
-        "error": err.map(|e| format!("{e:#}")),
-        "out": out.display().to_string(),
-        "endpoint": read("endpoint"),
-        "run_id": read("run_id"),
-        "scenario": metrics.get("scenario"),
-        "formation_error_final": metrics.get("formation_error_final"),
-        "deadline_misses": metrics.pointer("/fleet/deadline_misses"),
-        "restarts": metrics.pointer("/fleet/restarts/total"),
-        "ticks_per_wall_second": metrics.pointer("/fleet/ticks_per_wall_second"),
-        "stalls": metrics.pointer("/fleet/stalls/count"),
-        "watchdog_engaged": metrics.pointer("/fleet/watchdog/engaged"),
-        "wall_time_s": metrics.get("wall_time_s"),
-    })
-}
-
-/// Waits until child `name` has printed a line containing `needle` (bounded; fails if it exits).
-pub(crate) fn wait_line(sup: &mut Supervisor, name: &str, needle: &str, timeout: Duration) -> Result<()> {
-    let deadline = Instant::now() + timeout;
-    while !sup.tail(name).iter().any(|l| l.contains(needle)) {
-        if let Some((who, st)) = sup.poll() {
-            bail!("{who} exited ({}) before the router listened:\n{}", describe(&st), sup.tail(&who).join("\n"));
-        }
-        if Instant::now() >= deadline {
-            bail!("{name} did not say `{needle}` within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    Ok(())
-}
-
-/// Waits until child `name`, which hosts the router on `endpoint`, accepts connections: a TCP
-/// port to connect to, or (QUIC, UDP) its log line saying it listens.
-fn wait_router(sup: &mut Supervisor, name: &str, endpoint: &str) -> Result<()> {
-    match tcp_addr(endpoint) {
-        Some(addr) => wait_port(addr, Duration::from_secs(15), sup),
-        None => wait_line(sup, name, formation_bus::ROUTER_LISTENING, Duration::from_secs(15)),
-    }
-}
-
-pub(crate) fn wait_port(addr: SocketAddr, timeout: Duration, sup: &mut Supervisor) -> Result<()> {
-    let deadline = Instant::now() + timeout;
-    loop {
-        if TcpStream::connect_timeout(&addr, Duration::from_millis(200)).is_ok() {
-            return Ok(());
-        }
-        if let Some((name, st)) = sup.poll() {
-            bail!(
-                "{name} exited ({}) before the router accepted connections:\n{}",
-                describe(&st),
-                sup.tail(&name).join("\n")
-            );
-        }
-        if Instant::now() >= deadline {
-            bail!("the router did not accept connections on {addr} within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// The robots whose agents this machine starts: `--agents` (checked against the fleet and
-/// its hosts of `per`), else all of them.
-fn local_robots(agents: Option<&formation_core::Ids>, robots: usize, per: usize) -> Result<Vec<usize>> {
-    let Some(set) = agents else { return Ok((1..=robots).collect()) };
-    if let Some(i) = set.0.iter().find(|&&i| i > robots) {
-        bail!("--agents {set}: robot {i} is not in the fleet (robots 1..={robots})");
-    }
-    for first in (1..=robots).step_by(per) {
-        let host = host_robots(first, per, robots);
-        let here = host.iter().filter(|i| set.0.contains(i)).count();
-        if here != 0 && here != host.len() {
-            bail!(
-                "--agents {set}: with --agents-per-process {per} robots {} share one process; give all of them or none",
-                formation_core::Ids(host)
-            );
-        }
-    }
-    let mut v = set.0.clone();
-    v.sort_unstable();
-    Ok(v)
-}
-
-/// The robots of the agent host whose first robot is `first` (hosts of `per`).
-fn host_robots(first: usize, per: usize, robots: usize) -> Vec<usize> {
-    (first..=(first + per - 1).min(robots)).collect()
-}
-
-/// The agent hosts whose messages are batched: every host of more than one robot, unless
-/// `--per-robot-wire`.
-fn batched_hosts(a: &UpArgs, robots: usize) -> Vec<formation_core::Ids> {
-    let per = a.per();
-    match per > 1 && !a.per_robot_wire {
-        true => (1..=robots).step_by(per).map(|f| formation_core::Ids(host_robots(f, per, robots))).collect(),
-        false => Vec::new(),
-    }
-}
-
-/// The name of the agent process that runs robot `i`: `agent-3`, or for a host of `per`
-/// robots `agent-1-4`.
-pub fn agent_process(i: usize, per: usize, robots: usize) -> String {
-    let first = (i - 1) / per * per + 1;
-    let last = (first + per - 1).min(robots);
-    if first == last { format!("agent-{first}") } else { format!("agent-{first}-{last}") }
-}
-
-/// Adds `fleet.<key>` to the run's metrics.json (when the simulator wrote one).
-fn amend_metrics(out: &Path, key: &str, value: serde_json::Value) {
-    amend_fleet_metrics(out, |fleet| fleet[key] = value);
-}
-
-/// Changes the `fleet` object of the run's metrics.json with `f` and writes it back; returns
-/// the whole document written (None when the simulator wrote no metrics.json).
-pub(crate) fn amend_fleet_metrics(out: &Path, f: impl FnOnce(&mut serde_json::Value)) -> Option<serde_json::Value> {
-    let path = out.join("metrics.json");
-    let mut m = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())?;
-    if !m["fleet"].is_object() {
-        m["fleet"] = serde_json::json!({});
-    }
-    f(&mut m["fleet"]);
-    if let Ok(text) = serde_json::to_string_pretty(&m) {
-        let _ = std::fs::write(&path, text);
-    }
-    Some(m)
-}
-
-/// After a run stopped early: the simulator wrote `"outcome": "aborted"` with only its own view
-/// ("stopped by a shutdown signal"); add the launcher's (which child died, or which signal).
-fn amend_aborted(out: &Path, reason: &str) {
-    let path = out.join("metrics.json");
-    let Some(mut m) =
-        std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
-        tracing::warn!("the run stopped early and the simulator wrote no metrics.json");
-        return;
-    };
-    if m["outcome"] != "aborted" {
-        return;
-    }
-    let first_line = reason.lines().next().unwrap_or(reason).to_string();
-    m["stopped_by"] = m["aborted"].clone();
-    m["aborted"] = serde_json::Value::String(first_line.clone());
-    if let Ok(text) = serde_json::to_string_pretty(&m) {
-        let _ = std::fs::write(&path, text);
-    }
-    let report = out.join("report.md");
-    if let Ok(text) = std::fs::read_to_string(&report) {
-        let _ = std::fs::write(&report, format!("> **Why the run stopped**: {first_line}.\n\n{text}"));
-    }
-    tracing::info!(out = %out.display(), "partial outputs kept (outcome aborted)");
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{agent_process, local_robots};
-    use formation_core::Ids;
-
-    #[test]
-    fn the_agents_of_a_machine_are_whole_hosts_of_the_fleet() {
-        assert_eq!(local_robots(None, 3, 1).unwrap(), [1, 2, 3]);
-        assert_eq!(local_robots(Some(&Ids(vec![7, 5, 6])), 8, 1).unwrap(), [5, 6, 7]);
-        assert!(local_robots(Some(&Ids(Vec::new())), 8, 1).unwrap().is_empty(), "--agents none");
-        assert!(local_robots(Some(&Ids(vec![9])), 8, 1).unwrap_err().to_string().contains("not in the fleet"));
-        assert_eq!(local_robots(Some(&Ids(vec![4, 5, 6])), 8, 3).unwrap(), [4, 5, 6]);
-        let e = local_robots(Some(&Ids(vec![3, 4])), 8, 3).unwrap_err().to_string();
-        assert!(e.contains("robots 1-3 share one process"), "{e}");
-    }
-
-    #[test]
-    fn each_robot_is_in_the_process_of_its_host() {
-        assert_eq!(agent_process(3, 1, 8), "agent-3");
-        assert_eq!(agent_process(3, 3, 8), "agent-1-3");
-        assert_eq!(agent_process(4, 3, 8), "agent-4-6");
-        assert_eq!(agent_process(8, 3, 8), "agent-7-8");
-        assert_eq!(agent_process(7, 3, 7), "agent-7");
-        assert_eq!(agent_process(5, 8, 8), "agent-1-8");
-    }
 }

@@ -74,8 +74,8 @@ impl Routers {
         for i in 0..a.routers {
             endpoints.push(match (i, &a.listen, a.secure) {
                 (0, Some(l), _) => l.clone(),
-                (_, _, true) => format!("quic/127.0.0.1:{}", crate::up::free_udp_port()?),
-                (_, _, false) => format!("tcp/127.0.0.1:{}", crate::up::free_port()?),
+                (_, _, true) => format!("quic/127.0.0.1:{}", crate::net::free_udp_port()?),
+                (_, _, false) => format!("tcp/127.0.0.1:{}", crate::net::free_port()?),
             });
         }
         Ok((Self { endpoints: endpoints.clone(), star: false }, endpoints))
@@ -115,11 +115,11 @@ impl Routers {
             router.insecure = insecure;
             let name = self.name(i);
             sup.spawn(&name, fleet, &router.to_args())?;
-            match crate::up::tcp_addr(ep) {
-                Some(addr) => crate::up::wait_port(addr, Duration::from_secs(15), sup)?,
+            match crate::net::tcp_addr(ep) {
+                Some(addr) => crate::net::wait_port(addr, Duration::from_secs(15), sup)?,
                 // QUIC (UDP): nothing to connect to without a handshake; the router says when
                 // it listens.
-                None => crate::up::wait_line(sup, &name, "router up", Duration::from_secs(15))?,
+                None => crate::net::wait_line(sup, &name, "router up", Duration::from_secs(15))?,
             }
         }
         Ok(())
