@@ -2,11 +2,11 @@
 
 pub use crate::alive::{LOCKSTEP_TOKEN_LOSS_GRACE, TOKEN_LOSS_GRACE, token_loss_grace};
 use crate::args::{BusArgs, SessionMode};
-use serde::Serialize;
-use std::collections::{BTreeMap, HashSet};
+pub use crate::handles::{Publisher, QueryRequest, Replies, Reply, StrayCounts, Token, WatchedSub};
+pub use crate::tls::tls;
+use std::collections::HashSet;
 use std::sync::Arc;
-use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
@@ -51,7 +51,7 @@ pub enum BusError {
     Cancelled(String),
 }
 
-fn op(op: &'static str, key: &str, e: impl std::fmt::Display) -> BusError {
+pub(crate) fn op(op: &'static str, key: &str, e: impl std::fmt::Display) -> BusError {
     BusError::Op { op, key: key.into(), reason: e.to_string() }
 }
 
@@ -87,144 +87,6 @@ fn express_override() -> Option<bool> {
         "1" | "true" => Some(true),
         "0" | "false" => Some(false),
         _ => None,
-    }
-}
-
-/// A declared publisher. Blocking congestion control by default (lockstep: fleet traffic is
-/// never dropped by Zenoh itself; the chaos proxy decides what is lost); dropping for the
-/// real-time control path ([`Bus::set_droppable`]).
-pub struct Publisher {
-    inner: zenoh::pubsub::Publisher<'static>,
-    key: String,
-    /// The run id, put as every sample's attachment (a reference-counted clone per put: no
-    /// allocation).
-    run: Option<ZBytes>,
-}
-
-impl Publisher {
-    /// Puts raw bytes (the publisher's encoding).
-    pub async fn put(&self, payload: Vec<u8>) -> Result<(), BusError> {
-        self.inner.put(payload).attachment(self.run.clone()).await.map_err(|e| op("put", &self.key, e))
-    }
-
-    /// Puts raw bytes from synchronous code (the fleet's hot loops run on their own threads).
-    pub fn put_blocking(&self, payload: Vec<u8>) -> Result<(), BusError> {
-        self.inner.put(payload).attachment(self.run.clone()).wait().map_err(|e| op("put", &self.key, e))
-    }
-
-    /// Puts a JSON value from synchronous code.
-    pub fn put_json_blocking<T: Serialize>(&self, value: &T) -> Result<(), BusError> {
-        let bytes = serde_json::to_vec(value).map_err(|e| op("encode JSON", &self.key, e))?;
-        self.put_blocking(bytes)
-    }
-
-    /// Puts a JSON value.
-    pub async fn put_json<T: Serialize>(&self, value: &T) -> Result<(), BusError> {
-        let bytes = serde_json::to_vec(value).map_err(|e| op("encode JSON", &self.key, e))?;
-        self.put(bytes).await
-    }
-
-    /// The key.
-    pub fn key(&self) -> &str {
-        &self.key
-    }
-}
-
-/// Keeps a subscriber (or queryable) declared; dropping it undeclares.
-pub struct WatchedSub {
-    _sub: Option<zenoh::pubsub::Subscriber<()>>,
-    _queryable: Option<zenoh::query::Queryable<()>>,
-    _liveliness: Option<zenoh::pubsub::Subscriber<()>>,
-}
-
-/// A liveliness token; dropping it (or closing the session) withdraws it.
-pub struct Token {
-    _token: zenoh::liveliness::LivelinessToken,
-}
-
-/// A query received by a queryable.
-pub struct QueryRequest {
-    query: zenoh::query::Query,
-    reply_key: String,
-}
-
-impl QueryRequest {
-    /// The selector as sent.
-    pub fn selector(&self) -> String {
-        self.query.selector().to_string()
-    }
-
-    /// True when the query names exactly the queryable's key (not a wildcard that merely
-    /// matches it): command queryables act only on such queries.
-    pub fn is_exact(&self) -> bool {
-        self.query.key_expr().as_str() == self.reply_key
-    }
-
-    /// The payload, if any.
-    pub fn payload(&self) -> Option<Vec<u8>> {
-        self.query.payload().map(|p| p.to_bytes().into_owned())
-    }
-
-    /// Replies with a JSON value on the queryable's key.
-    pub async fn reply_json<T: Serialize>(&self, value: &T) -> Result<(), BusError> {
-        let bytes = serde_json::to_vec_pretty(value).map_err(|e| op("encode JSON", &self.reply_key, e))?;
-        self.query
-            .reply(self.reply_key.clone(), bytes)
-            .encoding(Encoding::APPLICATION_JSON)
-            .await
-            .map_err(|e| op("reply", &self.reply_key, e))
-    }
-
-    /// Replies with an error message (JSON `{"error": ...}`).
-    pub async fn reply_error(&self, message: &str) -> Result<(), BusError> {
-        let bytes = serde_json::to_vec(&serde_json::json!({ "error": message })).unwrap_or_default();
-        self.query
-            .reply_err(bytes)
-            .encoding(Encoding::APPLICATION_JSON)
-            .await
-            .map_err(|e| op("reply_err", &self.reply_key, e))
-    }
-}
-
-/// One reply to a query.
-#[derive(Debug, Clone)]
-pub struct Reply {
-    /// Key of the reply (None for an error reply).
-    pub key: Option<String>,
-    /// Payload.
-    pub payload: Vec<u8>,
-    /// Encoding as text.
-    pub encoding: String,
-    /// False for an error reply.
-    pub ok: bool,
-}
-
-/// All replies to one query.
-pub type Replies = Vec<Reply>;
-
-/// Samples a session dropped because they carried another run's id, or none, per
-/// subscription key expression. A cheap handle: clones share the counts.
-#[derive(Clone, Default)]
-pub struct StrayCounts {
-    per_key: Arc<Mutex<BTreeMap<String, Arc<AtomicU64>>>>,
-}
-
-impl StrayCounts {
-    fn counter(&self, key: &str) -> Arc<AtomicU64> {
-        let mut g = self.per_key.lock().unwrap_or_else(|p| p.into_inner());
-        g.entry(key.to_string()).or_default().clone()
-    }
-
-    /// The counts per subscription key expression (keys with none dropped are left out).
-    pub fn per_key(&self) -> BTreeMap<String, u64> {
-        let g = self.per_key.lock().unwrap_or_else(|p| p.into_inner());
-        g.iter().map(|(k, v)| (k.clone(), v.load(Ordering::Relaxed))).filter(|(_, n)| *n > 0).collect()
-    }
-
-    /// All stray samples dropped so far.
-    pub fn total(&self) -> u64 {
-        let g = self.per_key.lock().unwrap_or_else(|p| p.into_inner());
-        g.values().map(|v| v.load(Ordering::Relaxed)).sum()
     }
 }
 
@@ -659,85 +521,10 @@ impl Bus {
     }
 }
 
-/// Mutual TLS from a `fleet certs` directory: trust only its CA, prove `identity` with its
-/// certificate (as a client and, for a router, as a server), and require the peer's. With
-/// `file_wins`, a key the `--zenoh-config` file already sets is left as the file says.
-pub fn tls(config: &mut zenoh::Config, dir: &std::path::Path, identity: &str, file_wins: bool) -> Result<(), BusError> {
-    let file = |name: String| -> Result<String, BusError> {
-        let p = dir.join(&name);
-        if p.is_file() {
-            Ok(serde_json::to_string(&p.display().to_string()).unwrap_or_default())
-        } else {
-            Err(BusError::Config(format!(
-                "--certs {}: no {name} (make the directory with `fleet certs --out {} --robots N`)",
-                dir.display(),
-                dir.display()
-            )))
-        }
-    };
-    let (ca, cert, key) = (file("ca.pem".into())?, file(format!("{identity}.pem"))?, file(format!("{identity}.key"))?);
-    for (k, v) in [
-        ("transport/link/tls/root_ca_certificate", ca),
-        ("transport/link/tls/listen_certificate", cert.clone()),
-        ("transport/link/tls/listen_private_key", key.clone()),
-        ("transport/link/tls/connect_certificate", cert),
-        ("transport/link/tls/connect_private_key", key),
-        ("transport/link/tls/enable_mtls", "true".into()),
-        ("transport/link/tls/verify_name_on_connect", "true".into()),
-    ] {
-        if file_wins && config.get_json(k).is_ok_and(|set| set != "null") {
-            continue;
-        }
-        config.insert_json5(k, &v).map_err(|e| BusError::Config(format!("{k} = {v}: {e}")))?;
-    }
-    Ok(())
-}
-
 fn describe(missing: &HashSet<&str>) -> String {
     let mut v: Vec<&str> = missing.iter().copied().collect();
     v.sort();
     format!("liveliness of {}", v.join(", "))
-}
-
-#[cfg(test)]
-mod tls_tests {
-    use super::*;
-
-    fn dir_with(files: &[&str]) -> std::path::PathBuf {
-        let d = std::env::temp_dir().join(format!("fleet-tls-{}-{}", std::process::id(), files.len()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).expect("temp dir");
-        for f in files {
-            std::fs::write(d.join(f), "x").expect("file");
-        }
-        d
-    }
-
-    #[test]
-    fn tls_sets_mutual_authentication_from_the_certificate_directory() {
-        let d = dir_with(&["ca.pem", "agent-3.pem", "agent-3.key"]);
-        let mut c = zenoh::Config::default();
-        tls(&mut c, &d, "agent-3", false).expect("all files present");
-        let get = |k: &str| c.get_json(&format!("transport/link/tls/{k}")).expect("key");
-        assert!(get("connect_certificate").contains("agent-3.pem"));
-        assert!(get("listen_private_key").contains("agent-3.key"));
-        assert!(get("root_ca_certificate").contains("ca.pem"));
-        assert_eq!(get("enable_mtls"), "true");
-        // A key set by the --zenoh-config file wins.
-        let mut c = zenoh::Config::default();
-        c.insert_json5("transport/link/tls/root_ca_certificate", "\"/elsewhere/ca.pem\"").expect("insert");
-        tls(&mut c, &d, "agent-3", true).expect("files present");
-        assert_eq!(c.get_json("transport/link/tls/root_ca_certificate").expect("key"), "\"/elsewhere/ca.pem\"");
-        let _ = std::fs::remove_dir_all(&d);
-    }
-
-    #[test]
-    fn a_missing_certificate_is_named() {
-        let d = dir_with(&["ca.pem"]);
-        let err = tls(&mut zenoh::Config::default(), &d, "observer", false).expect_err("no observer.pem").to_string();
-        assert!(err.contains("observer.pem") && err.contains("fleet certs"), "{err}");
-        let _ = std::fs::remove_dir_all(&d);
-    }
 }
 
 #[cfg(test)]

@@ -15,9 +15,11 @@ pub mod acl;
 mod alive;
 mod args;
 mod bus;
+mod handles;
 mod process;
 pub mod runtime;
 mod shutdown;
+mod tls;
 
 pub use args::{
     BusArgs, ENV_CERTS, ENV_CONNECT, ENV_IDENTITY, ENV_PREFIX, ENV_RUN_ID, ENV_ZENOH_CONFIG, Mode, ModeArgs,

@@ -161,6 +161,64 @@ fn every_relative_link_and_anchor_resolves() {
     assert!(broken.is_empty(), "{} broken links:\n{}", broken.len(), broken.join("\n"));
 }
 
+/// The repository paths a line names in backticks: a top-level directory of the repository
+/// followed by a path that ends in a file's extension or in `/` (`core/src/protocol/plant/`,
+/// `launcher/src/up/routers.rs`). Zenoh keys (`sim/state`, `chaos/0`) have neither.
+fn source_paths(line: &str) -> Vec<String> {
+    const TOP: [&str; 14] = [
+        "core/",
+        "sim/",
+        "simulator/",
+        "agent/",
+        "chaos/",
+        "bus/",
+        "launcher/",
+        "tests/",
+        "tender-service/",
+        "tools/",
+        "scenarios/",
+        "docs/",
+        ".ci/",
+        "target/",
+    ];
+    const EXT: [&str; 9] = [".rs", ".toml", ".md", ".py", ".js", ".html", ".sh", ".json", ".png"];
+    line.split('`')
+        .skip(1)
+        .step_by(2)
+        .filter(|s| TOP.iter().any(|t| s.starts_with(t)) && !s.starts_with("target/"))
+        .filter(|s| !s.contains(char::is_whitespace) && !s.contains(['*', '{', '<', '$']))
+        .filter(|s| s.ends_with('/') || EXT.iter().any(|e| s.ends_with(e)))
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn every_source_path_a_document_names_exists() {
+    let mut missing = Vec::new();
+    let mut checked = 0;
+    for doc in documents() {
+        let text = std::fs::read_to_string(&doc).unwrap();
+        // BENCHMARKS.md's history names the files as they were then.
+        let text = text.split("\n# History").next().unwrap_or(&text);
+        for l in lines(text).into_iter().filter(|l| l.fence.is_none()) {
+            for p in source_paths(l.text) {
+                checked += 1;
+                if !root().join(&p).exists() {
+                    missing.push(format!("{}:{}: {p}", doc.strip_prefix(root()).unwrap().display(), l.number));
+                }
+            }
+        }
+    }
+    assert!(checked > 40, "only {checked} source paths found: is the parser blind?");
+    assert!(missing.is_empty(), "{} paths that do not exist (moved?):\n{}", missing.len(), missing.join("\n"));
+}
+
+#[test]
+fn source_paths_are_found_and_zenoh_keys_are_not() {
+    let l = "see `core/src/protocol/plant/` and `launcher/src/up/routers.rs`, not `sim/state` or `chaos/0`";
+    assert_eq!(source_paths(l), ["core/src/protocol/plant/", "launcher/src/up/routers.rs"]);
+}
+
 /// Splits a shell line into words: quotes, `$(...)` and escapes kept together; `None` past a
 /// `#` comment. The operators `&&`, `||`, `;` and `|` end a command.
 fn shell_commands(line: &str) -> Vec<Vec<String>> {

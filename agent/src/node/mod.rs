@@ -11,7 +11,7 @@
 //! waits for its bundle as long as the relay is alive.
 
 use anyhow::{Context, Result, bail};
-use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, Publisher, SessionMode, Tasks, Throttle};
+use formation_bus::{Bus, BusArgs, CancellationToken, ModeArgs, SessionMode, Tasks, Throttle};
 use formation_core::RobotId;
 use formation_core::faults::Recovery;
 use formation_core::messages::agent_to_agent::{Bundle, SharedData};
@@ -23,10 +23,13 @@ use formation_core::messages::sim_to_agent::SensorSample;
 use formation_core::messages::state::SimState;
 use formation_core::messages::tender::TenderState;
 use formation_core::messages::{DecodeError, WireMessage, keys};
-use formation_core::protocol::{AgentMachine, MachineConfig, Output, Schedule};
+use formation_core::protocol::{AgentMachine, MachineConfig};
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+mod drive;
+use drive::{Event, HostBatch, Node};
 
 /// Default of `--neighbour-wait-ms`: a minute (a hang guard: the relay waits for every live
 /// agent, so a bundle is late only when the relay is stuck).
@@ -136,13 +139,6 @@ impl formation_bus::ToArgs for Args {
         formation_bus::push_switch(&mut a, "batch", self.batch);
         a
     }
-}
-
-enum Event {
-    /// A sample and its clock age on arrival (s, by its Zenoh timestamp).
-    Sensor(SensorSample, Option<f64>),
-    Inbox(Bundle),
-    Schedule(Box<TenderState>),
 }
 
 /// Runs the agent (one robot's controller, or a host of several) until shutdown.
@@ -426,136 +422,6 @@ pub async fn run(args: Args, shutdown: CancellationToken) -> Result<()> {
     tasks.shutdown(Duration::from_secs(2)).await;
     bus.close().await;
     Ok(())
-}
-
-/// An agent host's pending output (`--batch`): the commands (torques, brakes) and the shared
-/// data its robots' machines emitted while one event was handled, published as one batch
-/// each when it ends (the commands first: the plant waits for them; in the order emitted;
-/// under the lock, so two batches never overtake each other).
-struct HostBatch {
-    pending: Mutex<(BatchWriter, BatchWriter)>,
-    publisher: Publisher,
-    shared: Publisher,
-    errors: Throttle,
-}
-
-impl HostBatch {
-    fn lock(&self) -> std::sync::MutexGuard<'_, (BatchWriter, BatchWriter)> {
-        self.pending.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
-    fn flush(&self) {
-        let mut g = self.lock();
-        let (commands, shared) = &mut *g;
-        for (w, to) in [(commands, &self.publisher), (shared, &self.shared)] {
-            if !w.is_empty()
-                && let Err(e) = to.put_blocking(w.finish())
-                && let Some(c) = self.errors.hit()
-            {
-                tracing::warn!(key = to.key(), err = %e, errors = c, "publishing failed");
-            }
-        }
-    }
-}
-
-/// The machine and where its outputs go.
-struct Node {
-    /// The host's batches (commands, shared data), if the host batches (`--batch`).
-    batch: Option<Arc<HostBatch>>,
-    machine: Mutex<AgentMachine>,
-    torque: Publisher,
-    brake: Publisher,
-    shared: Publisher,
-    checkpoint: Publisher,
-    malformed: Throttle,
-    publish_errors: Throttle,
-    refused: Throttle,
-}
-
-impl Node {
-    fn lock(&self) -> std::sync::MutexGuard<'_, AgentMachine> {
-        // A panic inside the law would poison the lock; the state is still consistent enough
-        // to keep serving (and the panic was logged), so recover the guard.
-        self.machine.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
-    fn on_event(&self, ev: Event) {
-        let now = Instant::now();
-        let mut m = self.lock();
-        match ev {
-            Event::Sensor(sample, age) => m.on_measurement(sample, now, age),
-            Event::Inbox(b) => m.on_bundle(b),
-            Event::Schedule(st) => match m.on_schedule(&st) {
-                Schedule::Installed(version) => {
-                    tracing::info!(robot = m.step().id().get(), version, "tender schedule installed")
-                }
-                Schedule::Invalid(e) => tracing::warn!(err = %e, "ignoring an invalid tender schedule"),
-                Schedule::Old => {}
-            },
-        }
-        self.poll(&mut m, now);
-    }
-
-    /// Sends the host's pending batches (after an event that may have served several robots;
-    /// nothing without `--batch`).
-    fn flush(&self) {
-        if let Some(b) = &self.batch {
-            b.flush();
-        }
-    }
-
-    fn drive(&self, now: Instant) {
-        let mut m = self.lock();
-        self.poll(&mut m, now);
-    }
-
-    fn poll(&self, m: &mut AgentMachine, now: Instant) {
-        let robot = m.step().id().get();
-        m.poll(now, &mut |o| match o {
-            Output::Shared(d) => match &self.batch {
-                Some(b) => b.lock().1.push(&d),
-                None => self.publish(&self.shared, d.encode()),
-            },
-            Output::Torque(c) => match &self.batch {
-                Some(b) => b.lock().0.push(&c),
-                None => self.publish(&self.torque, c.encode()),
-            },
-            Output::Checkpoint(c) => match serde_json::to_vec(&c) {
-                Ok(bytes) => self.publish(&self.checkpoint, bytes),
-                Err(e) => tracing::warn!(err = %e, "encoding a checkpoint"),
-            },
-            Output::Brake { cmd, first } => {
-                if first {
-                    tracing::warn!(
-                        robot,
-                        tick = cmd.tick,
-                        age_ms = cmd.age_s * 1e3,
-                        "no new measurement: commanding the robot's brake until one comes"
-                    );
-                }
-                match &self.batch {
-                    Some(b) => b.lock().0.push(&cmd),
-                    None => self.publish(&self.brake, cmd.encode()),
-                }
-            }
-            Output::LateBundle { tick } => {
-                tracing::warn!(robot, tick, "the relay's bundle for this tick missing at the deadline")
-            }
-            Output::Refused { tick, why, count } => {
-                if self.refused.hit().is_some() {
-                    tracing::warn!(robot, tick, refused = count, "{why}: holding the previous torque");
-                }
-            }
-        });
-    }
-
-    fn publish(&self, to: &Publisher, bytes: Vec<u8>) {
-        if let Err(e) = to.put_blocking(bytes)
-            && let Some(c) = self.publish_errors.hit()
-        {
-            tracing::warn!(key = to.key(), err = %e, errors = c, "publishing failed");
-        }
-    }
 }
 
 /// Resumes the machine from the newest checkpoint of `robot` the simulator holds, if there is
