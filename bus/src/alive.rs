@@ -14,7 +14,7 @@
 //! come back), so lockstep gives them 2 s; a killed agent then holds the run 2 s longer.
 
 use crate::Mode;
-use crate::bus::Incoming;
+use crate::handles::Incoming;
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};

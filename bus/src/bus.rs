@@ -2,7 +2,9 @@
 
 pub use crate::alive::{LOCKSTEP_TOKEN_LOSS_GRACE, TOKEN_LOSS_GRACE, token_loss_grace};
 use crate::args::{BusArgs, SessionMode};
-pub use crate::handles::{Publisher, QueryRequest, Replies, Reply, StrayCounts, Token, WatchedSub};
+pub use crate::error::BusError;
+use crate::error::op;
+pub use crate::handles::{Incoming, Publisher, QueryRequest, Replies, Reply, StrayCounts, Token, WatchedSub};
 pub use crate::tls::tls;
 use std::collections::HashSet;
 use std::sync::Arc;
@@ -14,72 +16,6 @@ use zenoh::Wait;
 use zenoh::bytes::{Encoding, ZBytes};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
-
-/// Why a bus operation failed.
-#[derive(Debug, thiserror::Error)]
-pub enum BusError {
-    /// The Zenoh configuration was refused.
-    #[error("Zenoh configuration: {0}")]
-    Config(String),
-    /// Opening the session failed (e.g. nothing listens on the endpoint).
-    #[error("opening a Zenoh session ({mode}, connect {connect:?}, listen {listen:?}): {reason}")]
-    Open {
-        /// Session mode.
-        mode: &'static str,
-        /// Endpoints to connect to.
-        connect: Vec<String>,
-        /// Endpoints to listen on.
-        listen: Vec<String>,
-        /// Zenoh's error.
-        reason: String,
-    },
-    /// A declaration, put or query failed.
-    #[error("{op} on {key}: {reason}")]
-    Op {
-        /// Operation.
-        op: &'static str,
-        /// Key expression.
-        key: String,
-        /// Zenoh's error.
-        reason: String,
-    },
-    /// A wait ran out of time.
-    #[error("timed out after {0:?} waiting for {1}")]
-    Timeout(Duration, String),
-    /// The wait was cancelled.
-    #[error("cancelled while waiting for {0}")]
-    Cancelled(String),
-}
-
-pub(crate) fn op(op: &'static str, key: &str, e: impl std::fmt::Display) -> BusError {
-    BusError::Op { op, key: key.into(), reason: e.to_string() }
-}
-
-/// A received sample: key, payload and encoding.
-#[derive(Debug, Clone)]
-pub struct Incoming {
-    /// Key of the sample.
-    pub key: String,
-    /// Payload bytes.
-    pub payload: Vec<u8>,
-    /// Encoding as text (e.g. `application/json`).
-    pub encoding: String,
-    /// False for a delete (e.g. a liveliness token that went away).
-    pub put: bool,
-    /// The sample's Zenoh timestamp as nanoseconds since the Unix epoch, where it has one
-    /// (the router stamps every sample it routes; liveliness changes have none).
-    pub timestamp_ns: Option<u64>,
-}
-
-impl Incoming {
-    /// How old the sample is by its Zenoh timestamp: this machine's clock minus the stamp (s;
-    /// negative when the stamping router's clock is ahead of ours); None without a stamp.
-    pub fn clock_age_s(&self) -> Option<f64> {
-        let stamp = self.timestamp_ns?;
-        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos();
-        Some((now as i128 - stamp as i128) as f64 * 1e-9)
-    }
-}
 
 /// `FLEET_EXPRESS=1` / `=0` forces express publishers on or off, whatever the process asked.
 fn express_override() -> Option<bool> {

@@ -1,14 +1,40 @@
-//! What the bus's operations hand back: a declared publisher, a declaration kept alive
-//! (subscriber, queryable, liveliness token), a query to answer, its replies, and the counts of
-//! stray samples a session dropped.
+//! What the bus's operations hand back: a received sample, a declared publisher, a
+//! declaration kept alive (subscriber, queryable, liveliness token), a query to answer, its
+//! replies, and the counts of stray samples a session dropped.
 
-use crate::bus::{BusError, op};
+use crate::error::{BusError, op};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use zenoh::Wait;
 use zenoh::bytes::{Encoding, ZBytes};
+
+/// A received sample: key, payload and encoding.
+#[derive(Debug, Clone)]
+pub struct Incoming {
+    /// Key of the sample.
+    pub key: String,
+    /// Payload bytes.
+    pub payload: Vec<u8>,
+    /// Encoding as text (e.g. `application/json`).
+    pub encoding: String,
+    /// False for a delete (e.g. a liveliness token that went away).
+    pub put: bool,
+    /// The sample's Zenoh timestamp as nanoseconds since the Unix epoch, where it has one
+    /// (the router stamps every sample it routes; liveliness changes have none).
+    pub timestamp_ns: Option<u64>,
+}
+
+impl Incoming {
+    /// How old the sample is by its Zenoh timestamp: this machine's clock minus the stamp (s;
+    /// negative when the stamping router's clock is ahead of ours); None without a stamp.
+    pub fn clock_age_s(&self) -> Option<f64> {
+        let stamp = self.timestamp_ns?;
+        let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).ok()?.as_nanos();
+        Some((now as i128 - stamp as i128) as f64 * 1e-9)
+    }
+}
 
 /// A declared publisher. Blocking congestion control by default (lockstep: fleet traffic is
 /// never dropped by Zenoh itself; the chaos proxy decides what is lost); dropping for the

@@ -15,6 +15,7 @@ pub mod acl;
 mod alive;
 mod args;
 mod bus;
+mod error;
 mod handles;
 mod process;
 pub mod runtime;

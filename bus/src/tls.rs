@@ -1,6 +1,6 @@
 //! Mutual TLS from a `fleet certs` directory (Zenoh's own TLS configuration, set by us).
 
-use crate::bus::BusError;
+use crate::error::BusError;
 
 /// Mutual TLS from a `fleet certs` directory: trust only its CA, prove `identity` with its
 /// certificate (as a client and, for a router, as a server), and require the peer's. With

@@ -1,7 +1,6 @@
 //! The layout the code promises (docs/architecture.md): no source file over 600 lines, and no
-//! import cycle between the top-level modules of `formation-core` or of the launcher (each
-//! module imports only downward, so one can be read, changed and tested without the ones
-//! above it).
+//! import cycle between the top-level modules of any crate (each module imports only downward,
+//! so one can be read, changed and tested without the ones above it).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -125,10 +124,13 @@ fn a_cycle(graph: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
 }
 
 #[test]
-fn the_modules_of_core_and_of_the_launcher_import_only_downward() {
-    for krate in ["core", "launcher"] {
+fn the_modules_of_every_crate_import_only_downward() {
+    // (crate, the fewest top-level modules it has: a wrong root or a broken scan finds fewer)
+    for (krate, least) in
+        [("core", 10), ("sim", 6), ("bus", 8), ("simulator", 5), ("chaos", 2), ("tender-service", 2), ("launcher", 20)]
+    {
         let g = imports(&root().join(krate).join("src"));
-        assert!(g.len() > 8, "{krate}: only {} modules found", g.len());
+        assert!(g.len() >= least, "{krate}: only {} modules found ({g:?})", g.len());
         if let Some(c) = a_cycle(&g) {
             panic!("{krate}: import cycle {}", c.join(" -> "));
         }

@@ -9,7 +9,7 @@
 //! discontinuity of the right-hand side. The recorded torque at t_k is the law's τ(t_k).
 //! Allocates nothing per step (every buffer is sized before the first).
 
-use crate::inprocess::RunOptions;
+use crate::options::RunOptions;
 use crate::record::{Recorder, Recording};
 use formation_core::ids::SimClock;
 use formation_core::plant::{ArmState, ClosedLoop, Dopri5, check_arms};

@@ -18,6 +18,7 @@
 //! [`run_relayed`] is the in-process twin of a lockstep fleet: [`AgentMachine`]s, the chaos
 //! proxy's [`LockstepRelay`] and the plant links, wired as the processes are.
 
+pub use crate::options::RunOptions;
 use crate::parallel::{Robots, Workers};
 use crate::record::{Observe, Recorder, Recording, Theta};
 use formation_core::control::{Measurement, NeighbourData, Reference};
@@ -34,27 +35,6 @@ use formation_core::scenario::{Controller, NeighbourPattern, Scenario, SignalSam
 use nalgebra::Vector2;
 use std::convert::Infallible;
 use std::time::{Duration, Instant};
-
-/// Options of an in-process run.
-pub struct RunOptions<'a> {
-    /// Keep q at every tick for the settling times (off for huge benchmark fleets).
-    pub settling_history: bool,
-    /// Called every `progress_every` ticks with (tick, total ticks), from the run's thread.
-    pub progress: Option<&'a (dyn Fn(usize, usize) + Sync)>,
-    /// Ticks between progress calls.
-    pub progress_every: usize,
-    /// Threads of the sampled in-process run ([`run`] without faults): 0 = as many as the
-    /// machine has for large fleets, one below [`crate::parallel::AUTO_MIN_ROBOTS`] robots
-    /// ([`crate::parallel::auto_threads`]). Any count gives the same run bit for bit. The
-    /// in-process twin and the continuous law run on one thread.
-    pub threads: usize,
-}
-
-impl Default for RunOptions<'_> {
-    fn default() -> Self {
-        Self { settling_history: true, progress: None, progress_every: 1000, threads: 0 }
-    }
-}
 
 /// Runs a scenario to its horizon. With faults in `[chaos]` the run goes through the same
 /// relay logic as the fleet ([`run_relayed`]); with `simulation.controller = "continuous"` it

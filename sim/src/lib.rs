@@ -15,6 +15,7 @@
 pub mod continuous;
 pub mod dry_run;
 pub mod inprocess;
+pub mod options;
 pub mod output;
 pub mod parallel;
 pub mod record;
