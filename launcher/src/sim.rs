@@ -73,7 +73,7 @@ pub fn run(a: SimArgs) -> Result<()> {
         file.simulation.neighbour_data = p.clone();
     }
     file = a.overrides.apply(file)?;
-    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.scenario.display()))?;
+    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.overrides.source(&a.scenario)))?;
     if s.chaos.has_kernel_faults() {
         bail!(
             "{}: its plan has kernel faults (layer = \"kernel\"), which act on lab hosts' network stacks; \
@@ -229,6 +229,15 @@ pub fn scenario_robots(path: Option<&Path>) -> Result<usize> {
 
 // The overrides are flags (`crate::cli`); applying them reads a plan file, so it is done here.
 impl crate::cli::RunOverrides {
+    /// What an error names as the run's input: the scenario, and the fault plan that replaced
+    /// its `[chaos]` (a field `chaos.*` in the error is then in the plan file).
+    pub fn source(&self, scenario: &Path) -> String {
+        match &self.chaos {
+            Some(plan) => format!("{} with fault plan {}", scenario.display(), plan.display()),
+            None => scenario.display().to_string(),
+        }
+    }
+
     /// Applies the overrides to a scenario file (reading the plan file, if any).
     pub fn apply(&self, mut file: ScenarioFile) -> anyhow::Result<ScenarioFile> {
         if let Some(h) = self.horizon {

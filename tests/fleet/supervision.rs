@@ -43,6 +43,34 @@ fn an_invalid_scenario_starts_nothing_and_names_the_field() {
 }
 
 #[test]
+fn an_invalid_fault_plan_starts_nothing_and_the_error_names_the_plan_file() {
+    fleet_tests::ensure_binaries();
+    let dir = fleet_tests::out_dir("badplan");
+    let plan = dir.join("plan.toml");
+    // A process name that is not one of the fleet's: the plan parses, validation refuses it.
+    std::fs::write(
+        &plan,
+        "seed = 1\n[[process]]\naction = \"pause\"\nprocess = \"tender-service\"\nat_s = 1.0\nfor_s = 1.0\n",
+    )
+    .unwrap();
+    for cmd in ["up", "sim"] {
+        let o = Command::new(bin_dir().join("fleet"))
+            .args([cmd, "scenarios/paper/h4-g2-b2.toml", "--chaos"])
+            .arg(&plan)
+            .args(["--out"])
+            .arg(dir.join("out"))
+            .current_dir(root())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "fleet {cmd}: {err}");
+        assert!(err.contains(&format!("with fault plan {}", plan.display())), "fleet {cmd} names the plan: {err}");
+        assert!(err.contains("chaos.process[0].process") && err.contains("tender"), "fleet {cmd}: the field: {err}");
+    }
+    assert!(!dir.join("out").exists(), "nothing may start or be written");
+}
+
+#[test]
 fn non_finite_or_non_positive_number_flags_are_refused_before_anything_starts() {
     fleet_tests::ensure_binaries();
     let dir = fleet_tests::out_dir("badflags");

@@ -116,7 +116,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     let path = a.scenario.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_SCENARIO));
     let file = scenario_file(a.scenario.as_deref())?;
     let file = a.overrides.apply(file)?;
-    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", path.display()))?;
+    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.overrides.source(&path)))?;
     s.require_sampled("fleet up").with_context(|| format!("invalid scenario {}", path.display()))?;
     let per = a.per();
     // The agents this machine runs (all, unless --agents), and whether it joins a run.
