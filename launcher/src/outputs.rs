@@ -32,6 +32,34 @@ pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
     })
 }
 
+/// The line `fleet up` ends a finished run with: the wall time, the outcome and the formation
+/// error at the end (and in real time how many ticks held a torque past its deadline), then where
+/// the outputs are, so the last line a user reads says how the run went.
+pub fn finished_line(out: &Path, wall_s: f64) -> String {
+    let metrics: serde_json::Value = std::fs::read_to_string(out.join("metrics.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    let mut how = String::new();
+    if let Some(o) = metrics.get("outcome").and_then(|o| o.as_str()) {
+        how.push_str(o);
+        if let Some(e) = metrics.get("formation_error_final").and_then(|e| e.as_f64()) {
+            let at = metrics.get("ended_at_s").and_then(|t| t.as_f64()).unwrap_or(f64::NAN);
+            how.push_str(&format!(", formation error {e:.3e} at t = {at} s"));
+        }
+        if metrics.pointer("/fleet/mode").and_then(|m| m.as_str()) == Some("realtime")
+            && let (Some(m), Some(k)) = (
+                metrics.pointer("/fleet/deadline_misses").and_then(|m| m.as_u64()),
+                metrics.get("ticks").and_then(|k| k.as_u64()),
+            )
+        {
+            how.push_str(&format!(", {m} of {k} ticks missed their torques' deadline"));
+        }
+        how.push_str(": ");
+    }
+    format!("fleet finished in {wall_s:.1} s: {how}outputs in {}", out.display())
+}
+
 /// Adds `fleet.<key>` to the run's metrics.json (when the simulator wrote one).
 pub(crate) fn amend_metrics(out: &Path, key: &str, value: serde_json::Value) {
     amend_fleet_metrics(out, |fleet| fleet[key] = value);
@@ -76,4 +104,35 @@ pub(crate) fn amend_aborted(out: &Path, reason: &str) {
         let _ = std::fs::write(&report, format!("> **Why the run stopped**: {first_line}.\n\n{text}"));
     }
     tracing::info!(out = %out.display(), "partial outputs kept (outcome aborted)");
+}
+
+#[cfg(test)]
+mod tests {
+    use super::finished_line;
+
+    #[test]
+    fn the_finished_line_says_how_the_run_went() {
+        let dir = std::env::temp_dir().join(format!("fleet-finished-line-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bare = finished_line(&dir, 1.26);
+        assert_eq!(bare, format!("fleet finished in 1.3 s: outputs in {}", dir.display()));
+        let m = serde_json::json!({"outcome": "ok", "formation_error_final": 3.2863e-1, "ended_at_s": 5.0,
+            "ticks": 5000, "fleet": {"mode": "realtime", "deadline_misses": 16}});
+        std::fs::write(dir.join("metrics.json"), m.to_string()).unwrap();
+        let rt = finished_line(&dir, 7.84);
+        assert_eq!(
+            rt,
+            format!(
+                "fleet finished in 7.8 s: ok, formation error 3.286e-1 at t = 5 s, 16 of 5000 ticks missed \
+                 their torques' deadline: outputs in {}",
+                dir.display()
+            )
+        );
+        let m = serde_json::json!({"outcome": "reflex", "formation_error_final": 2.0, "ended_at_s": 11.5,
+            "ticks": 11500, "fleet": {"mode": "lockstep", "deadline_misses": 0}});
+        std::fs::write(dir.join("metrics.json"), m.to_string()).unwrap();
+        let ls = finished_line(&dir, 3.0);
+        assert!(ls.contains(": reflex, formation error 2.000e0 at t = 11.5 s: outputs in"), "{ls}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

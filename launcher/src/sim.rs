@@ -56,7 +56,8 @@ pub fn run_with_progress(s: &Scenario, label: &str, threads: usize) -> Recording
 
 /// `fleet sim`.
 pub fn run(a: SimArgs) -> Result<()> {
-    let mut file = read_file(&a.scenario)?;
+    let path = a.scenario.clone().unwrap_or_else(|| DEFAULT_SCENARIO.into());
+    let mut file = scenario_file(a.scenario.as_deref())?;
     if let Some(c) = &a.controller {
         file.simulation.controller = c.clone();
     }
@@ -73,12 +74,12 @@ pub fn run(a: SimArgs) -> Result<()> {
         file.simulation.neighbour_data = p.clone();
     }
     file = a.overrides.apply(file)?;
-    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.overrides.source(&a.scenario)))?;
+    let s = validate(file.clone()).with_context(|| format!("invalid scenario {}", a.overrides.source(&path)))?;
     if s.chaos.has_kernel_faults() {
         bail!(
             "{}: its plan has kernel faults (layer = \"kernel\"), which act on lab hosts' network stacks; \
              `fleet sim` runs in one process with no network: run it with `fleet up --lab-hosts N`",
-            a.scenario.display()
+            path.display()
         );
     }
     tracing::info!(
@@ -211,7 +212,8 @@ fn describe(p: &Path, s: &Scenario) {
 pub const DEFAULT_SCENARIO: &str = "scenarios/paper/h4-g2-b2.toml";
 const DEFAULT_SCENARIO_TEXT: &str = include_str!("../../scenarios/paper/h4-g2-b2.toml");
 
-/// The scenario file `fleet up` (and `fleet acl`) runs: the given one, or the built-in default.
+/// The scenario file `fleet up`, `fleet sim` and `fleet acl` run: the given one, or the built-in
+/// default.
 pub(crate) fn scenario_file(path: Option<&Path>) -> Result<formation_core::scenario::ScenarioFile> {
     match path {
         Some(p) => read_file(p),

@@ -424,8 +424,9 @@ pub struct HiccupArgs {
 /// `fleet sim`.
 #[derive(Debug, Args)]
 pub struct SimArgs {
-    /// Scenario file (TOML).
-    pub scenario: PathBuf,
+    /// Scenario file (TOML); default: the paper's H4 / G2 / tender B2 experiment (the one
+    /// `fleet up` runs).
+    pub scenario: Option<PathBuf>,
     /// Output directory (created if missing).
     #[arg(long, default_value = "out/sim")]
     pub out: PathBuf,

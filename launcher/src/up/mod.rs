@@ -476,7 +476,7 @@ pub async fn run(mut a: UpArgs) -> Result<UpOutcome> {
     result?;
     let wall_s = started.elapsed().as_secs_f64();
     if !a.json {
-        println!("fleet finished in {wall_s:.1} s: outputs in {}", a.out.display());
+        println!("{}", crate::outputs::finished_line(&a.out, wall_s));
     }
     Ok(UpOutcome { out: a.out.clone(), pids, wall_s })
 }
