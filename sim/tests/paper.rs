@@ -255,6 +255,16 @@ fn a_horizon_that_ends_a_tender_phase_reports_the_error_before_t_beside_the_one_
     let at_t = m["formation_error_final"].as_f64().unwrap();
     assert!(before < 0.5 && at_t > 2.0 * before, "before T {before}, at T {at_t}");
     assert!(c["why"].as_str().unwrap().contains("next schedule"));
+    // A real-time fleet's row at T holds an earlier tick's torque and the b it came with (the
+    // phase's own): no jump at T, so nothing to say.
+    let mut held = rec.clone();
+    let tr = s.tracking.as_ref().unwrap();
+    for (i, b) in held.b_final.iter_mut().enumerate() {
+        *b = tr.tenders.b(i, 10.0 - 0.0005);
+    }
+    assert!(held.b_final.iter().take(3).all(|&b| b > 0.0), "robots 1-3 track J before T: {:?}", held.b_final);
+    let m = serde_json::to_value(held.metrics(&s)).unwrap();
+    assert!(m.get("schedule_change_at_t").is_none(), "{}", m["schedule_change_at_t"]);
     let full = scenario("h4-g2-b2");
     assert!(serde_json::to_value(simulate(&full).metrics(&full)).unwrap().get("schedule_change_at_t").is_none());
 }

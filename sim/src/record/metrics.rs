@@ -114,6 +114,9 @@ pub struct Recording {
     pub wall_time_s: f64,
     /// Threads the run's loop used (1 unless the in-process run spread a large fleet over them).
     pub threads: usize,
+    /// b_i of the last recorded row: the schedule's at T in process, the one the held torque
+    /// came with in a fleet (in real time an earlier tick's).
+    pub b_final: Vec<f64>,
     /// How the run ended before its horizon, if it did.
     pub end: Option<End>,
 }
@@ -212,7 +215,8 @@ impl Recording {
     /// whose phase runs to T), B(T) is already the next schedule, so the error at T is measured
     /// against a reference that just jumped (h4-g2-b2 `--horizon 10`: 0.22 at 9.99 s, 1.15 at
     /// T). Says so, with the error at the last recorded time before T, under the phase's own
-    /// schedule. None when B does not change at T.
+    /// schedule. None when the recorded b of those robots at T is still the phase's own (B does
+    /// not change at T, or a real-time row at T holds an earlier tick's torque and its b).
     fn schedule_change_at_t(&self, s: &Scenario) -> Option<ScheduleChangeAtT> {
         let tr = s.tracking.as_ref()?;
         let horizon = s.sim.horizon;
@@ -222,7 +226,18 @@ impl Recording {
             return None;
         }
         let k = self.times.len().checked_sub(2)?;
-        let mut robots: Vec<usize> = ending.iter().flat_map(|p| p.robots.iter().map(|i| i + 1)).collect();
+        // The robots whose recorded b at T is not the one of the phase that ends there. A
+        // real-time row at T holds the torque (and its b) of an earlier tick: no jump there.
+        let before = horizon - 0.5 * s.sim.control_period;
+        let mut robots: Vec<usize> = ending
+            .iter()
+            .flat_map(|p| p.robots.iter().copied())
+            .filter(|&i| self.b_final[i] != tr.tenders.b(i, before))
+            .map(|i| i + 1)
+            .collect();
+        if robots.is_empty() {
+            return None;
+        }
         robots.sort_unstable();
         robots.dedup();
         Some(ScheduleChangeAtT {

@@ -88,6 +88,8 @@ pub struct Recorder {
     max_abs_torque: Vec<[f64; 2]>,
     phases: Vec<PhaseTracking>,
     r_bar: Vec<Vector2<f64>>,
+    /// b_i of the last recorded row (the one at T when the run reached its horizon).
+    b_last: Vec<f64>,
     end: Option<End>,
 }
 
@@ -136,6 +138,7 @@ impl Recorder {
             max_abs_torque: vec![[0.0; 2]; n],
             phases,
             r_bar: vec![Vector2::zeros(); n],
+            b_last: vec![0.0; n],
         }
     }
 
@@ -175,6 +178,9 @@ impl Recorder {
         let record = tau.is_none() || tick.is_multiple_of(self.record_every);
         if in_window.is_none() && !record {
             return;
+        }
+        if record {
+            self.b_last.copy_from_slice(b);
         }
         let fe = self.formation_error_now(t);
         if let Some(k) = in_window {
@@ -252,6 +258,7 @@ impl Recorder {
             steps,
             wall_time_s,
             threads: 1,
+            b_final: self.b_last,
             end: self.end,
         }
     }
