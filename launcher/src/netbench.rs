@@ -184,10 +184,7 @@ pub async fn run(a: NetBenchArgs) -> Result<()> {
         if let Err(e) = crate::up::run(up).await {
             tracing::warn!(run = %name, "{e:#}");
         }
-        let metrics = std::fs::read_to_string(out.join("metrics.json"))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or(serde_json::Value::Null);
+        let metrics = crate::outputs::read_metrics(&out).unwrap_or_default();
         rows.push(Row { mode, lab, rate_hz: hz, per_process: k, topology, secure, metrics, floor });
     }
     let rtt50 = rtt.value_at_quantile(0.5) as f64;

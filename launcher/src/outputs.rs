@@ -3,12 +3,17 @@
 
 use std::path::Path;
 
+/// The run's metrics.json as the simulator (and the launcher's amendments) left it in `out`;
+/// None when there is none or it does not parse (a run stopped before the simulator wrote it).
+pub(crate) fn read_metrics(out: &Path) -> Option<serde_json::Value> {
+    std::fs::read_to_string(out.join("metrics.json")).ok().and_then(|t| serde_json::from_str(&t).ok())
+}
+
 /// The one-line JSON summary of `fleet up --json`, from what the run left in `out` (so it is
 /// the same whether the run finished, diverged or was stopped).
 pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
     let read = |name: &str| std::fs::read_to_string(out.join(name)).ok().map(|s| s.trim().to_string());
-    let metrics: serde_json::Value =
-        read("metrics.json").and_then(|t| serde_json::from_str(&t).ok()).unwrap_or_default();
+    let metrics = read_metrics(out).unwrap_or_default();
     let outcome = match (metrics.get("outcome").and_then(|o| o.as_str()), err) {
         (Some(o), _) => o.to_string(),
         (None, None) => "completed".into(),
@@ -36,15 +41,12 @@ pub fn summary(out: &Path, err: Option<&anyhow::Error>) -> serde_json::Value {
 /// error at the end (and in real time how many ticks held a torque past its deadline), then where
 /// the outputs are, so the last line a user reads says how the run went.
 pub fn finished_line(out: &Path, wall_s: f64) -> String {
-    let metrics: serde_json::Value = std::fs::read_to_string(out.join("metrics.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
+    let metrics = read_metrics(out).unwrap_or_default();
     let mut how = String::new();
     if let Some(o) = metrics.get("outcome").and_then(|o| o.as_str()) {
         how.push_str(o);
         if let Some(e) = metrics.get("formation_error_final").and_then(|e| e.as_f64()) {
-            let at = metrics.get("ended_at_s").and_then(|t| t.as_f64()).unwrap_or(f64::NAN);
+            let at = metrics.get("ended_at_s").and_then(|t| t.as_f64()).map_or("?".into(), |t| t.to_string());
             how.push_str(&format!(", formation error {e:.3e} at t = {at} s"));
         }
         if metrics.pointer("/fleet/mode").and_then(|m| m.as_str()) == Some("realtime")
@@ -68,14 +70,13 @@ pub(crate) fn amend_metrics(out: &Path, key: &str, value: serde_json::Value) {
 /// Changes the `fleet` object of the run's metrics.json with `f` and writes it back; returns
 /// the whole document written (None when the simulator wrote no metrics.json).
 pub(crate) fn amend_fleet_metrics(out: &Path, f: impl FnOnce(&mut serde_json::Value)) -> Option<serde_json::Value> {
-    let path = out.join("metrics.json");
-    let mut m = std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())?;
+    let mut m = read_metrics(out)?;
     if !m["fleet"].is_object() {
         m["fleet"] = serde_json::json!({});
     }
     f(&mut m["fleet"]);
     if let Ok(text) = serde_json::to_string_pretty(&m) {
-        let _ = std::fs::write(&path, text);
+        let _ = std::fs::write(out.join("metrics.json"), text);
     }
     Some(m)
 }
@@ -83,10 +84,7 @@ pub(crate) fn amend_fleet_metrics(out: &Path, f: impl FnOnce(&mut serde_json::Va
 /// After a run stopped early: the simulator wrote `"outcome": "aborted"` with only its own view
 /// ("stopped by a shutdown signal"); add the launcher's (which child died, or which signal).
 pub(crate) fn amend_aborted(out: &Path, reason: &str) {
-    let path = out.join("metrics.json");
-    let Some(mut m) =
-        std::fs::read_to_string(&path).ok().and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-    else {
+    let Some(mut m) = read_metrics(out) else {
         tracing::warn!("the run stopped early and the simulator wrote no metrics.json");
         return;
     };
@@ -97,7 +95,7 @@ pub(crate) fn amend_aborted(out: &Path, reason: &str) {
     m["stopped_by"] = m["aborted"].clone();
     m["aborted"] = serde_json::Value::String(first_line.clone());
     if let Ok(text) = serde_json::to_string_pretty(&m) {
-        let _ = std::fs::write(&path, text);
+        let _ = std::fs::write(out.join("metrics.json"), text);
     }
     let report = out.join("report.md");
     if let Ok(text) = std::fs::read_to_string(&report) {

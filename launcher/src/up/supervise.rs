@@ -265,8 +265,7 @@ impl StopSignals {
 
 /// The error of a run the plant's reflex ended, from the simulator's metrics.json.
 pub(super) fn reflex(out: &Path) -> anyhow::Error {
-    let m: Option<serde_json::Value> =
-        std::fs::read_to_string(out.join("metrics.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+    let m = crate::outputs::read_metrics(out);
     let what = m.as_ref().and_then(|m| m["reflex"].as_str().map(str::to_string));
     let at = m.as_ref().and_then(|m| m["ended_at_s"].as_f64()).map_or("?".into(), |t| format!("{t}"));
     crate::ExitWith::reflex(format!(
@@ -278,8 +277,7 @@ pub(super) fn reflex(out: &Path) -> anyhow::Error {
 
 /// The error of a diverged run, from the simulator's metrics.json.
 pub(super) fn diverged(out: &Path) -> anyhow::Error {
-    let m: Option<serde_json::Value> =
-        std::fs::read_to_string(out.join("metrics.json")).ok().and_then(|t| serde_json::from_str(&t).ok());
+    let m = crate::outputs::read_metrics(out);
     let d = m.as_ref().map(|m| &m["divergence"]);
     let what = match d {
         Some(d) if d.is_object() => {
